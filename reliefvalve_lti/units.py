@@ -1,0 +1,100 @@
+"""Units at the edges: parsing user quantities with pint into SI.
+
+Inside the toolkit every number is SI (Pa, m, m^3, m^3/s, kg, N/m, rad, Pa s).
+User strings such as ``"0.8 mm"``, ``"1.5 L"``, ``"90 L/min"`` or ``"30 deg"`` are
+converted here, and only here.  Strings are parsed by pint's unit grammar, never
+evaluated as Python code.
+"""
+from __future__ import annotations
+
+import functools
+import math
+import re
+
+import pint
+
+from .errors import UnitError, ParameterError
+
+__all__ = ["ureg", "to_si", "format_quantity"]
+
+
+@functools.lru_cache(maxsize=1)
+def _registry() -> pint.UnitRegistry:
+    return pint.UnitRegistry(autoconvert_offset_to_baseunit=True)
+
+
+def ureg() -> pint.UnitRegistry:
+    """The toolkit's shared pint registry."""
+    return _registry()
+
+
+# A number, optionally followed by a unit expression of names, '*', '/', '^', '**',
+# digits, spaces, dots and parentheses.  Anything else is refused before pint sees it.
+_NUMBER = r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?"
+_SAFE = re.compile(rf"^\s*(?P<num>{_NUMBER}|nan|NaN|inf|-inf|\+inf)\s*(?P<unit>[A-Za-z_µμΩ°%][A-Za-z0-9_µμΩ°%\s\*/\^\.\(\)-]*)?\s*$")
+
+
+def to_si(name: str, value, unit: str) -> float:
+    """Convert a user value for parameter ``name`` into the SI unit ``unit``.
+
+    Parameters
+    ----------
+    name : str
+        Parameter name, used in error messages.
+    value : float, int or str
+        A bare number (taken as SI) or a string ``"<number> [<unit>]"``.
+    unit : str
+        The SI unit the value must be convertible to (``"m"``, ``"m**3/s"``,
+        ``"rad"``, ``"dimensionless"``...).
+
+    Returns
+    -------
+    float
+        The value in SI units.
+
+    Raises
+    ------
+    UnitError
+        Unknown unit or a unit of the wrong dimension.
+    ParameterError
+        The string is not a number with an optional unit.
+    """
+    if isinstance(value, bool):
+        raise ParameterError(f"{name}: expected a number, got {value!r}")
+    if isinstance(value, (int, float)):
+        return float(value)
+    if not isinstance(value, str):
+        raise ParameterError(f"{name}: expected a number or a string like '0.8 mm', got {value!r}")
+    m = _SAFE.match(value)
+    if not m:
+        raise ParameterError(
+            f"{name}: cannot read {value!r}; expected a number with an optional unit, e.g. '0.8 mm'")
+    num = float(m.group("num"))
+    unit_text = (m.group("unit") or "").strip()
+    if not unit_text:
+        return num
+    reg = ureg()
+    try:
+        q_unit = reg.parse_units(unit_text.replace("^", "**"))
+    except Exception:
+        raise UnitError(f"{name}: unknown unit {unit_text!r} in {value!r}") from None
+    target = reg.parse_units(unit)
+    if q_unit.dimensionality != target.dimensionality:
+        raise UnitError(
+            f"{name}: unit {unit_text!r} in {value!r} has the wrong dimension; "
+            f"expected a unit convertible to {unit}")
+    if math.isnan(num) or math.isinf(num):
+        return num
+    return float(reg.Quantity(num, q_unit).to(target).magnitude)
+
+
+def format_quantity(value: float, unit: str, display_unit: str | None = None, digits: int = 6) -> str:
+    """Format an SI value, optionally converted to ``display_unit``, e.g. ``'0.8 mm'``."""
+    if display_unit is None or display_unit == unit:
+        mag, u = value, unit
+    else:
+        reg = ureg()
+        mag = reg.Quantity(value, reg.parse_units(unit)).to(display_unit).magnitude
+        u = display_unit
+    text = f"{mag:.{digits}g}"
+    return text if u in ("", "dimensionless", "1") else f"{text} {u}"
