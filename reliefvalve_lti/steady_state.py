@@ -28,7 +28,7 @@ from .parameters import ValveParameters, ParameterBatch
 
 __all__ = ["OperatingPoint", "operating_point", "static_characteristic", "StaticCharacteristic",
            "cracking_pressures", "CrackingPressures", "SmallOpeningWarning", "RATED_FLOW",
-           "flow_force_coefficients"]
+           "flow_force_coefficients", "static_residuals"]
 
 RATED_FLOW = 90e-3 / 60.0
 """Rated flow of the paper's valve, 90 L/min [m^3/s] (Table 4)."""
@@ -325,3 +325,28 @@ def static_characteristic(params: ValveParameters | None = None, flows=None) -> 
     op = operating_point(p, flows, warn=False)
     return StaticCharacteristic(flow=flows, p_s=np.asarray(op.p_s), operating_points=op,
                                 cracking=cracking_pressures(p))
+
+
+def static_residuals(params=None, flow=RATED_FLOW, *, p_s, p_c, x, y) -> dict:
+    """Residuals of Eqs. (1), (2), (4), (5) at given pressures [Pa] and openings [m].
+
+    Used to test whether a printed operating point (Table 4) solves the static
+    model.  Returns ``{"flow_eq1": Q_x + Q_y - flow [m^3/s], "implied_flow": Q_x + Q_y,
+    "force_main_eq2": [N], "r1_eq4": Q_r1 - Q_x [m^3/s], "force_pilot_eq5": [N],
+    "p_c_eq5": p_c that Eq. (5) gives at x [Pa]}``.
+    """
+    p = ValveParameters() if params is None else params
+    K_D, K_G = flow_force_coefficients(p)
+    rq = np.sqrt(2.0 / p.rho)
+    Q_y = p.C_d1 * np.pi * p.d_1 * np.sin(p.alpha) * y * rq * np.sqrt(p_s)      # Eq. (3)
+    Q_x = p.C_d2 * np.pi * p.d_2 * np.sin(p.beta) * x * rq * np.sqrt(p_c)       # Eq. (7)
+    Q_r1 = p.C_r1 * np.pi * p.d_r1 ** 2 / 4 * rq * np.sqrt(p_s - p_c)          # Eq. (4)
+    return {
+        "implied_flow": Q_x + Q_y,
+        "flow_eq1": Q_x + Q_y - flow,                                          # Eq. (1)
+        "force_main_eq2": p.A_1 * (p_s - p_c) - p.k_1 * (y + p.y_0) - K_D * y * p_s,  # Eq. (2)
+        "r1_eq4": Q_r1 - Q_x,
+        "force_pilot_eq5": p.A_2 * p_c - p.k_2 * (x + p.x_0) - K_G * x * p_c,  # Eq. (5)
+        "p_c_eq5": p.k_2 * (x + p.x_0) / (p.A_2 - K_G * x),
+        "Q_x": Q_x, "Q_y": Q_y, "Q_r1": Q_r1,
+    }

@@ -1,0 +1,81 @@
+"""The ``reliefvalve`` command line: a thin layer that parses and calls the library.
+
+Every subcommand lives in a module of this package that exposes
+``register(subparsers, common)``; ``main(argv=None) -> int`` returns the exit
+status: 0 on success, 2 on bad input (one line on stderr, nothing on stdout).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+
+from .. import __version__
+from ..errors import ReliefValveError
+from .common import common_parser
+
+__all__ = ["main", "build_parser"]
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with the toolkit's error convention: one line on stderr, status 2."""
+
+    def error(self, message):
+        raise _UsageError(f"{self.prog}: {message}")
+
+
+class _UsageError(Exception):
+    pass
+
+
+def _modules():
+    from . import core, frequency, simulation, design  # noqa: F401  (each registers subcommands)
+    return [core, frequency, simulation, design]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="reliefvalve",
+                     description="Dynamics and stability of a pilot-operated relief valve with a dynamic "
+                                 "pressure feedback orifice (Yin et al.): steady state, linearisation, "
+                                 "frequency-domain analysis, nonlinear simulation, design exploration. "
+                                 "SI units inside; values on the command line may carry units.")
+    parser.add_argument("--version", action="version", version=f"reliefvalve_lti {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+    common = common_parser()
+    for mod in _modules():
+        mod.register(sub, common)
+    return parser
+
+
+def main(argv=None) -> int:
+    """Run the CLI; return the exit status (0 ok, 2 bad input, 130 interrupted)."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except _UsageError as exc:
+        print(str(exc), file=sys.stderr)
+        return 2
+    except SystemExit as exc:  # --help / --version
+        return int(exc.code or 0)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("default")
+            warnings.showwarning = _show_warning
+            return int(args.func(args) or 0)
+    except ReliefValveError as exc:
+        print(f"reliefvalve: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("reliefvalve: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    print(f"reliefvalve: warning: {message}", file=sys.stderr)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

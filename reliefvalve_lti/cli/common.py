@@ -1,0 +1,162 @@
+"""Shared pieces of the command-line interface: common options, parameter resolution,
+output (tables, JSON, CSV) and the one-line error convention (exit status 2)."""
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import math
+import os
+import sys
+import tempfile
+from typing import Iterable
+
+import numpy as np
+
+from ..errors import ReliefValveError, ParameterError, OutputError
+from ..parameters import ValveParameters, load_parameter_file, resolve_name
+from ..steady_state import RATED_FLOW
+from ..units import to_si
+
+__all__ = ["common_parser", "resolve", "emit_json", "emit_table", "write_csv", "parse_flow",
+           "CLIError", "atomic_write_text"]
+
+
+class CLIError(ReliefValveError):
+    """An error in the command line itself (bad option value)."""
+
+
+def common_parser() -> argparse.ArgumentParser:
+    """Options shared by the analysis subcommands: --flow, --params, --set, --json."""
+    p = argparse.ArgumentParser(add_help=False)
+    g = p.add_argument_group("common options")
+    g.add_argument("--flow", metavar="Q", default=None,
+                   help="flow Q_p - Q_L, with a unit (e.g. '90 L/min'); a bare number is m^3/s "
+                        "(default: the parameter file's flow, else 90 L/min)")
+    g.add_argument("--params", metavar="FILE.toml", default=None,
+                   help="parameter file (TOML, values may carry units); overrides Table 3")
+    g.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
+                   help="override one parameter, e.g. --set d_r2=1.2mm (repeatable; overrides the file; "
+                        "a bare number is SI)")
+    g.add_argument("--allow-implausible", action="store_true",
+                   help="accept parameter values outside the plausible range (e.g. a bare d_r2=0.8, i.e. 0.8 m)")
+    g.add_argument("--json", action="store_true", help="print JSON (SI units) instead of a table")
+    return p
+
+
+def parse_flow(text, name="--flow") -> float:
+    """A flow string (``'90 L/min'``, bare number = m^3/s) in m^3/s, validated positive."""
+    q = to_si(name, text, "m**3/s")
+    if not math.isfinite(q) or q <= 0:
+        raise CLIError(f"{name}: value {text!r} must be a positive, finite flow (e.g. '90 L/min')")
+    if q > 1.0:
+        raise CLIError(f"{name}: value {text!r} is {q:g} m^3/s, implausibly large; a bare number is m^3/s: "
+                       f"did you mean '{text} L/min'?")
+    return q
+
+
+def _parse_sets(items: Iterable[str]) -> dict:
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise CLIError(f"--set: {item!r} is not NAME=VALUE (e.g. d_r2=1.2mm)")
+        name, value = item.split("=", 1)
+        name = resolve_name(name.strip(), "--set")
+        out[name] = value.strip()
+    return out
+
+
+def resolve(args) -> tuple[ValveParameters, float]:
+    """Effective parameters and flow: Table 3 < parameter file < --set; flow from --flow,
+    else the file's ``flow``, else 90 L/min."""
+    values, file_flow = {}, None
+    if getattr(args, "params", None):
+        values, file_flow = load_parameter_file(args.params)
+        values = {resolve_name(k, args.params): v for k, v in values.items()}
+    sets = _parse_sets(getattr(args, "set", []) or [])
+    allow = getattr(args, "allow_implausible", False)
+    base = ValveParameters()
+    if values:
+        base = ValveParameters.from_mapping(values, allow_implausible=allow, source=args.params)
+    params = ValveParameters.from_mapping(sets, base=base, allow_implausible=allow) if sets else base
+    flow_text = getattr(args, "flow", None)
+    if flow_text is not None:
+        flow = parse_flow(flow_text)
+    elif file_flow is not None:
+        flow = parse_flow(file_flow, f"flow (in {args.params})")
+    else:
+        flow = RATED_FLOW
+    return params, flow
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, (np.bool_,)):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        f = float(obj)
+        return f if math.isfinite(f) else None
+    if isinstance(obj, complex):
+        return [obj.real, obj.imag]
+    return obj
+
+
+def emit_json(obj, stream=None):
+    """Print ``obj`` as JSON (NaN/inf become null)."""
+    stream = sys.stdout if stream is None else stream
+    json.dump(_jsonable(obj), stream, indent=2, allow_nan=False)
+    stream.write("\n")
+
+
+def emit_table(rows, headers=None, stream=None, title=None):
+    """Print rows as an aligned plain-text table."""
+    stream = sys.stdout if stream is None else stream
+    rows = [[str(c) for c in r] for r in rows]
+    if headers:
+        rows = [list(headers)] + rows
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))] if rows else []
+    if title:
+        stream.write(title + "\n")
+    for k, r in enumerate(rows):
+        stream.write("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() + "\n")
+        if headers and k == 0:
+            stream.write("  ".join("-" * w for w in widths) + "\n")
+
+
+def atomic_write_text(path, text: str):
+    """Write ``text`` to ``path`` atomically (temporary file in the same folder, then rename)."""
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    try:
+        os.makedirs(folder, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp", dir=folder)
+    except OSError as exc:
+        raise OutputError(f"output {path!r} cannot be written: {exc.strerror or exc}") from None
+    try:
+        with os.fdopen(fd, "w", newline="") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def write_csv(path, header, columns):
+    """Write columns (equal-length sequences) as CSV, atomically."""
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(header)
+    for row in zip(*columns):
+        w.writerow([repr(float(v)) if isinstance(v, (float, np.floating)) else v for v in row])
+    atomic_write_text(path, buf.getvalue())
