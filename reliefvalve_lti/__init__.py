@@ -16,3 +16,5 @@ from .steady_state import (operating_point, OperatingPoint, static_characteristi
 from .coefficients import coefficients, Coefficients
 from .linear_model import state_space, state_matrices, poles, MODELS
 from .nonlinear_model import rhs, jacobian, equilibrium_state
+
+# -- public names of the other parts (each part appends its own import lines below) --

@@ -49,6 +49,8 @@ class Section:
     body: str
     figures: list = field(default_factory=list)
     verdicts: list = field(default_factory=list)
+    readme: str = ""
+    """Short markdown (key findings with computed numbers) for the README's generated block."""
 
 
 class Context:
