@@ -1,0 +1,138 @@
+"""Parameters: Table 3 defaults, units, TOML files, validation."""
+import math
+
+import numpy as np
+import pytest
+
+from reliefvalve_lti import ValveParameters, ParameterBatch, PARAMETER_NAMES
+from reliefvalve_lti.errors import ParameterError, UnitError, ParameterFileError
+from reliefvalve_lti.parameters import parameter_info
+from reliefvalve_lti.units import ureg
+
+# Table 3 as printed: (value, unit)
+TABLE3 = {
+    "m_1": (30.0, "g"), "m_2": (3.5, "g"), "k_1": (20, "N/mm"), "k_2": (40, "N/mm"),
+    "x_0": (3.4, "mm"), "y_0": (5.8, "mm"), "d_1": (14.0, "mm"), "d_2": (3.0, "mm"),
+    "alpha": (30, "deg"), "beta": (15, "deg"), "A_m": (220, "mm^2"), "A_p": (94.2, "mm^2"),
+    "d_r1": (1.0, "mm"), "C_r1": (0.61, ""), "delta_1": (10.0, "um"), "delta_2": (20.0, "um"),
+    "V_A": (1500, "mL"), "V_B": (1.905, "mL"), "V_C": (0.388, "mL"), "C_d1": (0.65, ""),
+    "C_d2": (0.65, ""), "C_v1": (0.98, ""), "C_v2": (0.98, ""), "E": (800, "MPa"),
+    "rho": (833, "kg/m^3"), "mu": (1.96e-3, "Pa*s"), "l_1": (25.0, "mm"), "l_2": (10.0, "mm"),
+    "d_r2": (0.8, "mm"), "l_r2": (10.0, "mm"),
+}
+
+
+def test_fields_are_the_paper_symbols():
+    assert set(PARAMETER_NAMES) == set(TABLE3)
+    assert len(PARAMETER_NAMES) == 30
+
+
+@pytest.mark.parametrize("name", sorted(TABLE3))
+def test_defaults_are_exactly_table3(name):
+    value, unit = TABLE3[name]
+    reg = ureg()
+    expected = reg.Quantity(value, unit.replace("^", "**") or "dimensionless").to(
+        parameter_info(name)["unit"]).magnitude
+    assert getattr(ValveParameters(), name) == pytest.approx(expected, rel=1e-12)
+
+
+def test_areas_inferred_as_seat_areas(table3):
+    assert table3.A_1 == pytest.approx(math.pi * 0.014 ** 2 / 4)
+    assert table3.A_2 == pytest.approx(math.pi * 0.003 ** 2 / 4)
+
+
+def test_G_r_is_eq6(table3):
+    # Eq. (6): pi d_r2^4 / (128 mu l_r2)
+    assert table3.G_r == pytest.approx(math.pi * 0.8e-3 ** 4 / (128 * 1.96e-3 * 10e-3), rel=1e-14)
+
+
+def test_frozen(table3):
+    with pytest.raises(Exception):
+        table3.d_r2 = 1.0
+
+
+def test_replace_with_units(table3):
+    q = table3.replace(d_r2="1.2 mm", V_A="1.5 L", alpha="30 deg", E="1.2 GPa")
+    assert q.d_r2 == pytest.approx(1.2e-3)
+    assert q.V_A == pytest.approx(1.5e-3)
+    assert q.alpha == pytest.approx(math.radians(30))
+    assert q.E == pytest.approx(1.2e9)
+    assert table3.d_r2 == 0.8e-3  # unchanged
+    assert q.differences() == {"d_r2": (q.d_r2, 0.8e-3), "E": (1.2e9, 800e6), "V_A": (q.V_A, 1.5e-3)} or \
+        set(q.differences()) <= {"d_r2", "E", "V_A"}
+
+
+@pytest.mark.parametrize("change, match", [
+    ({"d_r2": -1e-3}, "d_r2: value -0.001 must be positive"),
+    ({"d_r2": 0.0}, "d_r2: value 0.0 must be positive"),
+    ({"d_r2": float("nan")}, "d_r2: value nan is not finite"),
+    ({"V_B": float("inf")}, "V_B: value inf is not finite"),
+    ({"d_r2": "0.8 furlongs_per_fortnight"}, "d_r2: unknown unit"),
+    ({"d_r2": "0.8 kg"}, "d_r2: unit 'kg' in '0.8 kg' has the wrong dimension"),
+    ({"d_r2": 0.8}, r"d_r2: value 0.8 m is implausible .* did you mean '0.8 mm'\?"),
+    ({"E": 800}, r"E: value 800 Pa is implausible .* did you mean '800 MPa'\?"),
+    ({"alpha": 30}, r"alpha: value 30.0 rad must lie in \(0, pi/2\)"),
+    ({"C_d1": 1.5}, r"C_d1: value 1.5 must lie in \(0, 1\]"),
+    ({"dr2": "1 mm"}, "unknown parameter 'dr2'; did you mean 'd_r2'"),
+    ({"d_r2": "__import__('os')"}, "d_r2: cannot read"),
+    ({"d_r2": "1e3**1e3 mm"}, "d_r2: (cannot read|unknown unit)"),
+])
+def test_bad_values_raise_typed_errors(table3, change, match):
+    with pytest.raises(ParameterError, match=match):
+        table3.replace(**change)
+
+
+def test_errors_are_value_errors():
+    assert issubclass(ParameterError, ValueError)
+    assert issubclass(UnitError, ParameterError)
+    assert issubclass(ParameterFileError, ValueError)
+
+
+def test_implausible_override(table3):
+    q = table3.replace(d_r2=0.01, allow_implausible=True)
+    assert q.d_r2 == 0.01
+    q = table3.replace(d_r2=0.8, allow_implausible=True)
+    assert q.d_r2 == 0.8
+
+
+def test_toml_roundtrip(tmp_path, table3):
+    f = tmp_path / "p.toml"
+    f.write_text(table3.to_toml())
+    q = ValveParameters.from_toml(f)
+    for n in PARAMETER_NAMES:
+        assert getattr(q, n) == pytest.approx(getattr(table3, n), rel=1e-9)
+
+
+def test_toml_with_units_and_flow(tmp_path):
+    f = tmp_path / "p.toml"
+    f.write_text('d_r2 = "1.2 mm"\nV_A = "1.5 L"\nflow = "60 L/min"\nE = 1.0e9\n')
+    q = ValveParameters.from_toml(f)
+    assert q.d_r2 == pytest.approx(1.2e-3) and q.E == 1.0e9
+
+
+@pytest.mark.parametrize("content, match", [
+    (None, "does not exist"),
+    ("d_r2 = = 1", "is not valid TOML"),
+    ("[d_r2]\nx = 1", "is a table"),
+    ("d_r2 = true", "expected a number"),
+    ("dr2 = '1 mm'", "unknown parameter 'dr2' in .*did you mean 'd_r2'"),
+])
+def test_bad_parameter_files(tmp_path, content, match):
+    f = tmp_path / "p.toml"
+    if content is not None:
+        f.write_text(content)
+    with pytest.raises(ValueError, match=match):
+        ValveParameters.from_toml(f)
+
+
+def test_batch_broadcasts_and_indexes(table3):
+    b = ValveParameters.batch(d_r2=np.linspace(0.5e-3, 1.5e-3, 5))
+    assert isinstance(b, ParameterBatch) and b.shape == (5,) and len(b) == 5
+    assert b.V_A.shape == (5,) and np.all(b.V_A == table3.V_A)
+    assert b[2] == table3.replace(d_r2=1.0e-3)
+    s = ParameterBatch.stack([table3, table3.replace(d_r2="1 mm")])
+    assert s.shape == (2,) and s.d_r2[1] == pytest.approx(1e-3)
+    with pytest.raises(ParameterError, match="unknown parameter"):
+        ValveParameters.batch(dr2=[1e-3])
+    with pytest.raises(ParameterError, match="must be positive"):
+        ValveParameters.batch(d_r2=[1e-3, -1e-3])

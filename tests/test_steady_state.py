@@ -1,0 +1,117 @@
+"""Steady state, Eqs. (1)-(7): Table 4, regimes, robustness."""
+import warnings
+
+import numpy as np
+import pytest
+
+from reliefvalve_lti import (ValveParameters, operating_point, cracking_pressures, static_characteristic,
+                             SmallOpeningWarning, RATED_FLOW)
+from reliefvalve_lti.errors import OperatingPointError, MainStageClosedError
+from reliefvalve_lti.paper_values import TABLE4, TABLE4_ROUNDING
+from reliefvalve_lti.steady_state import static_residuals, flow_force_coefficients
+
+LPM = 1 / 60e3
+
+
+def _residuals(p, op):
+    r = static_residuals(p, op.flow, p_s=op.p_s, p_c=op.p_c, x=op.x, y=op.y)
+    return r
+
+
+def test_table4_pressures_and_openings(table3):
+    """Table 4 (90 L/min): p_sx = 23.0 MPa, p_cx = 20.5 MPa, x_x = 0.10 mm, y_x = 0.45 mm.
+
+    With the seat-area inference the solution differs from the printed values by
+    +0.5 % (p_s), +1.1 % (p_c), +2.7 % (x, within the table's rounding) and -3.4 % (y);
+    the residual differences are explained by the next test."""
+    op = operating_point(table3, 90 * LPM)
+    assert abs(op.x - TABLE4["x"]) <= TABLE4_ROUNDING["x"]               # 0.10 mm, to the printed digit
+    assert op.p_s == pytest.approx(TABLE4["p_s"], rel=0.01)              # 23.0 MPa within 1 %
+    assert op.p_c == pytest.approx(TABLE4["p_c"], rel=0.015)             # 20.5 MPa within 1.5 %
+    assert op.y == pytest.approx(TABLE4["y"], rel=0.04)                  # 0.45 mm within 4 %
+    # regression values of this model (not paper values)
+    assert op.p_s == pytest.approx(23.1187e6, rel=1e-5)
+    assert op.p_c == pytest.approx(20.7250e6, rel=1e-5)
+    assert op.y == pytest.approx(0.434621e-3, rel=1e-5)
+    assert op.main_open and op.pilot_open and op.p_b == op.p_c
+
+
+def test_table4_is_not_an_exact_solution(table3):
+    """Why Table 4 cannot be matched to its rounding: its own values violate Eq. (1)
+    (they carry 92.8 L/min, not 90) and Eq. (5) gives p_c = 20.68 MPa at x = 0.10 mm."""
+    r = static_residuals(table3, 90 * LPM, **TABLE4)
+    assert r["implied_flow"] / LPM == pytest.approx(92.8, abs=0.05)
+    assert r["p_c_eq5"] == pytest.approx(20.68e6, rel=1e-3)
+    # areas that Eqs. (2) and (5) would need at Table 4 are the seat areas within rounding
+    K_D, K_G = flow_force_coefficients(table3)
+    A_1 = (table3.k_1 * (TABLE4["y"] + table3.y_0) + K_D * TABLE4["y"] * TABLE4["p_s"]) / (TABLE4["p_s"] - TABLE4["p_c"])
+    A_2 = (table3.k_2 * (TABLE4["x"] + table3.x_0) + K_G * TABLE4["x"] * TABLE4["p_c"]) / TABLE4["p_c"]
+    assert np.sqrt(4 * A_1 / np.pi) == pytest.approx(table3.d_1, rel=0.02)
+    assert np.sqrt(4 * A_2 / np.pi) == pytest.approx(table3.d_2, rel=0.01)
+
+
+def test_solution_satisfies_every_equation(table3):
+    flows = np.geomspace(0.01, 200, 300) * LPM
+    op = operating_point(table3, flows)
+    r = _residuals(table3, op)
+    assert np.max(np.abs(r["flow_eq1"]) / flows) < 1e-12
+    assert np.max(np.abs(r["r1_eq4"]) / op.Q_x) < 1e-9   # cancellation in p_s - p_c at tiny flows
+    assert np.max(np.abs(r["force_pilot_eq5"])) < 1e-8
+    main = op.main_open
+    assert np.max(np.abs(r["force_main_eq2"][main])) < 1e-7
+    # seated main poppet: the spring preload holds it (net opening force negative)
+    assert np.all(r["force_main_eq2"][~main] <= 1e-9)
+
+
+def test_regimes_and_cracking(table3):
+    c = cracking_pressures(table3)
+    assert c.pilot == pytest.approx(table3.k_2 * table3.x_0 / table3.A_2)   # Eq. (5), x = 0
+    below = operating_point(table3, 0.9 * c.main_flow)
+    above = operating_point(table3, 1.1 * c.main_flow)
+    assert not below.main_open and below.y == 0.0 and below.Q_y == 0.0 and below.Q_x == pytest.approx(below.flow)
+    assert below.stage == "pilot open, main seated"
+    assert above.main_open and above.y > 0
+    assert c.pilot < below.p_s < c.main < above.p_s
+    at = operating_point(table3, c.main_flow * (1 + 1e-9))
+    assert at.p_s == pytest.approx(c.main, rel=1e-6)
+    with pytest.raises(MainStageClosedError, match="main poppet is seated"):
+        below.require_main_open()
+
+
+@pytest.mark.parametrize("flow", [0.0, -1e-3, float("nan"), float("inf")])
+def test_no_flow_raises(table3, flow):
+    with pytest.raises(OperatingPointError, match="flow"):
+        operating_point(table3, flow)
+
+
+def test_converges_from_tiny_to_twice_rated(table3):
+    flows = np.concatenate([np.geomspace(1e-9, 1e-5, 20)[:-1], np.linspace(1e-5, 2 * RATED_FLOW, 200)])
+    op = operating_point(table3, flows)
+    assert np.all(np.isfinite(op.p_s)) and np.all(np.diff(op.p_s) > 0)
+    assert np.all(np.diff(op.y) >= 0)
+
+
+def test_small_opening_warning(table3):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        operating_point(table3, 2 * RATED_FLOW)       # y/d_1 still small at twice rated
+    with pytest.warns(SmallOpeningWarning, match="y << d_1"):
+        operating_point(table3, 600 * LPM)
+
+
+def test_vectorised_over_batch_and_flow(table3):
+    b = ValveParameters.batch(d_r2=np.linspace(0.3e-3, 2e-3, 7), V_A=np.full(7, 1e-3))
+    op = operating_point(b, np.linspace(20, 120, 7) * LPM)
+    for i in range(7):
+        one = operating_point(b[i], float(op.flow[i]))
+        assert op.p_s[i] == pytest.approx(one.p_s, rel=1e-13)
+        assert op.y[i] == pytest.approx(one.y, rel=1e-12)
+    # the orifice R2 carries no steady flow: the operating point does not depend on d_r2
+    assert np.ptp(operating_point(b, RATED_FLOW).p_s) == 0
+
+
+def test_static_characteristic(table3):
+    ch = static_characteristic(table3)
+    assert ch.flow.shape == ch.p_s.shape == (200,)
+    assert np.all(np.diff(ch.p_s) > 0)
+    assert ch.p_s[-1] < 1.1 * ch.p_s[len(ch.p_s) // 2]  # flat override characteristic
