@@ -116,9 +116,14 @@ def damping() -> dict:
 
 @dataclass(frozen=True)
 class Table2Entry:
-    """One reconstructed symbol of the missing Table 2."""
+    """One reconstructed symbol of the missing Table 2.
+
+    ``display`` is written with the Table 1 coefficients (``K_A``...), ``K_m1``,
+    ``K_m2``, ``K_h1``, ``f_1``, ``f_2`` as symbols, the way the paper writes them;
+    ``expr`` is the same quantity fully in parameters and operating point."""
 
     symbol: str
+    display: sp.Expr
     expr: sp.Expr
     unit: str
     meaning: str
@@ -137,55 +142,60 @@ def table2() -> dict:
 
 @functools.lru_cache(maxsize=None)
 def _table2_entries() -> dict:
-    t1, d = table1(), damping()
-    K_A, K_B, K_C, K_D, K_E, K_F, K_G, G_r = (t1[k] for k in "K_A K_B K_C K_D K_E K_F K_G G_r".split())
-    f_1, f_2 = d["f_1"], d["f_2"]
+    c = _coefficient_symbols()
+    K_A, K_B, K_C, K_D, K_E, K_F, K_G, G_r, f_1, f_2 = c.values()
+    K_m1s, K_m2s, K_h1s = sp.symbols("K_m1 K_m2 K_h1", positive=True)
     K_m1 = S.k_1 + K_D * S.p_sx
     K_m2 = S.k_2 + K_G * S.p_cx
     K_h1 = S.E * S.A_1 ** 2 / S.V_B
-    w_c = G_r * K_m1 / S.A_1 ** 2
-    E = [
-        Table2Entry("K_m1", K_m1, "N/m", "equivalent mechanical stiffness of the main valve (spring + flow force)",
-                    "text after Eq. (33): K_m1 = k_1 + K_D p_sx"),
-        Table2Entry("K_m2", K_m2, "N/m", "equivalent mechanical stiffness of the pilot valve (spring + flow force)",
-                    "text after Eq. (28): K_m2 = k_2 + K_G p_cx (the text says 'main valve': misprint)"),
-        Table2Entry("K_h1", K_h1, "N/m", "hydraulic spring stiffness of the oil in chamber B acting on A_1",
-                    "text after Eq. (41)"),
-        Table2Entry("omega_1", sp.sqrt(K_m1 / S.m_1), "rad/s", "natural frequency of the main poppet mass-spring system",
-                    "Eq. (32): the quadratic s^2/omega_1^2 + 2 zeta_1 s/omega_1 + 1 is m_1 s^2 + f_1 s + K_m1 over K_m1"),
-        Table2Entry("zeta_1", f_1 / (2 * sp.sqrt(K_m1 * S.m_1)), "-", "damping ratio of the main poppet",
-                    "Eq. (32), same quadratic"),
-        Table2Entry("omega_2", sp.sqrt(K_m2 / S.m_2), "rad/s", "natural frequency of the pilot poppet mass-spring system",
-                    "Eq. (28): the quadratic is m_2 s^2 + f_2 s + K_m2 over K_m2"),
-        Table2Entry("zeta_2", f_2 / (2 * sp.sqrt(K_m2 * S.m_2)), "-", "damping ratio of the pilot poppet",
-                    "Eq. (28), same quadratic"),
-        Table2Entry("omega_3", S.E * (K_A + K_C) / S.V_A, "rad/s", "break frequency of chamber A (capacitance V_A/E against K_A + K_C)",
-                    "Eq. (32): the factor 1/((K_A + K_C)(s/omega_3 + 1)) is chamber A's impedance"),
-        Table2Entry("omega_4", S.E * (K_C + K_E) / S.V_C, "rad/s", "break frequency of chamber C (capacitance V_C/E against K_C + K_E)",
-                    "Eq. (28): (s/omega_4 + 1)(s/omega_7 + 1) + s/(omega_9 (K_C + K_E)) is chamber C with chamber B behind R2"),
-        Table2Entry("omega_5", K_B / S.A_1, "rad/s", "break frequency of the main port flow K_B y against the displacement flow A_1 s y",
-                    "Eq. (32): numerator factor (s/omega_5 + 1)"),
-        Table2Entry("omega_6", K_F / S.A_2, "rad/s", "break frequency of the pilot port flow K_F x against the displacement flow A_2 s x",
-                    "Eq. (28): numerator factor (s/omega_6 + 1)"),
-        Table2Entry("omega_7", S.E * G_r / S.V_B, "rad/s", "break frequency of orifice R2 with chamber B (V_B/E against G_r)",
-                    "Eq. (29): (s/omega_7 + 1) + s/(omega_9 (K_C + K_E)) is written [V_B/(E G_r) + V_B/(E (K_C + K_E))] s + 1"),
-        Table2Entry("omega_8", S.E * (K_C + K_E + G_r) / S.V_C, "rad/s",
-                    "break frequency of chamber C in the original valve's block diagram, where R2 adds G_r to the conductance",
-                    "inferred: no surviving equation uses omega_8; it is the remaining first-order element of chamber C in Fig. 5"),
-        Table2Entry("omega_9", S.E / S.V_B, "Pa/m^3", "stiffness of chamber B per unit volume, E/V_B (not a frequency: s/(omega_9 (K_C+K_E)) is dimensionless)",
-                    "Eq. (29): s/(omega_9 (K_C + K_E)) = V_B s/(E (K_C + K_E))"),
-        Table2Entry("omega_10", w_c, "rad/s", "normalising frequency of Eq. (40); equals omega_c",
-                    "Eq. (40) follows from Eqs. (37)-(39) exactly when omega_10 = omega_c (symbolic test)"),
-        Table2Entry("omega_4c", S.E * (K_C + K_E) / (S.V_B + S.V_C), "rad/s",
-                    "contrast valve: break frequency of the merged chamber B+C (volume V_B + V_C)",
-                    "toolkit assumption for the contrast valve; Eq. (31) writes omega_4"),
-        Table2Entry("omega_a", S.E * G_r * (K_C + K_E) / (S.V_B * (G_r + K_C + K_E)), "rad/s",
-                    "break frequency of the first-order element of R2 with chambers B and C (approximation)", "Eq. (30)"),
-        Table2Entry("omega_c", w_c, "rad/s", "equivalent break frequency of R2 with the main spring", "Eq. (33)"),
-        Table2Entry("omega_h1", sp.sqrt(K_h1 / S.m_1), "rad/s", "natural frequency of the main poppet on the liquid spring of chamber B",
-                    "text after Eq. (41) prints K_h1/m_1 (misprint: a square root is missing); Eq. (41) needs omega_h1^2 = K_h1/m_1"),
+    w_c = G_r * K_m1s / S.A_1 ** 2
+    rows = [
+        ("K_m1", K_m1, "N/m", "equivalent mechanical stiffness of the main valve (spring + flow force)",
+         "text after Eq. (33): K_m1 = k_1 + K_D p_sx"),
+        ("K_m2", K_m2, "N/m", "equivalent mechanical stiffness of the pilot valve (spring + flow force)",
+         "text after Eq. (28): K_m2 = k_2 + K_G p_cx (the text says 'main valve': misprint)"),
+        ("K_h1", K_h1, "N/m", "hydraulic spring stiffness of the oil in chamber B acting on A_1",
+         "text after Eq. (41)"),
+        ("omega_1", sp.sqrt(K_m1s / S.m_1), "rad/s", "natural frequency of the main poppet mass-spring system",
+         "Eq. (32): the quadratic s^2/omega_1^2 + 2 zeta_1 s/omega_1 + 1 is m_1 s^2 + f_1 s + K_m1 over K_m1"),
+        ("zeta_1", f_1 / (2 * sp.sqrt(K_m1s * S.m_1)), "-", "damping ratio of the main poppet",
+         "Eq. (32), same quadratic"),
+        ("omega_2", sp.sqrt(K_m2s / S.m_2), "rad/s", "natural frequency of the pilot poppet mass-spring system",
+         "Eq. (28): the quadratic is m_2 s^2 + f_2 s + K_m2 over K_m2"),
+        ("zeta_2", f_2 / (2 * sp.sqrt(K_m2s * S.m_2)), "-", "damping ratio of the pilot poppet",
+         "Eq. (28), same quadratic"),
+        ("omega_3", S.E * (K_A + K_C) / S.V_A, "rad/s", "break frequency of chamber A (capacitance V_A/E against K_A + K_C)",
+         "Eq. (32): the factor 1/((K_A + K_C)(s/omega_3 + 1)) is chamber A's impedance"),
+        ("omega_4", S.E * (K_C + K_E) / S.V_C, "rad/s", "break frequency of chamber C (capacitance V_C/E against K_C + K_E)",
+         "Eq. (28): (s/omega_4 + 1)(s/omega_7 + 1) + s/(omega_9 (K_C + K_E)) is chamber C with chamber B behind R2"),
+        ("omega_5", K_B / S.A_1, "rad/s", "break frequency of the main port flow K_B y against the displacement flow A_1 s y",
+         "Eq. (32): numerator factor (s/omega_5 + 1)"),
+        ("omega_6", K_F / S.A_2, "rad/s", "break frequency of the pilot port flow K_F x against the displacement flow A_2 s x",
+         "Eq. (28): numerator factor (s/omega_6 + 1)"),
+        ("omega_7", S.E * G_r / S.V_B, "rad/s", "break frequency of orifice R2 with chamber B (V_B/E against G_r)",
+         "Eq. (29): (s/omega_7 + 1) + s/(omega_9 (K_C + K_E)) is written [V_B/(E G_r) + V_B/(E (K_C + K_E))] s + 1"),
+        ("omega_8", S.E * (K_C + K_E + G_r) / S.V_C, "rad/s",
+         "break frequency of chamber C in the original valve's block diagram, where R2 adds G_r to the conductance",
+         "inferred: no surviving equation uses omega_8; it is the remaining first-order element of chamber C in Fig. 5"),
+        ("omega_9", S.E / S.V_B, "Pa/m^3", "stiffness of chamber B per unit volume, E/V_B (not a frequency: s/(omega_9 (K_C+K_E)) is dimensionless)",
+         "Eq. (29): s/(omega_9 (K_C + K_E)) = V_B s/(E (K_C + K_E))"),
+        ("omega_10", w_c, "rad/s", "normalising frequency of Eq. (40); equals omega_c",
+         "Eq. (40) follows from Eqs. (37)-(39) exactly when omega_10 = omega_c (symbolic test)"),
+        ("omega_4c", S.E * (K_C + K_E) / (S.V_B + S.V_C), "rad/s",
+         "contrast valve: break frequency of the merged chamber B+C (volume V_B + V_C)",
+         "toolkit assumption for the contrast valve; Eq. (31) writes omega_4"),
+        ("omega_a", S.E * G_r * (K_C + K_E) / (S.V_B * (G_r + K_C + K_E)), "rad/s",
+         "break frequency of the first-order element of R2 with chambers B and C (approximation)", "Eq. (30)"),
+        ("omega_c", w_c, "rad/s", "equivalent break frequency of R2 with the main spring", "Eq. (33)"),
+        ("omega_h1", sp.sqrt(K_h1s / S.m_1), "rad/s", "natural frequency of the main poppet on the liquid spring of chamber B",
+         "text after Eq. (41) prints K_h1/m_1 (misprint: a square root is missing); Eq. (41) needs omega_h1^2 = K_h1/m_1"),
     ]
-    return {e.symbol: e for e in E}
+    full = {K_m1s: K_m1, K_m2s: K_m2, K_h1s: K_h1}
+    out = {}
+    for name, display, unit, meaning, evidence in rows:
+        expr = _substitute_coefficients(display.subs(full))
+        out[name] = Table2Entry(name, display, expr, unit, meaning, evidence)
+    return out
 
 
 def table2_entries() -> dict:
@@ -291,7 +301,9 @@ def paper_loop_forms() -> dict:
 def _substitute_coefficients(expr):
     """Replace the Table 1 / damping symbols by their derived expressions."""
     c = _coefficient_symbols()
-    derived = coefficient_expressions()
+    derived = dict(table1())
+    d = damping()
+    derived["f_1"], derived["f_2"] = d["f_1"], d["f_2"]
     return expr.subs({sym: derived[name] for name, sym in c.items()})
 
 
@@ -426,7 +438,7 @@ def table2_markdown(values: dict | None = None) -> str:
     rows = ["| symbol | expression | unit | meaning | evidence |" + (" value (Table 3, 90 L/min) |" if values else ""),
             "|---|---|---|---|---|" + ("---|" if values else "")]
     for k, e in _table2_entries().items():
-        row = f"| `{k}` | ${_latex(e.expr)}$ | {e.unit} | {e.meaning} | {e.evidence} |"
+        row = f"| `{k}` | ${_latex(e.display)}$ | {e.unit} | {e.meaning} | {e.evidence} |"
         if values:
             row += f" {float(values[k]):.5g} |"
         rows.append(row)
@@ -440,7 +452,7 @@ def table2_latex(values: dict | None = None) -> str:
     for k, e in _table2_entries().items():
         sym = sp.latex(sp.Symbol(k))
         unit = e.unit.replace("^", r"\^{}")
-        line = f"${sym}$ & ${_latex(e.expr)}$ & {unit} & {e.meaning}"
+        line = f"${sym}$ & ${_latex(e.display)}$ & {unit} & {e.meaning}"
         if values:
             line += f" & {float(values[k]):.5g}"
         lines.append(line + r" \\")

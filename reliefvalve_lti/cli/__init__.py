@@ -7,6 +7,7 @@ status: 0 on success, 2 on bad input (one line on stderr, nothing on stdout).
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import warnings
 
@@ -58,6 +59,7 @@ def main(argv=None) -> int:
         return 2
     except SystemExit as exc:  # --help / --version
         return int(exc.code or 0)
+    previous = _sigterm_as_interrupt()
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("default")
@@ -71,6 +73,19 @@ def main(argv=None) -> int:
         return 130
     except BrokenPipeError:
         return 0
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _sigterm_as_interrupt():
+    """Turn SIGTERM into KeyboardInterrupt so that an interrupted run cleans up its temporaries."""
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+    try:
+        return signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not in the main thread
+        return None
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None):

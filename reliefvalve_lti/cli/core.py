@@ -35,6 +35,8 @@ def register(sub, common):
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.add_argument("--only", metavar="SECTION", action="append", default=None,
                    help="regenerate only these report sections (repeatable; default: all)")
+    p.add_argument("--readme", metavar="README.md", default=None,
+                   help="also rewrite the generated summary block of this README")
     p.set_defaults(func=cmd_figures)
 
 
@@ -117,5 +119,5 @@ def cmd_poles(args):
 def cmd_figures(args):
     from ..reproduction import generate
     params, flow = resolve(args)
-    generate(args.out, params=params, flow=flow, quiet=args.quiet, only=args.only)
+    generate(args.out, params=params, flow=flow, quiet=args.quiet, only=args.only, readme=args.readme)
     return 0

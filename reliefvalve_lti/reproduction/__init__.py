@@ -128,6 +128,14 @@ def _check_outdir(outdir):
         raise OutputError(f"--out: folder {outdir!r} is not writable: {exc.strerror or exc}") from None
 
 
+def _remove_stale_temporaries(outdir):
+    """Remove temporary files an earlier, killed run of ours left (``.<name>.<random>.tmp*``)."""
+    for entry in os.listdir(outdir):
+        if entry.startswith(".") and ".tmp" in entry and (
+                entry.endswith(".tmp") or entry.endswith(".tmp.png") or ".tmp." in entry):
+            _unlink(os.path.join(outdir, entry))
+
+
 def _load(name) -> Callable:
     return importlib.import_module(f"{__name__}.{name}").build
 
@@ -157,7 +165,7 @@ def render_report(ctx: Context, sections: list[Section], elapsed: float) -> str:
 
 
 def generate(outdir="figures", params: ValveParameters | None = None, flow: float = RATED_FLOW,
-             quiet: bool = False, only: list[str] | None = None) -> Context:
+             quiet: bool = False, only: list[str] | None = None, readme=None) -> Context:
     """Regenerate every figure and ``REPORT.md`` in ``outdir``.
 
     Parameters
@@ -173,6 +181,8 @@ def generate(outdir="figures", params: ValveParameters | None = None, flow: floa
         No progress bars.
     only : list of str, optional
         Build only these sections (REPORT.md then holds only them).
+    readme : path, optional
+        A README whose generated block (see :mod:`.readme`) is rewritten with the summary.
 
     Returns
     -------
@@ -180,6 +190,7 @@ def generate(outdir="figures", params: ValveParameters | None = None, flow: floa
         With ``.written`` the files written.
     """
     _check_outdir(outdir)
+    _remove_stale_temporaries(outdir)
     ctx = Context(outdir, params, flow, quiet)
     names = SECTIONS if not only else [n for n in SECTIONS if n in only]
     unknown = set(only or []) - set(SECTIONS)
@@ -194,6 +205,10 @@ def generate(outdir="figures", params: ValveParameters | None = None, flow: floa
         sections.append(_load(name)(ctx))
     ctx.cache["sections"] = sections
     ctx.write_text("REPORT.md", render_report(ctx, sections, time.perf_counter() - t0))
+    if readme is not None:
+        from .readme import update_readme
+        rel = os.path.relpath(os.path.abspath(ctx.outdir), os.path.dirname(os.path.abspath(readme)))
+        update_readme(readme, sections, rel.replace(os.sep, "/"))
     if not ctx.quiet:
         print(f"wrote {len(ctx.written)} files to {ctx.outdir}", file=sys.stderr)
     return ctx

@@ -120,8 +120,25 @@ def build(ctx) -> Section:
     if not ctx.cache.get("pole_map_owner"):
         fig_name = _pole_figure(ctx, pl)
         body += [f"![poles]({fig_name})", ""]
+    readme = [
+        f"- Operating point at 90 L/min (Table 3): p_s = {op.p_s / 1e6:.3f} MPa, p_c = {op.p_c / 1e6:.3f} MPa, "
+        f"x = {op.x * 1e3:.4f} mm, y = {op.y * 1e3:.4f} mm (Table 4: 23.0 MPa, 20.5 MPa, 0.10 mm, 0.45 mm); "
+        f"Table 4's own values carry {implied:.1f} L/min through Eqs. (3) and (7).",
+        f"- Cracking pressures: pilot {cr.pilot / 1e6:.3f} MPa, main {cr.main / 1e6:.3f} MPa "
+        f"(main stage opens at {cr.main_flow * 60e3:.3f} L/min).",
+        f"- Full linear models at 90 L/min: original {'stable' if stable['original'] else 'UNSTABLE'} "
+        f"(least damping ratio {_min_damping(pl['original']):.3f}), contrast "
+        f"{'stable' if stable['contrast'] else 'UNSTABLE'} (least damping ratio {_min_damping(pl['contrast']):.3f}); "
+        f"symbolic and numeric-Jacobian routes agree to {max(agree):.0e}.",
+        "", "Reconstructed Table 2 (values at Table 3, 90 L/min):", "", symbolic.table2_markdown(c.to_dict()),
+    ]
     return Section("core", "Steady state, linearisation and linear models", "\n".join(body),
-                   figures=list(ctx.written), verdicts=verdicts)
+                   figures=list(ctx.written), verdicts=verdicts, readme="\n".join(readme))
+
+
+def _min_damping(pl):
+    pl = np.asarray(pl)
+    return float(np.min(-pl.real / np.abs(pl)))
 
 
 def _static_figure(ctx, char):
