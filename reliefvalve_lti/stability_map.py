@@ -1,0 +1,359 @@
+"""Two-parameter stability maps of the valve: linear (poles) and nonlinear (sustained ripple).
+
+Each point of a map is its own design: its own parameter set, its own operating
+point (Eqs. 1-7) and its own full coupled linear model (Eqs. 19-27).  The axes are
+any two fields of :class:`~reliefvalve_lti.parameters.ValveParameters` or ``"flow"``
+(e.g. ``d_r2 x V_A``, ``d_r2 x flow``, ``d_r2 x l_r2``).
+
+Linear view
+    ``max_real_part`` = the largest real part of the poles [rad/s] (the valve is
+    linearly stable where it is negative; the stability boundary is its zero
+    contour) and ``min_damping`` = the smallest damping ratio
+    ``zeta = -Re(p) / |p|`` over all poles [-] (a stable real pole counts as 1, an
+    unstable one as -1).  Points where the main poppet is seated have no linear
+    model and hold NaN (``main_open`` False).
+Nonlinear view
+    ``ripple`` = peak-to-peak of ``p_s`` over the last part of a step response [Pa]
+    (the paper's "pressure fluctuation amplitude", Sec. 5.3), from the batch
+    simulator of :mod:`reliefvalve_lti.simulation`: a sustained oscillation shows as
+    a ripple that does not decay.
+
+Evaluation is vectorised (the operating points by vectorised bisection, the state
+matrices by one lambdified call, the poles by stacked ``numpy.linalg.eigvals``) and
+split into fixed chunks that :func:`reliefvalve_lti.parallel.run_tasks` runs on
+local cores or a Dask cluster, optionally resumable from a results file.
+"""
+from __future__ import annotations
+
+import csv
+import io
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+
+from .errors import ReliefValveError, ParameterError
+from .linear_model import check_model, state_matrices
+from .parameters import ValveParameters, ParameterBatch, resolve_name, parameter_info
+from .parallel import run_tasks, chunk_slices
+from .steady_state import operating_point, RATED_FLOW
+from .units import to_si
+
+__all__ = ["linear_stability_map", "LinearStabilityMap", "evaluate_linear", "axis_values", "AXIS_FLOW", "LINEAR_CHUNK", "axis_unit"]
+
+AXIS_FLOW = "flow"
+"""Name of the flow axis of a map (``Q_p - Q_L`` [m^3/s])."""
+
+LINEAR_CHUNK = 2500
+"""Design points per task of a linear study (fixed, so results do not depend on the workers)."""
+
+
+# -- point evaluation ------------------------------------------------------------------------
+def evaluate_linear(params=None, flow=RATED_FLOW, model: str = "original") -> dict:
+    """Linear stability metrics of many designs at once, each at its own operating point.
+
+    Parameters
+    ----------
+    params : ValveParameters or ParameterBatch, optional
+        Default Table 3; a batch evaluates every set.
+    flow : float or array_like
+        Flow ``Q_p - Q_L`` [m^3/s], broadcast against the batch.
+    model : {"original", "contrast"}
+
+    Returns
+    -------
+    dict of ndarray, broadcast shape of ``params`` and ``flow``
+        ``max_real_part`` [rad/s], ``min_damping`` [-], ``least_damped_frequency``
+        (``|p|`` of the least damped pole [rad/s]) and ``main_open`` (bool).  Where the
+        main poppet is seated the metrics are NaN.
+    """
+    check_model(model)
+    p = ValveParameters() if params is None else params
+    op = operating_point(p, flow, warn=False)
+    shape = np.shape(op.p_s)
+    open_ = np.broadcast_to(np.asarray(op.main_open, dtype=bool), shape)
+    out = {k: np.full(shape, np.nan) for k in ("max_real_part", "min_damping", "least_damped_frequency")}
+    out["main_open"] = open_.copy()
+    if not open_.any():
+        return out
+    idx = np.nonzero(open_.ravel())[0]
+    sub_p, sub_op = _subset(p, op, shape, idx)
+    A = state_matrices(sub_p, model=model, op=sub_op).A
+    ev = np.linalg.eigvals(A.reshape((-1,) + A.shape[-2:]))
+    mag = np.abs(ev)
+    zeta = np.where(mag > 0, -ev.real / np.where(mag > 0, mag, 1.0), 1.0)
+    k = np.argmin(zeta, axis=-1)
+    for name, val in (("max_real_part", ev.real.max(axis=-1)), ("min_damping", zeta.min(axis=-1)),
+                      ("least_damped_frequency", np.take_along_axis(mag, k[:, None], -1)[:, 0])):
+        out[name].ravel()[idx] = val
+    return out
+
+
+def _subset(p, op, shape, idx):
+    """The parameter sets and operating points at flat indices ``idx`` (1-D)."""
+    if isinstance(p, ParameterBatch):
+        arrays = {n: np.broadcast_to(a, shape).ravel()[idx] for n, a in p.to_dict().items()}
+        sub_p = ParameterBatch(arrays)
+    else:
+        sub_p = p
+    vals = {}
+    for name in ("flow", "p_s", "p_b", "p_c", "x", "y", "Q_x", "Q_y", "Q_r1", "Q_r2", "main_open", "pilot_open"):
+        vals[name] = np.broadcast_to(np.asarray(getattr(op, name)), shape).ravel()[idx]
+    sub_op = type(op)(params=sub_p, **vals)
+    return sub_p, sub_op
+
+
+# -- axes and grids ------------------------------------------------------------------------
+def axis_unit(name: str) -> str:
+    """SI unit of an axis: a parameter's unit or ``m**3/s`` for the flow."""
+    return "m**3/s" if name == AXIS_FLOW else parameter_info(name)["unit"]
+
+
+def axis_values(name: str, values, option: str | None = None) -> tuple[str, np.ndarray]:
+    """Validate an axis: a parameter name (or ``"flow"``) and its values (SI numbers or
+    strings with units).  Returns ``(name, float array)``."""
+    label = option or name
+    if not isinstance(name, str):
+        raise ParameterError(f"{label}: axis name must be a parameter name or 'flow', got {name!r}")
+    if name != AXIS_FLOW:
+        name = resolve_name(name, option)
+    unit = axis_unit(name)
+    vals = np.array([to_si(label, v, unit) if isinstance(v, str) else float(v) for v in np.ravel(values)],
+                    dtype=float) if np.ndim(values) else np.array([to_si(label, values, unit)
+                                                                   if isinstance(values, str) else float(values)])
+    if vals.size == 0:
+        raise ParameterError(f"{label}: no values given")
+    if not np.all(np.isfinite(vals)) or np.any(vals <= 0):
+        bad = vals[~(np.isfinite(vals) & (vals > 0))][0]
+        raise ParameterError(f"{label}: value {bad!r} {unit} must be positive and finite")
+    return name, vals
+
+
+def _spec(axis, option):
+    try:
+        name, values = axis
+    except (TypeError, ValueError):
+        raise ParameterError(f"{option}: expected (name, values), e.g. ('d_r2', [0.5e-3, 1e-3]), got {axis!r}") from None
+    return axis_values(name, values, option)
+
+
+def grid_points(base: ValveParameters, axes: Sequence[tuple[str, np.ndarray]], flow=RATED_FLOW):
+    """Flattened design points of a grid: ``(fields {name: 1-D array}, flows 1-D array, shape)``.
+
+    ``axes`` are ``(name, values)`` from slowest to fastest varying (a map passes
+    ``[y, x]`` so the result reshapes to ``len(y) x len(x)``).
+    """
+    names = [a[0] for a in axes]
+    if len(set(names)) != len(names):
+        raise ParameterError(f"map axes: the same quantity {names[0]!r} is on both axes")
+    mesh = np.meshgrid(*[a[1] for a in axes], indexing="ij")
+    shape = mesh[0].shape
+    fields, flows = {}, np.full(mesh[0].size, float(flow))
+    for name, m in zip(names, mesh):
+        if name == AXIS_FLOW:
+            flows = m.ravel().copy()
+        else:
+            fields[name] = m.ravel().copy()
+    return fields, flows, shape
+
+
+def _linear_task(payload):
+    base, fields, flows, model = payload
+    p = ParameterBatch.from_base(base, **fields) if fields else base
+    res = evaluate_linear(p, flows, model)
+    return {k: np.broadcast_to(v, flows.shape).copy() for k, v in res.items()}
+
+
+def run_linear_points(base, fields, flows, model="original", *, executor=None, client=None,
+                      results_file=None, study=None, progress=None, desc="linear points",
+                      chunk_size=LINEAR_CHUNK) -> dict:
+    """:func:`evaluate_linear` over flattened points, in fixed chunks, on the chosen executor.
+
+    Returns the concatenated dict of 1-D arrays."""
+    n = flows.size
+    slices = chunk_slices(n, chunk_size)
+    payloads = [(base, {k: v[s] for k, v in fields.items()}, flows[s], model) for s in slices]
+    keys = [f"{s.start}-{s.stop}" for s in slices]
+    if study is not None:
+        study = dict(study, chunk_size=chunk_size, kind_of_task="linear")
+    parts = run_tasks(_linear_task, payloads, keys=keys, executor=executor, client=client,
+                      results_file=results_file, study=study, progress=progress, desc=desc)
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def _study(kind, base, axes, flow, model, extra=None):
+    from . import __version__
+    d = {"kind": kind, "version": __version__, "params": base.to_dict(),
+         "axes": [[n, v] for n, v in axes], "flow": float(flow), "model": model}
+    d.update(extra or {})
+    return d
+
+
+# -- linear map ------------------------------------------------------------------------------
+@dataclass
+class LinearStabilityMap:
+    """Linear stability over a two-parameter grid (rows: ``y`` values, columns: ``x`` values).
+
+    Attributes
+    ----------
+    x_name, y_name : str
+        Parameter names or ``"flow"``.
+    x_values, y_values : ndarray
+        Grid values, SI (``flow`` in m^3/s).
+    max_real_part : ndarray, shape (len(y), len(x))
+        Largest real part of the poles of the full coupled model [rad/s].
+    min_damping : ndarray, shape (len(y), len(x))
+        Smallest damping ratio over all poles [-].
+    least_damped_frequency : ndarray
+        ``|p|`` of the least damped pole [rad/s].
+    main_open : ndarray of bool
+        False where the main poppet is seated (metrics NaN there).
+    model : str
+    flow : float
+        Flow of the map when neither axis is the flow [m^3/s].
+    params : ValveParameters
+        The base parameter set (all fields not on an axis).
+    """
+
+    x_name: str
+    x_values: np.ndarray
+    y_name: str
+    y_values: np.ndarray
+    max_real_part: np.ndarray
+    min_damping: np.ndarray
+    least_damped_frequency: np.ndarray
+    main_open: np.ndarray
+    model: str = "original"
+    flow: float = RATED_FLOW
+    params: ValveParameters = field(default_factory=ValveParameters, repr=False)
+
+    @property
+    def stable(self) -> np.ndarray:
+        """True where every pole has a negative real part (False where NaN)."""
+        with np.errstate(invalid="ignore"):
+            return np.asarray(self.max_real_part < 0)
+
+    @property
+    def stable_fraction(self) -> float:
+        """Fraction of the grid points with the main stage open that are linearly stable."""
+        n = int(np.count_nonzero(self.main_open))
+        return float(np.count_nonzero(self.stable & self.main_open)) / n if n else float("nan")
+
+    def boundary(self) -> list[tuple[float, float]]:
+        """Points ``(x, y)`` of the stability boundary ``max_real_part = 0``, found along each
+        row by linear interpolation between neighbouring grid points of opposite sign."""
+        pts = []
+        for i, yv in enumerate(self.y_values):
+            r = self.max_real_part[i]
+            for j in range(len(r) - 1):
+                a, b = r[j], r[j + 1]
+                if np.isfinite(a) and np.isfinite(b) and (a < 0) != (b < 0):
+                    t = a / (a - b)
+                    pts.append((float(self.x_values[j] + t * (self.x_values[j + 1] - self.x_values[j])), float(yv)))
+        return pts
+
+    def plot(self, ax=None, quantity: str = "min_damping", **kw):
+        """Draw the map (see :func:`reliefvalve_lti.plotting.design.plot_linear_map`)."""
+        from .plotting.design import plot_linear_map
+        return plot_linear_map(self, ax=ax, quantity=quantity, **kw)
+
+    def to_dict(self) -> dict:
+        return {"x_name": self.x_name, "x_values": self.x_values.tolist(), "y_name": self.y_name,
+                "y_values": self.y_values.tolist(), "model": self.model, "flow": self.flow,
+                "max_real_part": self.max_real_part.tolist(), "min_damping": self.min_damping.tolist(),
+                "least_damped_frequency": self.least_damped_frequency.tolist(),
+                "main_open": self.main_open.tolist(), "stable_fraction": self.stable_fraction,
+                "boundary": self.boundary(), "units": {"x": axis_unit(self.x_name), "y": axis_unit(self.y_name),
+                                                       "max_real_part": "rad/s", "min_damping": "1",
+                                                       "least_damped_frequency": "rad/s"}}
+
+    def to_csv(self, path=None) -> str:
+        """Long-format CSV (one row per point, SI); written atomically to ``path`` if given."""
+        Y, X = np.meshgrid(self.y_values, self.x_values, indexing="ij")
+        cols = {self.x_name: X, self.y_name: Y, "max_real_part": self.max_real_part,
+                "min_damping": self.min_damping, "least_damped_frequency": self.least_damped_frequency,
+                "main_open": self.main_open.astype(int)}
+        return _write_csv(path, cols)
+
+
+def _write_csv(path, cols: dict) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(list(cols))
+    flat = [np.ravel(v) for v in cols.values()]
+    for row in zip(*flat):
+        w.writerow([repr(float(v)) if isinstance(v, (float, np.floating)) else int(v) for v in row])
+    text = buf.getvalue()
+    if path is not None:
+        from .cli.common import atomic_write_text
+        atomic_write_text(path, text)
+    return text
+
+
+def linear_stability_map(params: ValveParameters | None = None, x=("d_r2", None), y=(AXIS_FLOW, None),
+                         model: str = "original", flow: float = RATED_FLOW, *, executor=None, client=None,
+                         results_file=None, progress: bool | None = None,
+                         chunk_size: int = LINEAR_CHUNK) -> LinearStabilityMap:
+    """Linear stability map over two parameters (or a parameter and the flow).
+
+    Parameters
+    ----------
+    params : ValveParameters, optional
+        Base parameter set, default Table 3.
+    x, y : (str, array_like)
+        Axis name (a parameter or ``"flow"``) and its values (SI numbers or strings with
+        units).  ``None`` values give the defaults: ``d_r2`` 0.2-2.0 mm and flow 10-120 L/min,
+        40 points each.
+    model : {"original", "contrast"}
+    flow : float
+        Flow [m^3/s] when neither axis is the flow; default 90 L/min.
+    executor, client
+        Where to run (:mod:`reliefvalve_lti.parallel`); default all local cores.
+    results_file : path-like, optional
+        Write finished chunks here; a re-run resumes from it.
+    progress : bool, optional
+        tqdm progress bar (default: when stderr is a terminal).
+    chunk_size : int
+        Points per task.
+
+    Returns
+    -------
+    LinearStabilityMap
+        ``.max_real_part`` and ``.min_damping`` of shape ``(len(y), len(x))``.
+
+    Examples
+    --------
+    >>> m = linear_stability_map(x=("d_r2", [0.2e-3, 0.8e-3]), y=("flow", [90 / 60e3]), executor="serial")
+    >>> m.min_damping.shape, bool(m.stable[0, 1]), bool(m.stable[0, 0])
+    ((1, 2), True, False)
+    """
+    check_model(model)
+    base = ValveParameters() if params is None else params
+    x = _default_axis(x)
+    y = _default_axis(y)
+    xa = _spec(x, "x")
+    ya = _spec(y, "y")
+    if model == "contrast" and {"d_r2", "l_r2"} & {xa[0], ya[0]}:
+        raise ReliefValveError("model: the contrast valve has no orifice R2; an axis over d_r2 or l_r2 needs "
+                               "model='original'")
+    fields, flows, shape = grid_points(base, [ya, xa], flow)
+    study = _study("linear_stability_map", base, [ya, xa], flow, model)
+    res = run_linear_points(base, fields, flows, model, executor=executor, client=client,
+                            results_file=results_file, study=study, progress=progress,
+                            desc="linear stability map", chunk_size=chunk_size)
+    r = {k: v.reshape(shape) for k, v in res.items()}
+    return LinearStabilityMap(x_name=xa[0], x_values=xa[1], y_name=ya[0], y_values=ya[1],
+                              max_real_part=r["max_real_part"], min_damping=r["min_damping"],
+                              least_damped_frequency=r["least_damped_frequency"],
+                              main_open=r["main_open"].astype(bool), model=model, flow=float(flow), params=base)
+
+
+def _default_axis(axis):
+    if isinstance(axis, (tuple, list)) and len(axis) == 2 and axis[1] is None:
+        name = axis[0]
+        if name == "d_r2":
+            return (name, np.linspace(0.2e-3, 2.0e-3, 40))
+        if name == AXIS_FLOW:
+            return (name, np.linspace(10.0, 120.0, 40) / 60e3)
+        raise ParameterError(f"axis {name!r}: give its values, e.g. ({name!r}, values)")
+    return axis
