@@ -1,0 +1,112 @@
+"""`reliefvalve figures`: every named figure, REPORT.md, atomic writes, interruption, README block."""
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import matplotlib.image as mpimg
+import pytest
+
+from reliefvalve_lti.cli import main
+from reliefvalve_lti.reproduction import SECTIONS, generate
+from reliefvalve_lti.reproduction.readme import current_block, readme_block
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+EXPECTED = {
+    "core": ["static_pq_characteristic.png"],
+    "frequency": ["fig07_bode_pilot.png", "fig08_bode_main.png", "fig09_normalisation_alpha.png",
+                  "fig10_normalisation_beta.png", "fig11_bode_main_condition1.png",
+                  "fig12_bode_main_condition2.png", "poles_original_vs_contrast.png", "pole_locus_dr2.png"],
+    "simulation": ["fig15_pq_characteristic.png", "fig17_step_contrast.png", "fig18_step_dr2_1.6mm.png",
+                   "fig19_step_dr2_1.2mm.png", "fig20_step_dr2_1.0mm.png", "fig21_step_dr2_0.8mm.png"],
+    "design": ["stability_map_dr2_VA.png", "tradeoff_dr2.png", "uncertainty_dr2.png"],
+    "conclusions": [],
+}
+
+
+@pytest.fixture(scope="module")
+def report_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("figures")
+    (out / "my_notes.txt").write_text("not the toolkit's")
+    ctx = generate(out, quiet=True)
+    return out, ctx
+
+
+def test_every_named_figure_and_report(report_run):
+    out, ctx = report_run
+    for section in SECTIONS:
+        for name in EXPECTED[section]:
+            assert (out / name).is_file(), name
+            img = mpimg.imread(out / name)
+            assert img.shape[0] > 200 and img.shape[1] > 300
+    report = (out / "REPORT.md").read_text()
+    assert report.startswith("# Reproduction report")
+    assert "## Summary" in report and "| Table 4 p_s |" in report
+    for name in ctx.written:
+        if name.endswith(".png"):
+            assert f"({name})" in report, f"{name} not embedded in REPORT.md"
+    assert (out / "my_notes.txt").read_text() == "not the toolkit's"   # left alone
+    assert not [f for f in os.listdir(out) if ".tmp" in f]
+
+
+def test_readme_block_is_generated(report_run):
+    """The README's summary block equals what the code produces now (no hand-typed numbers)."""
+    with open(os.path.join(ROOT, "README.md"), encoding="utf-8") as fh:
+        text = fh.read()
+    _, ctx = report_run
+    assert current_block(text) == readme_block(ctx.cache["sections"], "figures")
+
+
+def _run_and_interrupt(out, sig, wait_for_files=1):
+    proc = subprocess.Popen([sys.executable, "-m", "reliefvalve_lti", "figures", "--out", str(out), "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT)
+    deadline = time.time() + 60
+    while time.time() < deadline and proc.poll() is None:
+        done = [f for f in os.listdir(out) if f.endswith(".png")] if out.exists() else []
+        if len(done) >= wait_for_files:
+            break
+        time.sleep(0.05)
+    if proc.poll() is None:
+        proc.send_signal(sig)
+    proc.communicate(timeout=60)
+    return proc.returncode
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_interrupted_run_leaves_no_partial_file(tmp_path, sig):
+    out = tmp_path / "figs"
+    rc = _run_and_interrupt(out, sig)
+    files = os.listdir(out) if out.exists() else []
+    assert not [f for f in files if ".tmp" in f], files
+    for f in files:
+        if f.endswith(".png"):
+            assert mpimg.imread(out / f).size > 0          # complete, readable PNG
+    if "REPORT.md" in files:
+        assert (out / "REPORT.md").read_text().rstrip().endswith(")") or rc == 0
+    assert rc in (0, 130)
+
+
+def test_stale_temporaries_are_removed(tmp_path):
+    out = tmp_path / "figs"
+    out.mkdir()
+    (out / ".fig07_bode_pilot.png.abc123.tmp.png").write_bytes(b"\x89PNG half")
+    (out / "keep.tmp.txt").write_text("user file")
+    generate(out, quiet=True, only=["core"])
+    assert not (out / ".fig07_bode_pilot.png.abc123.tmp.png").exists()
+    assert (out / "keep.tmp.txt").exists()
+
+
+def test_output_folder_errors(tmp_path, capsys):
+    f = tmp_path / "a_file"
+    f.write_text("x")
+    rc = main(["figures", "--out", str(f)])
+    out, err = capsys.readouterr()
+    assert rc == 2 and out == "" and err.count("\n") == 1 and "is not a folder" in err
+    rc = main(["figures", "--out", str(f / "sub")])
+    out, err = capsys.readouterr()
+    assert rc == 2 and out == "" and err.count("\n") == 1 and "cannot be created" in err
+    rc = main(["figures", "--out", str(tmp_path / "x"), "--only", "nosuch"])
+    out, err = capsys.readouterr()
+    assert rc == 2 and "unknown section" in err
