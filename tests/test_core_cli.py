@@ -90,3 +90,25 @@ def test_version_and_help(capsys):
     assert main(["poles", "--help"]) == 0
     out = capsys.readouterr().out
     assert "90 L/min" in out and "--set" in out
+
+
+def test_static_table_json_csv(tmp_path, capsys):
+    f = tmp_path / "s.csv"
+    rc, out, _ = run(capsys, "static", "--range", "0.5:150:7", "--csv", str(f), "--json")
+    d = json.loads(out)
+    assert rc == 0 and len(d["flow"]) == 7 and d["main_open"][0] is False and d["main_open"][-1] is True
+    assert d["flow"][-1] == pytest.approx(150 / 60e3)
+    lines = f.read_text().splitlines()
+    assert lines[0].startswith("flow_m3_s,p_s_Pa") and len(lines) == 8
+    rc, out, err = run(capsys, "static", "--range", "0.1:3e-3m^3/s:3", "--json")
+    assert rc == 0 and json.loads(out)["flow"][0] == pytest.approx(0.1 / 60e3)
+
+
+def test_poles_and_coefficients_csv(tmp_path, capsys):
+    f = tmp_path / "p.csv"
+    rc, _, _ = run(capsys, "poles", "--csv", str(f))
+    assert rc == 0 and len(f.read_text().splitlines()) == 8
+    g = tmp_path / "c.csv"
+    rc, _, _ = run(capsys, "coefficients", "--csv", str(g))
+    text = g.read_text()
+    assert rc == 0 and "omega_c," in text and text.startswith("name,value,unit")

@@ -22,7 +22,7 @@ class _Parser(argparse.ArgumentParser):
     """argparse with the toolkit's error convention: one line on stderr, status 2."""
 
     def error(self, message):
-        raise _UsageError(f"{self.prog}: {message}")
+        raise _UsageError(f"{self.prog}: error: {message}")
 
 
 class _UsageError(Exception):

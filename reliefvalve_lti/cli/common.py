@@ -20,7 +20,7 @@ from ..steady_state import RATED_FLOW
 from ..units import to_si
 
 __all__ = ["common_parser", "resolve", "emit_json", "emit_table", "write_csv", "parse_flow",
-           "CLIError", "atomic_write_text"]
+           "CLIError", "atomic_write_text", "parse_range"]
 
 
 class CLIError(ReliefValveError):
@@ -54,6 +54,35 @@ def parse_flow(text, name="--flow") -> float:
         raise CLIError(f"{name}: value {text!r} is {q:g} m^3/s, implausibly large; a bare number is m^3/s: "
                        f"did you mean '{text} L/min'?")
     return q
+
+
+def parse_range(option: str, text: str, unit: str, default_unit: str | None = None) -> np.ndarray:
+    """Parse ``A:B:N`` (units on A and/or B, e.g. ``0.3mm:2mm:100``, ``10:120L/min:50``) into
+    N values in SI ``unit``.  A unit written only on B applies to A too; with no unit,
+    ``default_unit`` (or SI).  Raises :class:`CLIError` naming ``option``."""
+    parts = text.split(":")
+    if len(parts) != 3:
+        raise CLIError(f"{option}: {text!r} is not A:B:N (e.g. 0.3mm:2mm:100)")
+    a, b, n = (s.strip() for s in parts)
+    try:
+        count = int(n)
+    except ValueError:
+        raise CLIError(f"{option}: N in {text!r} must be a whole number, got {n!r}") from None
+    if count < 2 or count > 100_000:
+        raise CLIError(f"{option}: N in {text!r} must be between 2 and 100000, got {count}")
+    import re
+    num = re.compile(r"^\s*[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?\s*$")
+    b_unit = "" if num.match(b) else re.sub(r"^\s*[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?", "", b).strip()
+    if num.match(a) and b_unit:
+        a = f"{a} {b_unit}"
+    elif num.match(a) and default_unit:
+        a = f"{a} {default_unit}"
+    if num.match(b) and default_unit:
+        b = f"{b} {default_unit}"
+    lo, hi = to_si(option, a, unit), to_si(option, b, unit)
+    if not (math.isfinite(lo) and math.isfinite(hi)) or lo == hi:
+        raise CLIError(f"{option}: {text!r} must give two different finite ends")
+    return np.linspace(lo, hi, count)
 
 
 def _parse_sets(items: Iterable[str]) -> dict:

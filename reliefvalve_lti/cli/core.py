@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .common import resolve, emit_json, emit_table, CLIError
+from .common import resolve, emit_json, emit_table, write_csv, parse_range
 from ..units import format_quantity
 
 L_PER_MIN = 60e3
@@ -21,13 +21,22 @@ def register(sub, common):
 
     p = sub.add_parser("coefficients", parents=[common], help="linearised coefficients: Table 1 and the reconstructed Table 2 (SI, rad/s)",
                        description="Linearised coefficients K_A..K_G, G_r, f_1, f_2, K_m1, K_m2, K_h1, omega_n, zeta_n at the operating point.")
+    p.add_argument("--csv", metavar="FILE", default=None, help="also write name,value,unit as CSV")
     p.set_defaults(func=cmd_coefficients)
 
     p = sub.add_parser("poles", parents=[common], help="poles of the full coupled linear model [rad/s]",
                        description="Poles of the full coupled linear model (Eqs. 19-27).")
     p.add_argument("--model", choices=["original", "contrast"], default="original",
                    help="original (with R2) or contrast (no R2) valve (default: original)")
+    p.add_argument("--csv", metavar="FILE", default=None, help="also write the poles as CSV")
     p.set_defaults(func=cmd_poles)
+
+    p = sub.add_parser("static", parents=[common], help="static p-Q characteristic, Eqs. (1)-(7), and cracking pressures",
+                       description="Static pressure-flow characteristic from the steady state at each flow.")
+    p.add_argument("--range", metavar="A:B:N", default="1:180:60",
+                   help="flows from A to B L/min in N points (default 1:180:60; units may be given, e.g. 0.1:3e-3m^3/s:50)")
+    p.add_argument("--csv", metavar="FILE", default=None, help="also write the table as CSV (SI units)")
+    p.set_defaults(func=cmd_static)
 
     p = sub.add_parser("figures", parents=[common], help="regenerate every figure and REPORT.md",
                        description="Regenerate every figure of the paper and the reproduction report REPORT.md.")
@@ -91,6 +100,8 @@ def cmd_coefficients(args):
     from ..coefficients import coefficients
     params, flow = resolve(args)
     c = coefficients(params, flow)
+    if args.csv:
+        write_csv(args.csv, ["name", "value", "unit"], [list(c), [float(v) for v in c.values()], [c.unit(k) for k in c]])
     if args.json:
         emit_json(c.to_dict())
         return 0
@@ -103,6 +114,9 @@ def cmd_poles(args):
     from ..linear_model import poles
     params, flow = resolve(args)
     pl = poles(params, flow, args.model)
+    if args.csv:
+        write_csv(args.csv, ["real_rad_s", "imag_rad_s", "natural_frequency_rad_s", "damping_ratio"],
+                  [pl.real, pl.imag, np.abs(pl), -pl.real / np.abs(pl)])
     if args.json:
         emit_json({"model": args.model, "flow": flow, "poles": [[float(z.real), float(z.imag)] for z in pl]})
         return 0
@@ -113,6 +127,30 @@ def cmd_poles(args):
         rows.append([f"{z.real:.6g}", f"{z.imag:+.6g}", f"{wn:.6g}", f"{zeta:.4f}"])
     emit_table(rows, ["Re [rad/s]", "Im [rad/s]", "|p| [rad/s]", "damping ratio"],
                title=f"Poles of the {args.model} valve at {flow * L_PER_MIN:.4g} L/min")
+    return 0
+
+
+def cmd_static(args):
+    from ..steady_state import static_characteristic
+    params, _ = resolve(args)
+    flows = parse_range("--range", args.range, "m**3/s", default_unit="L/min")
+    if np.any(flows <= 0):
+        from .common import CLIError
+        raise CLIError(f"--range: {args.range!r} must hold positive flows only")
+    ch = static_characteristic(params, flows)
+    op = ch.operating_points
+    if args.csv:
+        write_csv(args.csv, ["flow_m3_s", "p_s_Pa", "p_c_Pa", "x_m", "y_m", "main_open"],
+                  [flows, op.p_s, op.p_c, op.x, op.y, np.asarray(op.main_open).astype(int)])
+    if args.json:
+        emit_json(ch.to_dict())
+        return 0
+    rows = [[f"{q * L_PER_MIN:.4g}", f"{ps / 1e6:.4f}", f"{y * 1e3:.4f}", "open" if mo else "seated"]
+            for q, ps, y, mo in zip(flows, op.p_s, op.y, np.atleast_1d(op.main_open))]
+    c = ch.cracking
+    emit_table(rows, ["flow [L/min]", "p_s [MPa]", "y [mm]", "main stage"],
+               title=f"Static p-Q characteristic (pilot cracks at {c.pilot / 1e6:.3f} MPa, main at "
+                     f"{c.main / 1e6:.3f} MPa / {c.main_flow * L_PER_MIN:.3f} L/min)")
     return 0
 
 
