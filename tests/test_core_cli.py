@@ -100,8 +100,8 @@ def test_static_table_json_csv(tmp_path, capsys):
     assert d["flow"][-1] == pytest.approx(150 / 60e3)
     lines = f.read_text().splitlines()
     assert lines[0].startswith("flow_m3_s,p_s_Pa") and len(lines) == 8
-    rc, out, err = run(capsys, "static", "--range", "0.1:3e-3m^3/s:3", "--json")
-    assert rc == 0 and json.loads(out)["flow"][0] == pytest.approx(0.1 / 60e3)
+    rc, out, err = run(capsys, "static", "--range", "0.1e-3:3e-3m^3/s:3", "--json")
+    assert rc == 0 and json.loads(out)["flow"][0] == pytest.approx(1e-4)  # the unit on B applies to A
 
 
 def test_poles_and_coefficients_csv(tmp_path, capsys):
