@@ -1,5 +1,388 @@
-"""Subcommands of this part of the toolkit (registered by :func:`register`)."""
+"""Design-exploration subcommands: sweep, map, uncertainty, recommend.
+
+Ranges are written ``NAME=A:B:N`` (``--x d_r2=0.3mm:2mm:100``, ``--y flow=10:120L/min:100``);
+append ``:log`` for geometric spacing (``--y V_A=10mL:5L:40:log``).  A unit written only
+on B applies to A too; a value without any unit is SI (flows: m^3/s).  Flow ranges are
+``A:B`` (``--flow-range 10:120L/min``).  Lists are comma separated
+(``--d-r2 0.4mm,0.8mm,1.6mm``).  Every study runs on all local cores by default
+(``--executor``), or on a Dask cluster (``--scheduler ADDRESS``); ``--results FILE`` writes
+finished chunks as they come and resumes an interrupted run.
+"""
+from __future__ import annotations
+
+import math
+import re
+
+import numpy as np
+
+from .common import resolve, emit_json, emit_table, CLIError, parse_range, parse_flow
+from ..parameters import parameter_info, resolve_name
+from ..units import to_si
+
+L_PER_MIN = 60e3
+_NUM = re.compile(r"^\s*[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?\s*$")
 
 
+# -- option parsing --------------------------------------------------------------------------
+def _unit_of(name):
+    return "m**3/s" if name == "flow" else parameter_info(name)["unit"]
+
+
+def _check_plausible(option, name, values, allow):
+    if name == "flow":
+        if np.any(values <= 0):
+            raise CLIError(f"{option}: flows must be positive, got {float(values.min()):g} m^3/s")
+        if np.any(values > 1.0):
+            raise CLIError(f"{option}: flow {float(values.max()):g} m^3/s is implausibly large; a value without "
+                           f"a unit is m^3/s: write e.g. 10:120L/min")
+        return
+    info = parameter_info(name)
+    lo, hi = info["plausible"]
+    if np.any(values <= 0):
+        raise CLIError(f"{option}: {name} must be positive, got {float(values.min()):g} {info['unit']}")
+    if not allow and info["kind"] == "positive" and (np.any(values < lo) or np.any(values > hi)):
+        bad = float(values[(values < lo) | (values > hi)][0])
+        tu = info["table_unit"]
+        hint = f"; a value without a unit is SI ({info['unit']}): did you mean {tu}?" if tu and tu != info["unit"] else ""
+        raise CLIError(f"{option}: {name} = {bad:g} {info['unit']} is implausible (expected {lo:g} to {hi:g} "
+                       f"{info['unit']}){hint}")
+    if info["kind"] == "coefficient" and np.any(values > 1):
+        raise CLIError(f"{option}: {name} must lie in (0, 1]")
+
+
+def parse_axis(option: str, text: str, allow_implausible: bool = False):
+    """``NAME=A:B:N[:log]`` -> ``(name, SI values)``; errors name the option."""
+    if text is None or "=" not in text:
+        raise CLIError(f"{option}: {text!r} is not NAME=A:B:N (e.g. d_r2=0.3mm:2mm:100 or flow=10:120L/min:100)")
+    name, rng = (s.strip() for s in text.split("=", 1))
+    if name != "flow":
+        name = resolve_name(name, option)
+    log = False
+    if rng.lower().endswith(":log"):
+        rng, log = rng[:-4], True
+    vals = parse_range(f"{option} {name}", rng, _unit_of(name))
+    if log:
+        if vals[0] <= 0 or vals[-1] <= 0:
+            raise CLIError(f"{option}: a :log range needs positive ends")
+        vals = np.geomspace(vals[0], vals[-1], vals.size)
+    _check_plausible(option, name, vals, allow_implausible)
+    return name, vals
+
+
+def parse_pair(option: str, text: str, name: str):
+    """``A:B`` with optional units (a unit on B applies to A) -> ``(low, high)`` SI."""
+    parts = [s.strip() for s in str(text).split(":")]
+    if len(parts) != 2 or not all(parts):
+        raise CLIError(f"{option}: {text!r} is not A:B (e.g. 10:120L/min)")
+    a, b = parts
+    if _NUM.match(a) and not _NUM.match(b):
+        unit = re.sub(r"^\s*[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?", "", b).strip()
+        a = f"{a} {unit}"
+    lo, hi = to_si(option, a, _unit_of(name)), to_si(option, b, _unit_of(name))
+    if not (math.isfinite(lo) and math.isfinite(hi)) or lo <= 0 or hi < lo:
+        raise CLIError(f"{option}: {text!r} must give positive ends with A <= B")
+    _check_plausible(option, name, np.array([lo, hi]), False)
+    return lo, hi
+
+
+def parse_list(option: str, text: str, name: str, allow_implausible: bool = False):
+    """``a,b,c`` or ``A:B:N[:log]`` of values of ``name`` -> SI array."""
+    if ":" in text:
+        return parse_axis(option, f"{name}={text}", allow_implausible)[1]
+    items = [s.strip() for s in text.split(",") if s.strip()]
+    if not items:
+        raise CLIError(f"{option}: no values in {text!r}")
+    vals = np.array([to_si(option, s, _unit_of(name)) for s in items])
+    _check_plausible(option, name, vals, allow_implausible)
+    return vals
+
+
+def _positive_int(option, text, lo=1, hi=10_000_000):
+    try:
+        n = int(text)
+    except (TypeError, ValueError):
+        raise CLIError(f"{option}: {text!r} is not a whole number") from None
+    if not lo <= n <= hi:
+        raise CLIError(f"{option}: {n} must be between {lo} and {hi}")
+    return n
+
+
+def _executor_kwargs(args):
+    if getattr(args, "scheduler", None):
+        try:
+            from distributed import Client
+        except ImportError:
+            raise CLIError("--scheduler: dask.distributed is not installed (pip install 'reliefvalve_lti[dask]')") from None
+        try:
+            client = Client(args.scheduler, timeout=10)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise CLIError(f"--scheduler: cannot connect to {args.scheduler!r}: {exc}") from None
+        return {"client": client}, client
+    return {"executor": args.executor}, None
+
+
+def _flows(args, params, flow, explicit_flow):
+    from ..design import default_flow_range
+    n = _positive_int("--flows", args.flows, 1, 10_000)
+    if args.flow_range:
+        lo, hi = parse_pair("--flow-range", args.flow_range, "flow")
+    elif explicit_flow:
+        return np.array([flow])
+    else:
+        lo, hi = default_flow_range(params)
+    return np.linspace(lo, hi, n) if hi > lo and n > 1 else np.array([lo])
+
+
+def _study_options(p, nonlinear=True, flows=True):
+    g = p.add_argument_group("study options")
+    if flows:
+        g.add_argument("--flow-range", metavar="A:B", default=None,
+                       help="flow range, e.g. 10:120L/min (default: 10 L/min or 1.5 x the main-stage opening "
+                            "flow, to 120 L/min)")
+        g.add_argument("--flows", metavar="N", default="12", help="flows sampled over the range (default 12)")
+    g.add_argument("--model", choices=["original", "contrast"], default="original",
+                   help="original (with R2) or contrast (no R2) valve (default: original)")
+    if nonlinear:
+        g.add_argument("--nonlinear", action="store_true",
+                       help="also run the nonlinear batch simulator (step 0 -> Q): ripple, reach and settling time")
+    g.add_argument("--csv", metavar="FILE", default=None, help="also write the results as CSV (SI units)")
+    g.add_argument("--results", metavar="FILE", default=None,
+                   help="write finished chunks to FILE as they complete; re-running the same study resumes from it")
+    g.add_argument("--executor", choices=["threads", "processes", "serial"], default="threads",
+                   help="local execution (default: threads on all cores)")
+    g.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="run on a Dask cluster, e.g. tcp://10.0.0.5:8786 (needs dask.distributed)")
+    g.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+# -- registration ----------------------------------------------------------------------------
 def register(sub, common):
-    return None
+    p = sub.add_parser("sweep", parents=[common],
+                       help="sweep one parameter (default d_r2 0.2-2 mm) over a flow range: stability, rapidity, immunity",
+                       description="Sweep one parameter over a flow range: smallest damping ratio and largest real "
+                                   "part of the full coupled poles, loop margins, bandwidth and immunity (and, with "
+                                   "--nonlinear, step-response ripple and response times); worst case over the flows.")
+    p.add_argument("--param", metavar="NAME=A:B:N", default="d_r2=0.2mm:2mm:37",
+                   help="swept parameter and range (default d_r2=0.2mm:2mm:37; append :log for geometric spacing)")
+    _study_options(p)
+    p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("map", parents=[common], help="two-parameter stability map (linear; --nonlinear adds the ripple map)",
+                       description="Stability map over two parameters or a parameter and the flow: largest real part "
+                                   "and smallest damping ratio of the full coupled poles at every point (its own "
+                                   "operating point); with --nonlinear also the sustained ripple from batch simulation.")
+    p.add_argument("--x", metavar="NAME=A:B:N", default="d_r2=0.3mm:2mm:100", help="x axis (default d_r2=0.3mm:2mm:100)")
+    p.add_argument("--y", metavar="NAME=A:B:N", default="flow=10:120L/min:100", help="y axis (default flow=10:120L/min:100)")
+    p.add_argument("--png", metavar="FILE", default=None, help="also draw the map(s) into a PNG file")
+    _study_options(p, flows=False)
+    p.set_defaults(func=cmd_map)
+
+    p = sub.add_parser("uncertainty", parents=[common],
+                       help="Latin-hypercube Monte Carlo: probability of stability per candidate d_r2, sensitivity ranking",
+                       description="Monte Carlo (Latin hypercube, seeded) over the uncertain coefficients (C_d, C_v, "
+                                   "damping f_1/f_2, E, chamber volumes; see reliefvalve_lti.uncertainty): probability "
+                                   "of linear stability and distribution of the smallest damping ratio for each "
+                                   "candidate d_r2, and which coefficient matters most.")
+    p.add_argument("--samples", metavar="N", default="256", help="number of samples (default 256)")
+    p.add_argument("--seed", metavar="S", default="0", help="seed (default 0); the same seed gives the same result")
+    p.add_argument("--d-r2", metavar="LIST", default="0.3mm,0.4mm,0.6mm,0.8mm,1.2mm,1.6mm",
+                   help="candidate diameters, a list (0.4mm,0.8mm) or a range A:B:N (default 0.3,0.4,0.6,0.8,1.2,1.6 mm)")
+    _study_options(p)
+    p.set_defaults(func=cmd_uncertainty)
+
+    p = sub.add_parser("recommend", parents=[common],
+                       help="largest d_r2 that meets a damping (and/or ripple) requirement over a flow range",
+                       description="The largest orifice diameter d_r2 whose smallest damping ratio (full coupled poles) "
+                                   "is at least --min-damping at every sampled flow of --flow-range (and, with "
+                                   "--max-ripple, whose step-response ripple stays below it), with the margin, the "
+                                   "feasible intervals and a direct re-check at and just above the answer.")
+    p.add_argument("--min-damping", metavar="Z", default=None, help="required smallest damping ratio, e.g. 0.1")
+    p.add_argument("--max-ripple", metavar="R", default=None, help="largest allowed ripple, e.g. 0.39MPa (needs the simulator)")
+    p.add_argument("--flow-range", metavar="A:B", default=None,
+                   help="flow range, e.g. 10:120L/min (default: 10 L/min or 1.5 x the main-stage opening flow, to 120 L/min)")
+    p.add_argument("--flows", metavar="N", default="12", help="flows sampled over the range (default 12)")
+    p.add_argument("--d-r2-range", metavar="A:B", default="0.2mm:2mm", help="searched diameters (default 0.2mm:2mm)")
+    p.add_argument("--grid", metavar="N", default="37", help="diameters of the coarse scan (default 37)")
+    p.set_defaults(func=cmd_recommend)
+
+
+# -- commands --------------------------------------------------------------------------------
+def _fmt(v, scale=1.0, digits=4):
+    v = float(v)
+    if not math.isfinite(v):
+        return "-" if math.isnan(v) else ("inf" if v > 0 else "-inf")
+    return f"{v * scale:.{digits}g}"
+
+
+def cmd_sweep(args):
+    from ..design import parameter_sweep
+    params, flow = resolve(args)
+    name, values = parse_axis("--param", args.param, args.allow_implausible)
+    if name == "flow":
+        raise CLIError("--param: sweep a parameter; flows are set with --flow-range and --flows")
+    flows = _flows(args, params, flow, args.flow is not None)
+    kw, client = _executor_kwargs(args)
+    try:
+        res = parameter_sweep(params, name, values, flows, args.model, nonlinear=args.nonlinear,
+                              results_file=args.results, progress=False if args.quiet else None, **kw)
+    finally:
+        if client is not None:
+            client.close()
+    if args.csv:
+        res.to_csv(args.csv)
+    if args.json:
+        emit_json(res.to_dict())
+        return 0
+    info = parameter_info(name)
+    du = info["table_unit"] or info["unit"]
+    from ..units import format_quantity
+    cols = ["min_damping", "max_real_part", "phase_margin_main", "gain_margin_main", "bandwidth", "flow_bandwidth",
+            "immunity", "flow_immunity"]
+    headers = [f"{name} [{du}]", "zeta_min", "max Re p [rad/s]", "PM main [deg]", "GM main [dB]",
+               "bw p_s/Q [rad/s]", "bw T [rad/s]", "immunity [dB]", "flow immunity [dB]"]
+    if "ripple" in res.metrics:
+        cols += ["reach_time", "settling_time", "ripple"]
+        headers += ["reach [ms]", "settle [ms]", "ripple [MPa]"]
+    scale = {"reach_time": 1e3, "settling_time": 1e3, "ripple": 1e-6}
+    worst = {c: res.worst(c) for c in cols}
+    rows = []
+    for i, v in enumerate(values):
+        shown = format_quantity(v, info["unit"], du, digits=4).split(" ")[0]
+        rows.append([shown] + [_fmt(worst[c][i], scale.get(c, 1.0)) for c in cols])
+    emit_table(rows, headers, title=f"Sweep of {name}, {args.model} valve; worst case over {res.flows.size} flows, "
+                                    f"{res.flows.min() * L_PER_MIN:.4g}-{res.flows.max() * L_PER_MIN:.4g} L/min")
+    return 0
+
+
+def cmd_map(args):
+    from ..stability_map import linear_stability_map
+    params, flow = resolve(args)
+    x = parse_axis("--x", args.x, args.allow_implausible)
+    y = parse_axis("--y", args.y, args.allow_implausible)
+    if x[0] == y[0]:
+        raise CLIError(f"--y: the same quantity {y[0]!r} is on both axes")
+    kw, client = _executor_kwargs(args)
+    progress = False if args.quiet else None
+    nl = None
+    try:
+        lm = linear_stability_map(params, x=x, y=y, model=args.model, flow=flow, results_file=args.results,
+                                  progress=progress, **kw)
+        if args.nonlinear:
+            from ..stability_map import nonlinear_stability_map
+            nl_file = None if args.results is None else args.results + ".nonlinear"
+            nl = nonlinear_stability_map(params, x=x, y=y, model=args.model, flow=flow, results_file=nl_file,
+                                         progress=progress, **kw)
+    finally:
+        if client is not None:
+            client.close()
+    if args.csv:
+        lm.to_csv(args.csv)
+        if nl is not None:
+            nl.to_csv(args.csv.rsplit(".", 1)[0] + "_nonlinear.csv")
+    if args.png:
+        from ..plotting.design import save_stability_maps
+        save_stability_maps(lm, nl, args.png)
+    if args.json:
+        d = {"linear": lm.to_dict()}
+        if nl is not None:
+            d["nonlinear"] = nl.to_dict()
+        emit_json(d)
+        return 0
+    n_open = int(np.count_nonzero(lm.main_open))
+    rows = [["grid", f"{len(lm.y_values)} x {len(lm.x_values)} ({lm.y_name} x {lm.x_name})"],
+            ["points with the main stage open", f"{n_open}"],
+            ["linearly stable", f"{100 * lm.stable_fraction:.1f} %"],
+            ["smallest damping ratio", _fmt(np.nanmin(lm.min_damping))],
+            ["largest real part [rad/s]", _fmt(np.nanmax(lm.max_real_part))],
+            ["stability boundary points", f"{len(lm.boundary())}"]]
+    if nl is not None:
+        rows.append(["largest ripple [MPa]", _fmt(np.nanmax(nl.ripple), 1e-6)])
+    emit_table(rows, ["quantity", "value"], title=f"Stability map, {args.model} valve")
+    return 0
+
+
+def cmd_uncertainty(args):
+    from ..uncertainty import uncertainty_study
+    params, flow = resolve(args)
+    n = _positive_int("--samples", args.samples, 2, 10_000_000)
+    seed = _positive_int("--seed", args.seed, 0, 2 ** 63 - 1)
+    cands = parse_list("--d-r2", args.d_r2, "d_r2", args.allow_implausible)
+    flows = _flows(args, params, flow, True)
+    kw, client = _executor_kwargs(args)
+    try:
+        res = uncertainty_study(params, cands, n, seed, flows=flows, nonlinear=args.nonlinear,
+                                results_file=args.results, progress=False if args.quiet else None, **kw)
+    finally:
+        if client is not None:
+            client.close()
+    if args.csv:
+        res.to_csv(args.csv)
+    if args.json:
+        emit_json(res.to_dict())
+        return 0
+    p, lo, hi = res.probability_stable()
+    q = res.quantiles("min_damping")
+    rows = []
+    for i, d in enumerate(res.d_r2):
+        row = [f"{d * 1e3:.4g}", f"{p[i]:.3f}", f"{lo[i]:.3f}-{hi[i]:.3f}", _fmt(q[i, 0]), _fmt(q[i, 1]), _fmt(q[i, 2])]
+        if "ripple" in res.metrics:
+            rq = res.quantiles("ripple")[i]
+            tq = res.quantiles("reach_time")[i]
+            row += [_fmt(rq[1], 1e-6), _fmt(rq[2], 1e-6), _fmt(tq[1], 1e3), _fmt(tq[2], 1e3)]
+        rows.append(row)
+    headers = ["d_r2 [mm]", "P(stable)", "95 % interval", "zeta_min 5 %", "median", "95 %"]
+    if "ripple" in res.metrics:
+        headers += ["ripple median [MPa]", "ripple 95 %", "reach median [ms]", "reach 95 %"]
+    fl = f"{res.flows.min() * L_PER_MIN:.4g}" + (f"-{res.flows.max() * L_PER_MIN:.4g}" if res.flows.size > 1 else "")
+    emit_table(rows, headers, title=f"Uncertainty: {res.n_samples} Latin-hypercube samples, seed {res.seed}, "
+                                    f"flow {fl} L/min")
+    print()
+    emit_table([[nm, f"{rho:+.3f}"] for nm, rho in res.sensitivity()], ["factor", "Spearman rho with zeta_min"],
+               title=f"Sensitivity ranking at d_r2 = {res.sensitivity_d_r2() * 1e3:.4g} mm")
+    return 0
+
+
+def cmd_recommend(args):
+    from ..design import recommend, default_flow_range
+    params, _flow = resolve(args)
+    if args.min_damping is None and args.max_ripple is None:
+        raise CLIError("recommend: give --min-damping Z and/or --max-ripple R")
+    z = None
+    if args.min_damping is not None:
+        try:
+            z = float(args.min_damping)
+        except ValueError:
+            raise CLIError(f"--min-damping: {args.min_damping!r} is not a number") from None
+        if not -1.0 <= z <= 1.0:
+            raise CLIError(f"--min-damping: {z:g} must be a damping ratio between -1 and 1")
+    r = None
+    if args.max_ripple is not None:
+        r = to_si("--max-ripple", args.max_ripple, "Pa")
+        if not math.isfinite(r) or r <= 0:
+            raise CLIError(f"--max-ripple: {args.max_ripple!r} must be a positive pressure, e.g. 0.39MPa")
+    fr = parse_pair("--flow-range", args.flow_range, "flow") if args.flow_range else default_flow_range(params)
+    dr = parse_pair("--d-r2-range", args.d_r2_range, "d_r2")
+    if dr[1] <= dr[0]:
+        raise CLIError(f"--d-r2-range: {args.d_r2_range!r} needs A < B")
+    rec = recommend(params, min_damping=z, max_ripple=r, flow_range=fr,
+                    n_flows=_positive_int("--flows", args.flows, 1, 10_000), d_r2_range=dr,
+                    n_grid=_positive_int("--grid", args.grid, 3, 100_000))
+    if args.json:
+        emit_json(rec.to_dict())
+        return 0
+    print(rec.summary())
+    rows = []
+    if rec.feasible:
+        rows.append(["recommended d_r2", f"{rec.d_r2 * 1e3:.5g} mm"])
+        for k, v in rec.margin.items():
+            rows.append([f"margin ({k})", _fmt(v) if k == "min_damping" else f"{v / 1e6:.4g} MPa"])
+        for k, v in rec.achieved.items():
+            rows.append([f"achieved {k}", f"{v * L_PER_MIN:.4g} L/min" if k.startswith("worst_flow") else
+                         (_fmt(v) if k == "min_damping" else f"{v / 1e6:.4g} MPa")])
+        if rec.d_r2_above is not None:
+            rows.append(["fails just above, at", f"{rec.d_r2_above * 1e3:.5g} mm"])
+        rows.append(["feasible intervals", ", ".join(f"{a * 1e3:.4g}-{b * 1e3:.4g} mm" for a, b in rec.feasible_intervals)])
+        rows.append(["re-checked per design", "yes" if rec.verified else "NO"])
+    if rows:
+        emit_table(rows, ["quantity", "value"])
+    return 0

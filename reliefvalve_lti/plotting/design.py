@@ -1,0 +1,375 @@
+"""Plots of the design exploration: stability maps, the orifice trade-off, the
+recommendation and the uncertainty study.
+
+Each function takes ``ax=None`` (or ``axes=None`` for multi-panel figures), draws
+and returns what it drew; none calls ``show()``.  Axis values are converted from SI
+to display units (``mm``, ``mL``, ``L/min``, ``MPa``) with pint, here at the edge.
+"""
+from __future__ import annotations
+
+import numpy as np
+import matplotlib.pyplot as plt
+from matplotlib.colors import TwoSlopeNorm, LogNorm
+from matplotlib.patches import Patch
+
+from ._util import axes as _axes
+from ..units import ureg
+
+__all__ = ["plot_linear_map", "plot_nonlinear_map", "plot_stability_maps", "plot_tradeoff", "save_stability_maps",
+           "plot_recommendation", "plot_uncertainty", "display"]
+
+_DISPLAY = {"m": "mm", "m**3": "mL", "m**3/s": "L/min", "Pa": "MPa", "s": "ms", "m**2": "mm**2",
+            "kg": "g", "N/m": "N/mm"}
+_PRETTY = {"mm**2": "mm$^2$", "m**3/s": "m$^3$/s"}
+
+
+def display(name: str, values):
+    """``(values in display units, axis label)`` for a parameter or ``flow``."""
+    from ..stability_map import axis_unit
+    unit = axis_unit(name)
+    du = _DISPLAY.get(unit, unit)
+    reg = ureg()
+    try:
+        factor = reg.Quantity(1.0, reg.parse_units(unit)).to(du).magnitude
+    except Exception:
+        factor, du = 1.0, unit
+    label = "flow $Q_p - Q_L$" if name == "flow" else f"${_tex(name)}$"
+    du_txt = _PRETTY.get(du, du)
+    return np.asarray(values, dtype=float) * factor, (f"{label} [{du_txt}]" if du not in ("dimensionless", "1", "")
+                                                       else f"{label} [-]")
+
+
+def _tex(name):
+    if "_" in name:
+        a, b = name.split("_", 1)
+        return f"{a}_{{{b}}}"
+    return name
+
+
+def _geometric(v):
+    v = np.asarray(v, dtype=float)
+    if v.size < 3 or np.any(v <= 0):
+        return False
+    r = v[1:] / v[:-1]
+    d = np.diff(v)
+    return np.allclose(r, r[0], rtol=1e-6) and not np.allclose(d, d[0], rtol=1e-6)
+
+
+def _edges(v, log):
+    v = np.asarray(v, dtype=float)
+    if v.size == 1:
+        return np.array([v[0] * 0.95, v[0] * 1.05])
+    if log:
+        lv = np.log(v)
+        mid = 0.5 * (lv[1:] + lv[:-1])
+        return np.exp(np.concatenate([[lv[0] - (mid[0] - lv[0])], mid, [lv[-1] + (lv[-1] - mid[-1])]]))
+    mid = 0.5 * (v[1:] + v[:-1])
+    return np.concatenate([[v[0] - (mid[0] - v[0])], mid, [v[-1] + (v[-1] - mid[-1])]])
+
+
+def _map_axes(ax, m):
+    xv, xl = display(m.x_name, m.x_values)
+    yv, yl = display(m.y_name, m.y_values)
+    xlog, ylog = _geometric(m.x_values), _geometric(m.y_values)
+    ax.set_xlabel(xl)
+    ax.set_ylabel(yl)
+    if xlog:
+        ax.set_xscale("log")
+    if ylog:
+        ax.set_yscale("log")
+    return xv, yv, xlog, ylog
+
+
+def _seated(ax, m, xv, yv, xlog, ylog):
+    closed = ~np.asarray(m.main_open, dtype=bool)
+    if closed.any():
+        ax.pcolormesh(_edges(xv, xlog), _edges(yv, ylog), np.where(closed, 1.0, np.nan), cmap="Greys",
+                      vmin=0, vmax=2.5, shading="flat")
+        return Patch(facecolor="0.75", label="main poppet seated (no linear model)")
+    return None
+
+
+def plot_linear_map(m, ax=None, quantity: str = "min_damping", boundary: bool = True, colorbar: bool = True):
+    """Colour map of a :class:`~reliefvalve_lti.stability_map.LinearStabilityMap`.
+
+    Parameters
+    ----------
+    quantity : {"min_damping", "max_real_part"}
+        Smallest damping ratio [-] (diverging colours centred on 0: red unstable,
+        blue stable) or largest real part of the poles [rad/s].
+    boundary : bool
+        Draw the stability boundary (zero contour of the largest real part).
+
+    Returns
+    -------
+    dict
+        ``{"mesh": QuadMesh, "boundary": ContourSet or None, "colorbar": Colorbar or None}``.
+    """
+    fig, ax = _axes(ax, figsize=(6.4, 4.8))
+    xv, yv, xlog, ylog = _map_axes(ax, m)
+    data = np.asarray(getattr(m, quantity), dtype=float)
+    finite = data[np.isfinite(data)]
+    if quantity == "min_damping":
+        lo = min(float(finite.min()) if finite.size else -0.1, -1e-3)
+        hi = max(float(finite.max()) if finite.size else 0.1, 1e-3)
+        norm, cmap, clabel = TwoSlopeNorm(0.0, lo, hi), "RdBu", "smallest damping ratio $\\zeta_{min}$ [-]"
+    elif quantity == "max_real_part":
+        lo = min(float(finite.min()) if finite.size else -1.0, -1e-3)
+        hi = max(float(finite.max()) if finite.size else 1.0, 1e-3)
+        norm, cmap, clabel = TwoSlopeNorm(0.0, lo, hi), "RdBu_r", "largest real part of the poles [rad/s]"
+    else:
+        raise ValueError(f"quantity: {quantity!r} is not 'min_damping' or 'max_real_part'")
+    mesh = ax.pcolormesh(_edges(xv, xlog), _edges(yv, ylog), data, cmap=cmap, norm=norm, shading="flat")
+    handles = []
+    cs = None
+    if boundary:
+        mr = np.asarray(m.max_real_part, dtype=float)
+        if np.nanmin(mr) < 0 < np.nanmax(mr) and len(xv) > 1 and len(yv) > 1:
+            cs = ax.contour(xv, yv, mr, levels=[0.0], colors="k", linewidths=1.6)
+            handles.append(plt.Line2D([], [], color="k", lw=1.6, label="stability boundary (max Re p = 0)"))
+    patch = _seated(ax, m, xv, yv, xlog, ylog)
+    if patch is not None:
+        handles.append(patch)
+    cb = fig.colorbar(mesh, ax=ax, label=clabel) if colorbar else None
+    if handles:
+        ax.legend(handles=handles, loc="lower right", fontsize=7, framealpha=0.85)
+    ax.set_title(f"linear view ({m.model} valve)", fontsize=10)
+    return {"mesh": mesh, "boundary": cs, "colorbar": cb}
+
+
+def plot_nonlinear_map(m, ax=None, colorbar: bool = True, floor: float = 1e3):
+    """Colour map of the sustained ripple of a
+    :class:`~reliefvalve_lti.stability_map.NonlinearStabilityMap` [MPa], log colours
+    (values below ``floor`` Pa are shown at the floor).
+
+    Returns ``{"mesh": QuadMesh, "colorbar": Colorbar or None}``."""
+    fig, ax = _axes(ax, figsize=(6.4, 4.8))
+    xv, yv, xlog, ylog = _map_axes(ax, m)
+    r = np.asarray(m.ripple, dtype=float) / 1e6
+    f = floor / 1e6
+    rr = np.where(np.isfinite(r), np.maximum(r, f), np.nan)
+    vmax = max(float(np.nanmax(rr)) if np.isfinite(rr).any() else 10 * f, 10 * f)
+    mesh = ax.pcolormesh(_edges(xv, xlog), _edges(yv, ylog), rr, cmap="magma_r",
+                         norm=LogNorm(vmin=f, vmax=vmax), shading="flat")
+    cb = fig.colorbar(mesh, ax=ax, label="ripple of $p_s$ (peak-to-peak) [MPa]") if colorbar else None
+    handles = []
+    failed = ~np.isfinite(r)
+    if failed.any():
+        ax.pcolormesh(_edges(xv, xlog), _edges(yv, ylog), np.where(failed, 1.0, np.nan), cmap="Greys",
+                      vmin=0, vmax=2.5, shading="flat")
+        handles.append(Patch(facecolor="0.75", label="no result"))
+    if handles:
+        ax.legend(handles=handles, loc="lower right", fontsize=7)
+    ax.set_title(f"nonlinear view ({m.model} valve)", fontsize=10)
+    return {"mesh": mesh, "colorbar": cb}
+
+
+def plot_stability_maps(linear, nonlinear=None, axes=None, overlay_boundary: bool = True):
+    """Linear (smallest damping) and nonlinear (ripple) maps side by side; the linear
+    stability boundary is overlaid on the nonlinear map.  Returns ``(axes, drawn)``."""
+    n = 1 if nonlinear is None else 2
+    if axes is None:
+        fig, axes = plt.subplots(1, n, figsize=(6.0 * n, 4.8), layout="constrained", squeeze=False)
+        axes = axes[0]
+    drawn = [plot_linear_map(linear, ax=axes[0])]
+    if nonlinear is not None:
+        drawn.append(plot_nonlinear_map(nonlinear, ax=axes[1]))
+        if overlay_boundary:
+            mr = np.asarray(linear.max_real_part, dtype=float)
+            if np.nanmin(mr) < 0 < np.nanmax(mr):
+                xv, _ = display(linear.x_name, linear.x_values)
+                yv, _ = display(linear.y_name, linear.y_values)
+                axes[1].contour(xv, yv, mr, levels=[0.0], colors="c", linewidths=1.4, linestyles="--")
+                axes[1].legend(handles=[plt.Line2D([], [], color="c", ls="--", label="linear stability boundary")],
+                               loc="lower right", fontsize=7)
+    return axes, drawn
+
+
+def plot_tradeoff(sweep, axes=None, recommendation=None, rated_flow: float | None = 90e-3 / 60):
+    """The orifice trade-off: stability, rapidity, immunity and ripple against the swept
+    parameter, worst case over the flows (solid) and at the rated flow (dashed).
+
+    Returns ``(axes, lines)``."""
+    from ..design import METRIC_INFO
+    has_nl = "reach_time" in sweep.metrics
+    if axes is None:
+        fig, axes = plt.subplots(2, 2, figsize=(10.5, 7.2), layout="constrained", sharex=True)
+        axes = axes.ravel()
+    xv, xl = display(sweep.name, sweep.values)
+    lines = {}
+    fr = f"{sweep.flows.min() * 60e3:.3g}-{sweep.flows.max() * 60e3:.3g} L/min"
+
+    def both(ax, key, scale=1.0, label=None, color=None):
+        w = sweep.worst(key) * scale
+        (l1,) = ax.plot(xv, w, color=color, lw=1.8, label=f"{label or key}: worst over {fr}")
+        lines[key] = l1
+        if rated_flow is not None and sweep.flows.min() <= rated_flow <= sweep.flows.max():
+            (l2,) = ax.plot(xv, sweep.at_flow(key, rated_flow) * scale, color=l1.get_color(), ls="--", lw=1.1,
+                            label=f"{label or key}: at {rated_flow * 60e3:.3g} L/min")
+            lines[key + "@rated"] = l2
+        return l1
+
+    ax = axes[0]
+    both(ax, "min_damping", label="$\\zeta_{min}$")
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_ylabel("smallest damping ratio $\\zeta_{min}$ [-]")
+    ax.set_title("stability: full coupled poles", fontsize=10)
+    ax2 = ax.twinx()
+    (lpm,) = ax2.plot(xv, sweep.worst("phase_margin_main"), color="C2", lw=1.2, ls="-.",
+                      label="phase margin, main loop (Eq. 32)")
+    lines["phase_margin_main"] = lpm
+    ax2.set_ylabel("main-loop phase margin [deg]", color="C2")
+    ax2.tick_params(axis="y", colors="C2")
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = ax2.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="lower right")
+
+    ax = axes[1]
+    both(ax, "bandwidth", label="bandwidth", color="C1")
+    ax.set_ylabel("closed-loop bandwidth of $T$ [rad/s]")
+    ax.set_title("rapidity", fontsize=10)
+    if has_nl:
+        ax3 = ax.twinx()
+        (lr,) = ax3.plot(xv, sweep.worst("reach_time") * 1e3, color="C4", lw=1.4, ls="-.",
+                         label="reach time (nonlinear), worst")
+        lines["reach_time"] = lr
+        ax3.set_ylabel("reach time of the 0 -> Q step [ms]", color="C4")
+        ax3.tick_params(axis="y", colors="C4")
+        h1, l1 = ax.get_legend_handles_labels()
+        h2, l2 = ax3.get_legend_handles_labels()
+        ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="center right")
+    else:
+        ax.legend(fontsize=7, loc="lower right")
+
+    ax = axes[2]
+    both(ax, "immunity", label="immunity", color="C3")
+    from ..design import IMMUNITY_BAND
+    ax.set_ylabel("attenuation of $T$ over %.0e-%.0e rad/s [dB]" % IMMUNITY_BAND)
+    ax.set_title("immunity (high-frequency attenuation)", fontsize=10)
+    ax.legend(fontsize=7, loc="upper right")
+    ax.set_xlabel(xl)
+
+    ax = axes[3]
+    if has_nl:
+        both(ax, "ripple", scale=1e-6, label="ripple", color="C5")
+        ax.set_ylabel("ripple of $p_s$ at the end of the step [MPa]")
+        ax.set_title("sustained fluctuation (nonlinear)", fontsize=10)
+        ax.set_yscale("symlog", linthresh=1e-3)
+    else:
+        both(ax, "gain_margin_main", label="gain margin, main loop", color="C2")
+        ax.set_ylabel("main-loop gain margin [dB]")
+        ax.set_title("main-loop gain margin (Eq. 32)", fontsize=10)
+    ax.legend(fontsize=7, loc="best")
+    ax.set_xlabel(xl)
+    for a in axes:
+        a.grid(True, alpha=0.3)
+    if recommendation is not None and recommendation.d_r2 is not None and sweep.name == "d_r2":
+        xr, _ = display("d_r2", [recommendation.d_r2])
+        for a in axes:
+            a.axvline(xr[0], color="0.3", ls=":", lw=1.2)
+        axes[0].annotate(f"recommended {xr[0]:.3g} mm", (xr[0], 0.0), xytext=(4, 6), textcoords="offset points",
+                         fontsize=7, color="0.2")
+    return axes, lines
+
+
+def plot_recommendation(rec, ax=None):
+    """Worst-case smallest damping ratio against d_r2 (the coarse scan), the required
+    value, the feasible intervals and the recommended diameter.  Returns the lines drawn."""
+    fig, ax = _axes(ax)
+    d, _ = display("d_r2", rec.grid["d_r2"])
+    drawn = []
+    if "min_damping" in rec.grid:
+        drawn += ax.plot(d, rec.grid["min_damping"], "o-", ms=3, label="worst-case $\\zeta_{min}$ over the flow range")
+        drawn.append(ax.axhline(rec.requirement["min_damping"], color="C3", ls="--",
+                                label=f"required $\\zeta_{{min}}$ = {rec.requirement['min_damping']:.3g}"))
+        ax.set_ylabel("smallest damping ratio [-]")
+    for lo, hi in rec.feasible_intervals:
+        ax.axvspan(lo * 1e3, hi * 1e3, color="C2", alpha=0.12)
+    if rec.d_r2 is not None:
+        drawn.append(ax.axvline(rec.d_r2 * 1e3, color="C2", lw=1.5, label=f"recommended d_r2 = {rec.d_r2 * 1e3:.4g} mm"))
+    ax.set_xlabel("orifice diameter $d_{r2}$ [mm]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    return drawn
+
+
+def plot_uncertainty(res, axes=None):
+    """Uncertainty study: probability of stability per candidate d_r2, distributions of the
+    smallest damping ratio (and of ripple and reach time with the simulator), and the
+    sensitivity ranking.  Returns ``(axes, drawn)``."""
+    has_nl = "ripple" in res.metrics
+    n = 4 if has_nl else 3
+    if axes is None:
+        fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 4.2), layout="constrained")
+    d_mm = res.d_r2 * 1e3
+    drawn = {}
+    ax = axes[0]
+    p, lo, hi = res.probability_stable()
+    drawn["probability"] = ax.errorbar(d_mm, p, yerr=[p - lo, hi - p], fmt="o-", capsize=3,
+                                       label="P(linearly stable), 95 % Wilson interval")
+    ax.set_ylim(-0.03, 1.05)
+    ax.set_xlabel("orifice diameter $d_{r2}$ [mm]")
+    ax.set_ylabel("probability [-]")
+    ax.set_title(f"{res.n_samples} samples (LHS, seed {res.seed})", fontsize=10)
+    ax.legend(fontsize=7, loc="lower right")
+    ax = axes[1]
+    z = res.metrics["min_damping"]
+    pos = np.arange(len(d_mm))
+    drawn["damping"] = ax.boxplot([v[np.isfinite(v)] for v in z], positions=pos, widths=0.6, showfliers=True,
+                                  flierprops=dict(ms=2))
+    ax.set_xticks(pos, [f"{v:.3g}" for v in d_mm])
+    ax.axhline(0, color="k", lw=0.8)
+    ax.set_xlabel("orifice diameter $d_{r2}$ [mm]")
+    ax.set_ylabel("smallest damping ratio $\\zeta_{min}$ [-]")
+    ax.set_title("distribution of $\\zeta_{min}$", fontsize=10)
+    k = 2
+    if has_nl:
+        ax = axes[2]
+        r = res.metrics["ripple"] / 1e6
+        t = res.metrics["reach_time"] * 1e3
+        drawn["ripple"] = ax.boxplot([v[np.isfinite(v)] for v in r], positions=pos - 0.18, widths=0.3,
+                                     patch_artist=True, boxprops=dict(facecolor="C5", alpha=0.5), flierprops=dict(ms=2))
+        ax.set_ylabel("ripple of $p_s$ [MPa]", color="C5")
+        ax.set_yscale("symlog", linthresh=1e-3)
+        ax4 = ax.twinx()
+        drawn["reach_time"] = ax4.boxplot([v[np.isfinite(v)] for v in t], positions=pos + 0.18, widths=0.3,
+                                          patch_artist=True, boxprops=dict(facecolor="C4", alpha=0.5),
+                                          flierprops=dict(ms=2))
+        ax4.set_ylabel("reach time [ms]", color="C4")
+        ax.set_xticks(pos, [f"{v:.3g}" for v in d_mm])
+        ax.set_xlabel("orifice diameter $d_{r2}$ [mm]")
+        ax.set_title("ripple (left) and reach time (right)", fontsize=10)
+        k = 3
+    ax = axes[k]
+    ranking = res.sensitivity()
+    names = [r[0] for r in ranking][::-1]
+    vals = [r[1] for r in ranking][::-1]
+    drawn["sensitivity"] = ax.barh(names, vals, color=["C3" if v < 0 else "C0" for v in vals])
+    ax.axvline(0, color="k", lw=0.8)
+    ax.set_xlabel("Spearman rank correlation with $\\zeta_{min}$ [-]")
+    ax.set_title(f"sensitivity at d_r2 = {res.sensitivity_d_r2() * 1e3:.3g} mm", fontsize=10)
+    for a in axes:
+        a.grid(True, alpha=0.3)
+    return axes, drawn
+
+
+def save_stability_maps(linear, nonlinear, path, dpi: int = 110):
+    """Draw :func:`plot_stability_maps` into an image file (atomic write); returns the path."""
+    import os
+    import tempfile
+    axes, _ = plot_stability_maps(linear, nonlinear)
+    fig = axes[0].figure
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    ext = os.path.splitext(path)[1] or ".png"
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".map.", suffix=ext, dir=folder)
+        os.close(fd)
+        fig.savefig(tmp, dpi=dpi)
+        os.replace(tmp, path)
+    except OSError as exc:
+        from ..errors import OutputError
+        raise OutputError(f"--png: {path!r} cannot be written: {exc.strerror or exc}") from None
+    finally:
+        plt.close(fig)
+    return path
