@@ -1,0 +1,670 @@
+"""Compiled (numba) kernels of the nonlinear simulation, Eqs. (8)-(18).
+
+Nothing here is public API: :mod:`reliefvalve_lti.simulation` packs the parameters,
+calls these kernels and turns their raw arrays into result objects.  The kernels
+are compiled on first use and cached on disk (``cache=True``), so the compile cost
+(about 10-20 s on a 2-core machine) is paid once per installation.
+
+Contents
+--------
+* :func:`rhs_jac` -- right-hand side of Eqs. (8)-(18) and its analytic Jacobian
+  for both valves, with the seat-contact modes (a seated poppet has ``y = dy/dt = 0``
+  and its two rows are zero).  It is tested against the plain-NumPy reference
+  :func:`reliefvalve_lti.nonlinear_model.rhs` and against finite differences.
+* :func:`integrate_many` -- the default solver: RODAS4, an L-stable, stiffly
+  accurate Rosenbrock method of order 4 with an embedded order-3 error estimate
+  and order-3 dense output (Hairer & Wanner, *Solving Ordinary Differential
+  Equations II*, 2nd ed., Sec. IV.7; coefficients of their code ``rodas.f``),
+  with event location for the seat contacts, run over many parameter sets in
+  parallel (``numba.prange``).
+* :func:`integrate_fixed_many` -- the paper's approach for reference (Sec. 5.1:
+  "ode45 ... Runge-Kutta method ... fixed time step 1e-6 s"): the explicit
+  Dormand-Prince 5(4) formula of ode45 at a fixed step, with the seat contacts
+  applied by projection at the end of each step.
+
+Layout of the constants vector ``c`` (per parameter set, SI): see the ``I_*``
+indices below and :func:`reliefvalve_lti.simulation.kernel_constants`.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+# -- constants vector layout ---------------------------------------------------------------
+I_EVA, I_EVB, I_EVC, I_EVBC = 0, 1, 2, 3          # E/V_A, E/V_B, E/V_C, E/(V_B+V_C) [Pa/m^3]
+I_A1, I_A2 = 4, 5                                 # poppet areas [m^2]
+I_CY, I_CR1, I_CX = 6, 7, 8                       # flow constants of Eqs. (3), (4), (7) [m^2 sqrt(m^3/kg)]
+I_GR = 9                                          # laminar conductance of R2, Eq. (6) [m^3/(s Pa)]
+I_K1, I_Y0, I_K2, I_X0 = 10, 11, 12, 13           # springs [N/m, m]
+I_KD, I_KG = 14, 15                               # steady flow-force coefficients [m]
+I_M1, I_M2 = 16, 17                               # masses [kg]
+I_FM1, I_FT1, I_FM2, I_FT2 = 18, 19, 20, 21       # damping: f = f_m + f_t sqrt(|p|), Eqs. (10)-(12), (16)-(18)
+I_REG = 22                                        # regularisation pressure of the square roots [Pa]
+NC = 23
+
+# -- statistics vector layout ----------------------------------------------------------------
+S_STATUS, S_STEPS, S_ACCEPT, S_REJECT, S_FEV, S_JEV, S_EVENTS, S_TLAST, S_HLAST, S_PMIN, S_SEATY, S_SEATX = range(12)
+NSTAT = 12
+
+OK, MAX_STEPS, STEP_UNDERFLOW, NONFINITE, DIVERGED = 0, 1, 2, 3, 4
+STATUS_TEXT = {OK: "ok", MAX_STEPS: "maximum number of steps exceeded",
+               STEP_UNDERFLOW: "step size underflow (the solver cannot meet the tolerance)",
+               NONFINITE: "the state became non-finite", DIVERGED: "the solution diverged (|p| > 1e10 Pa)"}
+
+# -- RODAS4 coefficients (Hairer & Wanner, rodas.f, transformed formulation) --------------------
+GAMMA = 0.25
+A21 = 1.544
+A31, A32 = 0.9466785280815826, 0.2557011698983284
+A41, A42, A43 = 3.314825187068521, 2.896124015972201, 0.9986419139977817
+A51, A52, A53, A54 = 1.221224509226641, 6.019134481288629, 12.53708332932087, -0.6878860361058950
+C21 = -5.6688
+C31, C32 = -2.430093356833875, -0.2063599157091915
+C41, C42, C43 = -0.1073529058151375, -9.594562251023355, -20.47028614809616
+C51, C52, C53, C54 = 7.496443313967647, -10.24680431464352, -33.99990352819905, 11.70890893206160
+C61, C62, C63, C64, C65 = (8.083246795921522, -7.981132988064893, -31.52159432874371,
+                           16.31930543123136, -6.058818238834054)
+CC2, CC3, CC4 = 0.386, 0.21, 0.63
+D1, D2, D3, D4 = 0.25, -0.1043, 0.1035, -0.0362
+H21, H22, H23, H24, H25 = (10.12623508344586, -7.487995877610167, -34.80091861555747,
+                           -7.992771707568823, 1.025137723295662)
+H31, H32, H33, H34, H35 = (-0.6762803392801253, 6.087714651680015, 16.43084320892478,
+                           24.76722511418386, -6.594389125716872)
+
+
+@njit(cache=True, inline="always")
+def _ssqrt(dp, reg):
+    """Sign-correct square root ``sign(dp) sqrt|dp|`` and its derivative, C1-regularised
+    by an odd cubic below ``|dp| = reg`` (same as ``nonlinear_model.ssqrt``)."""
+    a = abs(dp)
+    if a >= reg:
+        r = math.sqrt(a)
+        return (r if dp >= 0.0 else -r), 0.5 / r
+    sr = math.sqrt(reg)
+    u = dp / reg
+    return 0.5 * sr * u * (3.0 - u * u), 1.5 * (1.0 - u * u) / sr
+
+
+@njit(cache=True, inline="always")
+def _rsqrt(p, reg):
+    """``sqrt|p|`` (damping, Eqs. 12 and 18) and its derivative, C1-regularised by an
+    even quadratic below ``|p| = reg`` (same as ``nonlinear_model.rsqrt``)."""
+    a = abs(p)
+    if a >= reg:
+        r = math.sqrt(a)
+        return r, (0.5 / r if p >= 0.0 else -0.5 / r)
+    sr = math.sqrt(reg)
+    u = p / reg
+    return sr * (0.75 + 0.25 * u * u), 0.5 * u / sr
+
+
+@njit(cache=True)
+def rhs_jac(c, model, z, q, seat_y, seat_x, f, J, want_jac):
+    """Right-hand side ``f = dz/dt`` of Eqs. (8)-(18) and (optionally) ``J = df/dz``.
+
+    ``model`` 0 = original (states p_s p_b p_c y v_y x v_x), 1 = contrast (states
+    p_s p_c y v_y x v_x, chambers B and C merged).  ``q`` is the flow [m^3/s];
+    ``seat_y``/``seat_x`` true means that poppet is seated (its rows are zero).
+    """
+    reg = c[I_REG]
+    if model == 0:
+        ps, pb, pc, y, vy, x, vx = z[0], z[1], z[2], z[3], z[4], z[5], z[6]
+        ips, ipb, ipc, iy, ivy, ix, ivx = 0, 1, 2, 3, 4, 5, 6
+    else:
+        ps, pc, y, vy, x, vx = z[0], z[1], z[2], z[3], z[4], z[5]
+        pb = pc
+        ips, ipb, ipc, iy, ivy, ix, ivx = 0, 1, 1, 2, 3, 4, 5
+    A1, A2 = c[I_A1], c[I_A2]
+    ye = y if y > 0.0 else 0.0
+    xe = x if x > 0.0 else 0.0
+    hy = 1.0 if y > 0.0 else 0.0
+    hx = 1.0 if x > 0.0 else 0.0
+    s_ps, ds_ps = _ssqrt(ps, reg)
+    s_r1, ds_r1 = _ssqrt(ps - pc, reg)
+    s_pc, ds_pc = _ssqrt(pc, reg)
+    r_ps, dr_ps = _rsqrt(ps, reg)
+    r_pc, dr_pc = _rsqrt(pc, reg)
+    Qy = c[I_CY] * ye * s_ps                      # Eq. (3)
+    Qr1 = c[I_CR1] * s_r1                         # Eq. (4)
+    Qx = c[I_CX] * xe * s_pc                      # Eq. (7)
+    f1 = c[I_FM1] + c[I_FT1] * r_ps               # Eqs. (10)-(12)
+    f2 = c[I_FM2] + c[I_FT2] * r_pc               # Eqs. (16)-(18)
+    m1, m2 = c[I_M1], c[I_M2]
+    eva = c[I_EVA]
+    f[ips] = eva * (q - Qr1 - Qy - A1 * vy)                                                  # Eq. (8)
+    ay = (A1 * (ps - pb) - c[I_K1] * (y + c[I_Y0]) - c[I_KD] * ye * ps - f1 * vy) / m1       # Eq. (9)
+    ax = (A2 * pc - c[I_K2] * (x + c[I_X0]) - c[I_KG] * xe * pc - f2 * vx) / m2              # Eq. (15)
+    if model == 0:
+        Qr2 = c[I_GR] * (pb - pc)                                                            # Eq. (6)
+        f[ipb] = c[I_EVB] * (A1 * vy - Qr2)                                                  # Eq. (13)
+        f[ipc] = c[I_EVC] * (Qr1 + Qr2 - Qx - A2 * vx)                                       # Eq. (14)
+    else:
+        f[ipc] = c[I_EVBC] * (Qr1 + A1 * vy - Qx - A2 * vx)                                  # Eqs. (13)+(14), B+C merged
+    if seat_y:
+        f[iy] = 0.0
+        f[ivy] = 0.0
+    else:
+        f[iy] = vy
+        f[ivy] = ay
+    if seat_x:
+        f[ix] = 0.0
+        f[ivx] = 0.0
+    else:
+        f[ix] = vx
+        f[ivx] = ax
+    if not want_jac:
+        return
+    n = 7 if model == 0 else 6
+    for i in range(n):
+        for j in range(n):
+            J[i, j] = 0.0
+    cr1 = c[I_CR1]
+    # chamber A, Eq. (8)
+    J[ips, ips] = eva * (-cr1 * ds_r1 - c[I_CY] * ye * ds_ps)
+    J[ips, ipc] = eva * cr1 * ds_r1
+    J[ips, iy] = -eva * c[I_CY] * s_ps * hy
+    J[ips, ivy] = -eva * A1
+    if model == 0:
+        evb, evc, gr = c[I_EVB], c[I_EVC], c[I_GR]
+        J[ipb, ipb] = -evb * gr
+        J[ipb, ipc] = evb * gr
+        J[ipb, ivy] = evb * A1
+        J[ipc, ips] = evc * cr1 * ds_r1
+        J[ipc, ipb] = evc * gr
+        J[ipc, ipc] = evc * (-cr1 * ds_r1 - gr - c[I_CX] * xe * ds_pc)
+        J[ipc, ix] = -evc * c[I_CX] * s_pc * hx
+        J[ipc, ivx] = -evc * A2
+    else:
+        ev = c[I_EVBC]
+        J[ipc, ips] = ev * cr1 * ds_r1
+        J[ipc, ipc] = ev * (-cr1 * ds_r1 - c[I_CX] * xe * ds_pc)
+        J[ipc, ivy] = ev * A1
+        J[ipc, ix] = -ev * c[I_CX] * s_pc * hx
+        J[ipc, ivx] = -ev * A2
+    if not seat_y:
+        J[iy, ivy] = 1.0
+        J[ivy, ips] = (A1 - c[I_KD] * ye - c[I_FT1] * dr_ps * vy) / m1
+        J[ivy, ipb] += -A1 / m1          # contrast: ipb == ipc, the p_c column gathers both terms
+        J[ivy, iy] = (-c[I_K1] - c[I_KD] * ps * hy) / m1
+        J[ivy, ivy] = -f1 / m1
+    if not seat_x:
+        J[ix, ivx] = 1.0
+        J[ivx, ipc] += (A2 - c[I_KG] * xe - c[I_FT2] * dr_pc * vx) / m2
+        J[ivx, ix] = (-c[I_K2] - c[I_KG] * pc * hx) / m2
+        J[ivx, ivx] = -f2 / m2
+
+
+@njit(cache=True, inline="always")
+def _force_y(c, model, z):
+    """Net force on the main poppet without damping, Eq. (9) [N]."""
+    if model == 0:
+        ps, pb, y = z[0], z[1], z[3]
+    else:
+        ps, pb, y = z[0], z[1], z[2]
+    ye = y if y > 0.0 else 0.0
+    return c[I_A1] * (ps - pb) - c[I_K1] * (y + c[I_Y0]) - c[I_KD] * ye * ps
+
+
+@njit(cache=True, inline="always")
+def _force_x(c, model, z):
+    """Net force on the pilot poppet without damping, Eq. (15) [N]."""
+    if model == 0:
+        pc, x = z[2], z[5]
+    else:
+        pc, x = z[1], z[4]
+    xe = x if x > 0.0 else 0.0
+    return c[I_A2] * pc - c[I_K2] * (x + c[I_X0]) - c[I_KG] * xe * pc
+
+
+@njit(cache=True)
+def _lu(a, piv, n):
+    """In-place LU factorisation with partial pivoting; returns False if singular."""
+    for k in range(n):
+        p = k
+        m = abs(a[k, k])
+        for i in range(k + 1, n):
+            if abs(a[i, k]) > m:
+                m = abs(a[i, k])
+                p = i
+        piv[k] = p
+        if m == 0.0 or not math.isfinite(m):
+            return False
+        if p != k:
+            for j in range(n):
+                t = a[k, j]
+                a[k, j] = a[p, j]
+                a[p, j] = t
+        inv = 1.0 / a[k, k]
+        for i in range(k + 1, n):
+            a[i, k] *= inv
+            lik = a[i, k]
+            if lik != 0.0:
+                for j in range(k + 1, n):
+                    a[i, j] -= lik * a[k, j]
+    return True
+
+
+@njit(cache=True)
+def _lu_solve(a, piv, b, n):
+    for k in range(n):
+        p = piv[k]
+        if p != k:
+            t = b[k]
+            b[k] = b[p]
+            b[p] = t
+    for i in range(1, n):
+        s = b[i]
+        for j in range(i):
+            s -= a[i, j] * b[j]
+        b[i] = s
+    for i in range(n - 1, -1, -1):
+        s = b[i]
+        for j in range(i + 1, n):
+            s -= a[i, j] * b[j]
+        b[i] = s / a[i, i]
+
+
+@njit(cache=True)
+def _fu(c, model, u, sc, q, sy, sx, fu, Ju, zt, ft, Jt, want_jac, n):
+    """Scaled right-hand side: ``u = z / sc``; ``fu = f(sc u) / sc``, ``Ju = D^-1 J D``."""
+    for i in range(n):
+        zt[i] = u[i] * sc[i]
+    rhs_jac(c, model, zt, q, sy, sx, ft, Jt, want_jac)
+    for i in range(n):
+        fu[i] = ft[i] / sc[i]
+    if want_jac:
+        for i in range(n):
+            for j in range(n):
+                Ju[i, j] = Jt[i, j] * sc[j] / sc[i]
+
+
+@njit(cache=True)
+def _pmin(c, model, z, pmin):
+    if z[0] < pmin:
+        pmin = z[0]
+    if z[1] < pmin:
+        pmin = z[1]
+    if model == 0 and z[2] < pmin:
+        pmin = z[2]
+    return pmin
+
+
+@njit(cache=True)
+def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc, h_init, h_max,
+                    max_steps, evt_tol, out, stats, zf):
+    """Integrate one run with RODAS4 and seat-contact events.
+
+    Parameters
+    ----------
+    c : (NC,) constants; model : 0 original, 1 contrast; z0 : (n,) initial state [SI];
+    seat0 : (2,) initial seat modes (main, pilot), 1 = seated;
+    knots_t, knots_q : piecewise-linear flow Q(t) [s, m^3/s]; equal consecutive times
+    make a jump; steps never cross a knot;
+    t_out : increasing output times [s], within [knots_t[0], knots_t[-1]];
+    rtol : relative tolerance; atol : absolute tolerance relative to ``sc``;
+    sc : (n,) state scales (the solver works in ``z / sc``);
+    h_init, h_max : first and largest step [s]; max_steps : attempted-step limit;
+    evt_tol : time tolerance of the event location [s];
+    out : (len(t_out), n_store) output, the first ``n_store`` states at t_out;
+    stats : (NSTAT,) filled with the solver statistics; zf : (n,) final state.
+
+    Returns the status code (``OK`` = 0 on success).
+    """
+    n = z0.shape[0]
+    n_store = out.shape[1]
+    iy = 3 if model == 0 else 2
+    ix = iy + 2
+    u = np.empty(n)
+    for i in range(n):
+        u[i] = z0[i] / sc[i]
+    sy = seat0[0] != 0
+    sx = seat0[1] != 0
+    f0 = np.empty(n)
+    fx = np.zeros(n)
+    Ju = np.empty((n, n))
+    E = np.empty((n, n))
+    piv = np.empty(n, dtype=np.int64)
+    zt = np.empty(n)
+    ft = np.empty(n)
+    Jt = np.empty((n, n))
+    k1 = np.empty(n)
+    k2 = np.empty(n)
+    k3 = np.empty(n)
+    k4 = np.empty(n)
+    k5 = np.empty(n)
+    k6 = np.empty(n)
+    ui = np.empty(n)
+    fi = np.empty(n)
+    unew = np.empty(n)
+    znew = np.empty(n)
+    zold = np.empty(n)
+    dummy = np.empty((n, n))
+    for s in range(NSTAT):
+        stats[s] = 0.0
+    n_out = t_out.shape[0]
+    ko = 0
+    t = knots_t[0]
+    while ko < n_out and t_out[ko] <= t:
+        for i in range(n_store):
+            out[ko, i] = u[i] * sc[i]
+        ko += 1
+    pmin = _pmin(c, model, z0, 1e300)
+    h = h_init
+    nsteps = 0
+    status = OK
+    n_knots = knots_t.shape[0]
+    for seg in range(n_knots - 1):
+        ta = knots_t[seg]
+        tb = knots_t[seg + 1]
+        if tb <= ta:
+            continue
+        qa = knots_q[seg]
+        dq = (knots_q[seg + 1] - qa) / (tb - ta)
+        fx[0] = c[I_EVA] * dq / sc[0]       # time derivative of f (only Eq. 8 depends on t)
+        t = ta
+        h = h_init                          # restart after a knot (the flow may jump there)
+        have_jac = False
+        while t < tb:
+            if nsteps >= max_steps:
+                status = MAX_STEPS
+                break
+            if h > h_max:
+                h = h_max
+            last = False
+            if t + h >= tb - 1e-12 * (tb - ta):
+                h = tb - t
+                last = True
+            if h < 1e-15 + 1e-13 * abs(t):
+                status = STEP_UNDERFLOW
+                break
+            nsteps += 1
+            if not have_jac:
+                _fu(c, model, u, sc, qa + dq * (t - ta), sy, sx, f0, Ju, zt, ft, Jt, True, n)
+                stats[S_FEV] += 1
+                stats[S_JEV] += 1
+                have_jac = True
+            fac = 1.0 / (h * GAMMA)
+            for i in range(n):
+                for j in range(n):
+                    E[i, j] = -Ju[i, j]
+                E[i, i] += fac
+            ok = _lu(E, piv, n)
+            if ok:
+                # stage 1
+                for i in range(n):
+                    k1[i] = f0[i] + h * D1 * fx[i]
+                _lu_solve(E, piv, k1, n)
+                # stage 2
+                for i in range(n):
+                    ui[i] = u[i] + A21 * k1[i]
+                _fu(c, model, ui, sc, qa + dq * (t + CC2 * h - ta), sy, sx, fi, dummy, zt, ft, Jt, False, n)
+                for i in range(n):
+                    k2[i] = fi[i] + (C21 / h) * k1[i] + h * D2 * fx[i]
+                _lu_solve(E, piv, k2, n)
+                # stage 3
+                for i in range(n):
+                    ui[i] = u[i] + A31 * k1[i] + A32 * k2[i]
+                _fu(c, model, ui, sc, qa + dq * (t + CC3 * h - ta), sy, sx, fi, dummy, zt, ft, Jt, False, n)
+                for i in range(n):
+                    k3[i] = fi[i] + (C31 * k1[i] + C32 * k2[i]) / h + h * D3 * fx[i]
+                _lu_solve(E, piv, k3, n)
+                # stage 4
+                for i in range(n):
+                    ui[i] = u[i] + A41 * k1[i] + A42 * k2[i] + A43 * k3[i]
+                _fu(c, model, ui, sc, qa + dq * (t + CC4 * h - ta), sy, sx, fi, dummy, zt, ft, Jt, False, n)
+                for i in range(n):
+                    k4[i] = fi[i] + (C41 * k1[i] + C42 * k2[i] + C43 * k3[i]) / h + h * D4 * fx[i]
+                _lu_solve(E, piv, k4, n)
+                # stage 5 (at t + h)
+                for i in range(n):
+                    ui[i] = u[i] + A51 * k1[i] + A52 * k2[i] + A53 * k3[i] + A54 * k4[i]
+                _fu(c, model, ui, sc, qa + dq * (t + h - ta), sy, sx, fi, dummy, zt, ft, Jt, False, n)
+                for i in range(n):
+                    k5[i] = fi[i] + (C51 * k1[i] + C52 * k2[i] + C53 * k3[i] + C54 * k4[i]) / h
+                _lu_solve(E, piv, k5, n)
+                # stage 6: embedded solution ui + k5, then the final correction k6
+                for i in range(n):
+                    ui[i] = ui[i] + k5[i]
+                _fu(c, model, ui, sc, qa + dq * (t + h - ta), sy, sx, fi, dummy, zt, ft, Jt, False, n)
+                for i in range(n):
+                    k6[i] = fi[i] + (C61 * k1[i] + C62 * k2[i] + C63 * k3[i] + C64 * k4[i] + C65 * k5[i]) / h
+                _lu_solve(E, piv, k6, n)
+                stats[S_FEV] += 5
+                err = 0.0
+                for i in range(n):
+                    unew[i] = ui[i] + k6[i]
+                    w = atol + rtol * max(abs(u[i]), abs(unew[i]))
+                    err += (k6[i] / w) ** 2
+                err = math.sqrt(err / n)
+                if not math.isfinite(err):
+                    ok = False
+            if not ok:
+                stats[S_REJECT] += 1
+                h *= 0.25
+                continue
+            if err > 1.0:
+                stats[S_REJECT] += 1
+                h *= max(0.2, 0.9 * err ** -0.25)
+                continue
+            # -- seat-contact events within the step -------------------------------------------
+            for i in range(n):
+                znew[i] = unew[i] * sc[i]
+                zold[i] = u[i] * sc[i]
+            theta = 2.0
+            if not sy and znew[iy] < 0.0:
+                th = zold[iy] / (zold[iy] - znew[iy]) if zold[iy] > 0.0 else 0.0
+                theta = min(theta, th)
+            if not sx and znew[ix] < 0.0:
+                th = zold[ix] / (zold[ix] - znew[ix]) if zold[ix] > 0.0 else 0.0
+                theta = min(theta, th)
+            if sy:
+                fn = _force_y(c, model, znew)
+                if fn > 0.0:
+                    fo = _force_y(c, model, zold)
+                    th = fo / (fo - fn) if fo < 0.0 else 0.0
+                    theta = min(theta, th)
+            if sx:
+                fn = _force_x(c, model, znew)
+                if fn > 0.0:
+                    fo = _force_x(c, model, zold)
+                    th = fo / (fo - fn) if fo < 0.0 else 0.0
+                    theta = min(theta, th)
+            if theta <= 1.0 and (1.0 - theta) * h > evt_tol:
+                # retry the step so that it ends just after the first event
+                h = theta * h + 0.5 * evt_tol
+                continue
+            # -- accept ------------------------------------------------------------------
+            stats[S_ACCEPT] += 1
+            t_new = tb if last else t + h
+            while ko < n_out and t_out[ko] <= t_new:
+                th = (t_out[ko] - t) / h
+                if th > 1.0:
+                    th = 1.0
+                for i in range(n_store):
+                    cont2 = H21 * k1[i] + H22 * k2[i] + H23 * k3[i] + H24 * k4[i] + H25 * k5[i]
+                    cont3 = H31 * k1[i] + H32 * k2[i] + H33 * k3[i] + H34 * k4[i] + H35 * k5[i]
+                    out[ko, i] = sc[i] * ((1.0 - th) * u[i] + th * (unew[i] + (1.0 - th) * (cont2 + th * cont3)))
+                ko += 1
+            t = t_new
+            for i in range(n):
+                u[i] = unew[i]
+            have_jac = False
+            if theta <= 1.0:
+                # apply the events at the end of the step
+                stats[S_EVENTS] += 1
+                if not sy and znew[iy] < 0.0:
+                    u[iy] = 0.0
+                    u[iy + 1] = 0.0
+                    znew[iy] = 0.0
+                    znew[iy + 1] = 0.0
+                    sy = _force_y(c, model, znew) <= 0.0     # perfectly inelastic impact
+                elif sy and _force_y(c, model, znew) > 0.0:
+                    sy = False                               # lift-off
+                if not sx and znew[ix] < 0.0:
+                    u[ix] = 0.0
+                    u[ix + 1] = 0.0
+                    znew[ix] = 0.0
+                    znew[ix + 1] = 0.0
+                    sx = _force_x(c, model, znew) <= 0.0
+                elif sx and _force_x(c, model, znew) > 0.0:
+                    sx = False
+            ok_state = True
+            for i in range(n):
+                if not math.isfinite(u[i]):
+                    ok_state = False
+            if not ok_state:
+                status = NONFINITE
+                break
+            if abs(znew[0]) > 1e10:
+                status = DIVERGED
+                break
+            pmin = _pmin(c, model, znew, pmin)
+            fac_h = 0.9 * err ** -0.25 if err > 0.0 else 6.0
+            h *= min(6.0, max(0.2, fac_h))
+        if status != OK:
+            break
+    stats[S_STATUS] = status
+    stats[S_STEPS] = nsteps
+    stats[S_TLAST] = t
+    stats[S_HLAST] = h
+    stats[S_PMIN] = pmin
+    stats[S_SEATY] = 1.0 if sy else 0.0
+    stats[S_SEATX] = 1.0 if sx else 0.0
+    for i in range(n):
+        zf[i] = u[i] * sc[i]
+    return status
+
+
+@njit(cache=True, parallel=True)
+def integrate_many(C, model, Z0, SEAT0, knots_t, knots_q, t_out, rtol, atol, sc_all, h_init, h_max,
+                   max_steps, evt_tol, OUT, STATS, ZF):
+    """:func:`integrate_rodas` over many parameter sets in parallel (``prange``).
+
+    ``C`` (m, NC), ``Z0`` (m, n), ``SEAT0`` (m, 2), ``sc_all`` (m, n), ``OUT``
+    (m, len(t_out), n_store), ``STATS`` (m, NSTAT), ``ZF`` (m, n)."""
+    m = C.shape[0]
+    for r in prange(m):
+        integrate_rodas(C[r], model, Z0[r], SEAT0[r], knots_t, knots_q, t_out, rtol, atol, sc_all[r],
+                        h_init, h_max, max_steps, evt_tol, OUT[r], STATS[r], ZF[r])
+
+
+# -- the paper's approach: fixed-step Dormand-Prince (ode45's formula) ---------------------------
+DP_A = ((0.2, 0.0, 0.0, 0.0, 0.0),
+        (3.0 / 40.0, 9.0 / 40.0, 0.0, 0.0, 0.0),
+        (44.0 / 45.0, -56.0 / 15.0, 32.0 / 9.0, 0.0, 0.0),
+        (19372.0 / 6561.0, -25360.0 / 2187.0, 64448.0 / 6561.0, -212.0 / 729.0, 0.0),
+        (9017.0 / 3168.0, -355.0 / 33.0, 46732.0 / 5247.0, 49.0 / 176.0, -5103.0 / 18656.0))
+DP_B = (35.0 / 384.0, 0.0, 500.0 / 1113.0, 125.0 / 192.0, -2187.0 / 6784.0, 11.0 / 84.0)
+DP_C = (0.0, 0.2, 0.3, 0.8, 8.0 / 9.0, 1.0)
+
+
+@njit(cache=True)
+def integrate_fixed(c, model, z0, seat0, knots_t, knots_q, t_out, dt, out, stats, zf):
+    """Fixed-step Dormand-Prince 5 (the paper's Sec. 5.1 approach) with seat projection.
+
+    After every step a poppet below its seat is put on it with zero velocity
+    (seated if the net force holds it there); a seated poppet is released when its
+    net force becomes positive.  Output by linear interpolation between steps.
+    Returns the status code (``DIVERGED`` when the explicit method blows up)."""
+    n = z0.shape[0]
+    n_store = out.shape[1]
+    iy = 3 if model == 0 else 2
+    ix = iy + 2
+    z = z0.copy()
+    zs = np.empty(n)
+    K = np.empty((6, n))
+    ft = np.empty(n)
+    dummy = np.empty((n, n))
+    zprev = np.empty(n)
+    sy = seat0[0] != 0
+    sx = seat0[1] != 0
+    for s in range(NSTAT):
+        stats[s] = 0.0
+    n_out = t_out.shape[0]
+    ko = 0
+    t = knots_t[0]
+    while ko < n_out and t_out[ko] <= t:
+        for i in range(n_store):
+            out[ko, i] = z[i]
+        ko += 1
+    status = OK
+    nsteps = 0
+    pmin = _pmin(c, model, z0, 1e300)
+    for seg in range(knots_t.shape[0] - 1):
+        ta = knots_t[seg]
+        tb = knots_t[seg + 1]
+        if tb <= ta:
+            continue
+        qa = knots_q[seg]
+        dq = (knots_q[seg + 1] - qa) / (tb - ta)
+        m = int(math.ceil((tb - ta) / dt - 1e-9))
+        h = (tb - ta) / m
+        for k in range(m):
+            t0 = ta + k * h
+            for st in range(6):
+                for i in range(n):
+                    acc = z[i]
+                    for j in range(st):
+                        acc += h * DP_A[st - 1][j] * K[j, i]
+                    zs[i] = acc
+                rhs_jac(c, model, zs, qa + dq * (t0 + DP_C[st] * h - ta), sy, sx, ft, dummy, False)
+                for i in range(n):
+                    K[st, i] = ft[i]
+            for i in range(n):
+                zprev[i] = z[i]
+                acc = z[i]
+                for st in range(6):
+                    acc += h * DP_B[st] * K[st, i]
+                z[i] = acc
+            nsteps += 1
+            bad = False
+            for i in range(n):
+                if not math.isfinite(z[i]):
+                    bad = True
+            if bad:
+                status = NONFINITE
+            elif abs(z[0]) > 1e10 or abs(z[1]) > 1e10:
+                status = DIVERGED
+            if status != OK:
+                t = t0 + h
+                break
+            # seat projection
+            if not sy and z[iy] < 0.0:
+                z[iy] = 0.0
+                z[iy + 1] = 0.0
+                sy = _force_y(c, model, z) <= 0.0
+                stats[S_EVENTS] += 1
+            elif sy and _force_y(c, model, z) > 0.0:
+                sy = False
+                stats[S_EVENTS] += 1
+            if not sx and z[ix] < 0.0:
+                z[ix] = 0.0
+                z[ix + 1] = 0.0
+                sx = _force_x(c, model, z) <= 0.0
+                stats[S_EVENTS] += 1
+            elif sx and _force_x(c, model, z) > 0.0:
+                sx = False
+                stats[S_EVENTS] += 1
+            pmin = _pmin(c, model, z, pmin)
+            t1 = tb if k == m - 1 else t0 + h
+            while ko < n_out and t_out[ko] <= t1:
+                th = (t_out[ko] - t0) / h
+                for i in range(n_store):
+                    out[ko, i] = (1.0 - th) * zprev[i] + th * z[i]
+                ko += 1
+            t = t1
+        if status != OK:
+            break
+    stats[S_STATUS] = status
+    stats[S_STEPS] = nsteps
+    stats[S_ACCEPT] = nsteps
+    stats[S_FEV] = 6 * nsteps
+    stats[S_TLAST] = t
+    stats[S_HLAST] = dt
+    stats[S_PMIN] = pmin
+    stats[S_SEATY] = 1.0 if sy else 0.0
+    stats[S_SEATX] = 1.0 if sx else 0.0
+    for i in range(n):
+        zf[i] = z[i]
+    return status

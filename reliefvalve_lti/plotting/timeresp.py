@@ -1,0 +1,154 @@
+"""Time responses of the nonlinear simulation: step responses (Figs. 17-21) and the
+ramp p-Q characteristic (Fig. 15)."""
+from __future__ import annotations
+
+import numpy as np
+import matplotlib.pyplot as plt
+
+from ._util import axes
+
+L_PER_MIN = 60e3
+
+_QUANTITY = {
+    "p_s": (1e-6, "inlet pressure $p_s$ [MPa]"),
+    "p_b": (1e-6, "chamber B pressure $p_b$ [MPa]"),
+    "p_c": (1e-6, "chamber C pressure $p_c$ [MPa]"),
+    "x": (1e3, "pilot opening $x$ [mm]"),
+    "y": (1e3, "main opening $y$ [mm]"),
+    "flow": (L_PER_MIN, "flow $Q_p - Q_L$ [L/min]"),
+}
+
+
+def _axes_list(ax, n, figsize):
+    if ax is None:
+        fig, axs = plt.subplots(n, 1, figsize=figsize, sharex=True, layout="constrained")
+        return fig, list(np.atleast_1d(axs))
+    if isinstance(ax, (list, tuple, np.ndarray)):
+        axs = list(np.ravel(ax))
+        if len(axs) < n:
+            raise ValueError(f"ax: {len(axs)} axes given for {n} quantities")
+        return axs[0].figure, axs[:n]
+    return ax.figure, [ax]
+
+
+def plot_time_response(result, ax=None, quantities=("p_s", "x", "y"), label=None, t_range=None,
+                       mark_metrics=True, paper_reach_time=None, figsize=(7.0, 7.0), **kw):
+    """Stacked traces of a :class:`~reliefvalve_lti.simulation.SimulationResult` against time.
+
+    Parameters
+    ----------
+    result : SimulationResult
+    ax : Axes or sequence of Axes, optional
+        One axes per quantity (a single Axes draws only the first quantity); default
+        a new figure with one panel per quantity, sharing the time axis.
+    quantities : sequence of str
+        From ``p_s, p_b, p_c, x, y, flow``; plotted in MPa, mm, L/min.
+    label : str, optional
+        Legend label of the traces.
+    t_range : (float, float), optional
+        Time range shown [s]; default the whole run.
+    mark_metrics : bool
+        Mark the step time, the 98 % threshold and the reach time on the ``p_s`` panel.
+    paper_reach_time : float, optional
+        The paper's response time [s], marked on the ``p_s`` panel for comparison.
+
+    Returns
+    -------
+    dict
+        ``{quantity: Line2D}`` of the traces drawn (time in ms, values in the units above).
+    """
+    fig, axs = _axes_list(ax, len(quantities), figsize)
+    quantities = list(quantities)[:len(axs)]
+    t_ms = result.t * 1e3
+    lines = {}
+    for a, q in zip(axs, quantities):
+        scale, ylabel = _QUANTITY[q]
+        data = result.flow if q == "flow" else getattr(result, q)
+        (lines[q],) = a.plot(t_ms, data * scale, label=label, **kw)
+        a.set_ylabel(ylabel)
+        a.grid(True, alpha=0.3)
+    axs[-1].set_xlabel("time $t$ [ms]")
+    if t_range is not None:
+        axs[-1].set_xlim(t_range[0] * 1e3, t_range[1] * 1e3)
+    if "p_s" in quantities:
+        a = axs[quantities.index("p_s")]
+        m = result.metrics
+        color = lines["p_s"].get_color()
+        if mark_metrics:
+            a.axvline(result.t_step * 1e3, color="0.5", lw=0.8, ls=":")
+            if np.isfinite(m.get("reach_time", np.nan)):
+                tr = (result.t_step + m["reach_time"]) * 1e3
+                a.axhline(0.98 * m["final_p_s"] * 1e-6, color="0.6", lw=0.7, ls="--")
+                a.plot([tr], [0.98 * m["final_p_s"] * 1e-6], "o", color=color, ms=5, mfc="none")
+                a.annotate(f"98 % reached {m['reach_time'] * 1e3:.1f} ms after the step",
+                           (tr, 0.98 * m["final_p_s"] * 1e-6), xytext=(8, -16), textcoords="offset points",
+                           fontsize=8, color=color)
+        if paper_reach_time is not None:
+            tp = (result.t_step + paper_reach_time) * 1e3
+            a.axvline(tp, color="C3", lw=0.9, ls="-.")
+            a.annotate(f"paper: {paper_reach_time * 1e3:.1f} ms", (tp, a.get_ylim()[0]), xytext=(3, 6),
+                       textcoords="offset points", fontsize=8, color="C3", rotation=90, va="bottom")
+    if label is not None:
+        axs[0].legend(fontsize=8, loc="best")
+    return lines
+
+
+def plot_pq_ramp(results, static=None, ax=None, labels=None, flow_range=None, p_range=None, **kw):
+    """p-Q characteristic from flow ramps (Fig. 15): ``p_s`` [MPa] against ``Q(t)`` [L/min].
+
+    Parameters
+    ----------
+    results : sequence of SimulationResult
+        Ramp simulations.
+    static : StaticCharacteristic, optional
+        Overlaid as a dashed line (the static Eqs. 1-7).
+    ax : Axes, optional
+    labels : sequence of str, optional
+        Legend labels (default the model names).
+    flow_range, p_range : (float, float), optional
+        Axis limits [L/min], [MPa].
+
+    Returns
+    -------
+    list of Line2D
+        The ramp traces, then the static curve if drawn.
+    """
+    fig, ax = axes(ax, figsize=(6.4, 4.4))
+    labels = labels or [f"{r.model} valve, ramp (nonlinear)" for r in results]
+    drawn = []
+    for r, lab in zip(results, labels):
+        (line,) = ax.plot(r.flow * L_PER_MIN, r.p_s * 1e-6, label=lab, **kw)
+        drawn.append(line)
+    if static is not None:
+        (line,) = ax.plot(static.flow * L_PER_MIN, static.p_s * 1e-6, "k--", lw=1.0,
+                          label="static, Eqs. (1)-(7)")
+        drawn.append(line)
+    ax.set_xlabel("flow $Q_p - Q_L$ [L/min]")
+    ax.set_ylabel("inlet pressure $p_s$ [MPa]")
+    if flow_range is not None:
+        ax.set_xlim(*flow_range)
+    if p_range is not None:
+        ax.set_ylim(*p_range)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    return drawn
+
+
+def plot_responses(results, labels, ax=None, quantity="p_s", t_range=None, **kw):
+    """Overlay one quantity of several responses against time (e.g. several ``d_r2``).
+
+    Returns the list of Line2D drawn (time in ms; pressure in MPa, openings in mm)."""
+    fig, ax = axes(ax, figsize=(6.4, 4.4))
+    scale, ylabel = _QUANTITY[quantity]
+    drawn = []
+    for r, lab in zip(results, labels):
+        data = r.flow if quantity == "flow" else getattr(r, quantity)
+        (line,) = ax.plot(r.t * 1e3, data * scale, label=lab, **kw)
+        drawn.append(line)
+    ax.set_xlabel("time $t$ [ms]")
+    ax.set_ylabel(ylabel)
+    if t_range is not None:
+        ax.set_xlim(t_range[0] * 1e3, t_range[1] * 1e3)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    return drawn
