@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import functools
 import math
+import threading
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
@@ -71,7 +72,7 @@ decade; every crossing found on it is then refined by bisection)."""
 LINEAR_METRICS = ("max_real_part", "min_damping", "least_damped_frequency", "bandwidth", "immunity",
                   "flow_bandwidth", "flow_immunity", "gain_margin_main", "phase_margin_main", "gain_margin_pilot",
                   "phase_margin_pilot")
-NONLINEAR_METRICS = ("reach_time", "settling_time", "ripple")
+NONLINEAR_METRICS = ("reach_time", "settling_time", "ripple", "oscillation_frequency", "final_p_s", "sim_ok")
 
 METRIC_INFO = {
     "max_real_part": ("rad/s", "largest real part of the poles", "max"),
@@ -88,6 +89,9 @@ METRIC_INFO = {
     "reach_time": ("s", "step 0 -> Q: first time p_s reaches 98 % of its final value", "max"),
     "settling_time": ("s", "step 0 -> Q: time p_s stays within +-2 %", "max"),
     "ripple": ("Pa", "peak-to-peak p_s at the end of the step response", "max"),
+    "oscillation_frequency": ("rad/s", "frequency of a sustained oscillation of p_s (NaN if none)", None),
+    "final_p_s": ("Pa", "mean p_s over the final window", None),
+    "sim_ok": ("1", "1 where the simulation completed", "min"),
 }
 """``{metric: (SI unit, meaning, worst case over flows: 'min' or 'max')}``."""
 
@@ -319,24 +323,88 @@ def evaluate_design(params=None, flow=RATED_FLOW, model: str = "original") -> di
 
 
 # -- nonlinear metrics (batch simulation) ---------------------------------------------------
-def nonlinear_metrics(params=None, flow=RATED_FLOW, model: str = "original", **sim_options) -> dict:
+_SIM_LOCK = threading.Lock()
+"""Serialises the compiled batch simulator within one process: it already runs on every
+core (``numba.prange``), so concurrent calls from worker threads would only oversubscribe."""
+
+SIM_T_STEP = 0.05
+"""Time of the 0 -> Q flow step of the nonlinear scenario [s] (Sec. 5.4)."""
+
+SIM_MIN_DURATION = 0.1
+"""Shortest simulated time after the step [s] (the paper's runs: 0.1 s after the step)."""
+
+SIM_SETTLE_FACTOR = 4.0
+"""The simulated time after the step is at least this many times the charging-time bound
+of chamber A (:func:`reliefvalve_lti.simulation.charging_time_bound`), so that the final
+window measures a sustained oscillation, not the end of the pressure rise."""
+
+
+def simulation_end_time(params, flow) -> float:
+    """End time of the nonlinear step scenario for a group of designs at one flow [s]:
+    ``t_step + max(SIM_MIN_DURATION, SIM_SETTLE_FACTOR * charging-time bound)``."""
+    from .simulation import charging_time_bound, WINDOW
+    bound = float(np.max(charging_time_bound(params, float(flow))))
+    return SIM_T_STEP + max(SIM_MIN_DURATION, SIM_SETTLE_FACTOR * bound + WINDOW)
+
+
+def nonlinear_metrics(params=None, flow=RATED_FLOW, model: str = "original", *, t_end: float | None = None,
+                      **sim_options) -> dict:
     """Step-response metrics of many designs from the nonlinear batch simulator.
 
     Each design is simulated for the paper's scenario (Sec. 5.4): the flow steps from
-    0 to ``flow`` and ``p_s`` is recorded; see :mod:`reliefvalve_lti.simulation` for the
-    definitions of ``reach_time``, ``settling_time`` [s] and ``ripple`` [Pa].
+    0 to ``flow`` at ``t = 50 ms`` (valve at rest before), with
+    :func:`reliefvalve_lti.simulation.simulate_batch` (compiled RODAS4, every core).
+    The designs are grouped by flow (one batch call per distinct flow).  Unless
+    ``t_end`` is given, each group runs to :func:`simulation_end_time`, long enough
+    for chamber A to charge, so the final 20 ms window measures what is sustained.
+    See :mod:`reliefvalve_lti.simulation` for the metric definitions.
+
+    Parameters
+    ----------
+    params : ValveParameters or ParameterBatch, optional
+    flow : float or array_like
+        Final flow of the step [m^3/s], broadcast against the batch.
+    model : {"original", "contrast"}
+    t_end : float, optional
+        End time of every run [s].
+    **sim_options
+        Passed to ``simulate_batch`` (``rtol``, ``atol``, ``dt_out``, ...).
 
     Returns
     -------
     dict of ndarray, broadcast shape of ``params`` and ``flow``
-        :data:`NONLINEAR_METRICS`.
+        ``reach_time``, ``settling_time`` [s], ``ripple`` [Pa], ``oscillation_frequency``
+        [rad/s] (NaN unless the oscillation is sustained), ``final_p_s`` [Pa] and
+        ``sim_ok`` (1 where the run completed; failed runs hold NaN metrics).
     """
     try:
-        from .simulation import simulate_batch  # issue 4: the nonlinear batch simulator
+        from .simulation import simulate_batch
     except ImportError:
         raise ReliefValveError("nonlinear metrics need the batch simulator reliefvalve_lti.simulation."
                                "simulate_batch, which is not available in this installation") from None
-    raise ReliefValveError("nonlinear metrics: simulate_batch integration pending")
+    check_model(model)
+    p = ValveParameters() if params is None else params
+    q = np.asarray(flow, dtype=float)
+    shape = np.broadcast_shapes(np.shape(q), p.shape if isinstance(p, ParameterBatch) else ())
+    qf = np.broadcast_to(q, shape).ravel()
+    if isinstance(p, ParameterBatch):
+        arrays = {n: np.broadcast_to(a, shape).ravel() for n, a in p.to_dict().items()}
+    else:
+        arrays = {n: np.full(qf.size, v) for n, v in p.to_dict().items()}
+    names = ("reach_time", "settling_time", "ripple", "oscillation_frequency", "final_p_s")
+    out = {k: np.full(qf.size, np.nan) for k in names}
+    out["sim_ok"] = np.zeros(qf.size)
+    for qv in np.unique(qf):
+        idx = np.nonzero(qf == qv)[0]
+        sub = ParameterBatch({n: a[idx] for n, a in arrays.items()})
+        te = simulation_end_time(sub, qv) if t_end is None else float(t_end)
+        with _SIM_LOCK:
+            res = simulate_batch(sub, model, "step", flow=float(qv), t_step=SIM_T_STEP, t_end=te,
+                                 on_failure="nan", **sim_options)
+        for k in names:
+            out[k][idx] = res.metrics[k]
+        out["sim_ok"][idx] = res.ok
+    return {k: v.reshape(shape) for k, v in out.items()}
 
 
 def _sweep_task(payload):
@@ -355,7 +423,7 @@ def run_design_points(base, fields, flows, model="original", *, nonlinear=False,
     """:func:`evaluate_design` (and, with ``nonlinear``, :func:`nonlinear_metrics`) over
     flattened points in fixed chunks on the chosen executor.  Returns 1-D arrays."""
     sim_options = dict(sim_options or {})
-    chunk_size = chunk_size or (16 if nonlinear else 500)
+    chunk_size = chunk_size or (64 if nonlinear else 500)
     slices = chunk_slices(flows.size, chunk_size)
     payloads = [(base, {k: v[s] for k, v in fields.items()}, flows[s], model, nonlinear, sim_options)
                 for s in slices]

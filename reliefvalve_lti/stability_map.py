@@ -39,7 +39,8 @@ from .parallel import run_tasks, chunk_slices
 from .steady_state import operating_point, RATED_FLOW
 from .units import to_si
 
-__all__ = ["linear_stability_map", "LinearStabilityMap", "evaluate_linear", "axis_values", "AXIS_FLOW", "LINEAR_CHUNK", "axis_unit"]
+__all__ = ["linear_stability_map", "LinearStabilityMap", "nonlinear_stability_map", "NonlinearStabilityMap",
+           "evaluate_linear", "axis_values", "AXIS_FLOW", "LINEAR_CHUNK", "axis_unit"]
 
 AXIS_FLOW = "flow"
 """Name of the flow axis of a map (``Q_p - Q_L`` [m^3/s])."""
@@ -357,3 +358,123 @@ def _default_axis(axis):
             return (name, np.linspace(10.0, 120.0, 40) / 60e3)
         raise ParameterError(f"axis {name!r}: give its values, e.g. ({name!r}, values)")
     return axis
+
+
+# -- nonlinear map ---------------------------------------------------------------------------
+NONLINEAR_CHUNK = 64
+"""Design points per task of a nonlinear study."""
+
+
+def _nonlinear_task(payload):
+    base, fields, flows, model, t_end, sim_options = payload
+    from .design import nonlinear_metrics
+    p = ParameterBatch.from_base(base, **fields) if fields else base
+    res = nonlinear_metrics(p, flows, model, t_end=t_end, **sim_options)
+    return {k: np.broadcast_to(v, flows.shape).copy() for k, v in res.items()}
+
+
+@dataclass
+class NonlinearStabilityMap:
+    """Nonlinear counterpart of :class:`LinearStabilityMap`: the step response of every
+    design (flow 0 -> Q at 50 ms, Sec. 5.4), simulated with the batch simulator.
+
+    Attributes
+    ----------
+    ripple : ndarray, shape (len(y), len(x))
+        Peak-to-peak ``p_s`` over the final 20 ms [Pa] (the sustained oscillation
+        amplitude; a decayed transient leaves ~0).
+    sustained : ndarray of bool
+        Where the simulator found a sustained oscillation (ripple >= 0.1 % of ``p_s``
+        and not decaying within the window).
+    oscillation_frequency : ndarray
+        Its frequency [rad/s] (NaN where none).
+    reach_time, settling_time : ndarray
+        [s].
+    ok : ndarray of bool
+        Where the run completed (NaN metrics elsewhere).
+    """
+
+    x_name: str
+    x_values: np.ndarray
+    y_name: str
+    y_values: np.ndarray
+    ripple: np.ndarray
+    oscillation_frequency: np.ndarray
+    reach_time: np.ndarray
+    settling_time: np.ndarray
+    ok: np.ndarray
+    model: str = "original"
+    flow: float = RATED_FLOW
+    params: ValveParameters = field(default_factory=ValveParameters, repr=False)
+
+    @property
+    def sustained(self) -> np.ndarray:
+        return np.isfinite(self.oscillation_frequency)
+
+    @property
+    def main_open(self) -> np.ndarray:
+        """All points are simulated (the nonlinear model needs no open main stage)."""
+        return np.ones(self.ripple.shape, dtype=bool)
+
+    def plot(self, ax=None, **kw):
+        """Draw the ripple map (see :func:`reliefvalve_lti.plotting.design.plot_nonlinear_map`)."""
+        from .plotting.design import plot_nonlinear_map
+        return plot_nonlinear_map(self, ax=ax, **kw)
+
+    def to_dict(self) -> dict:
+        return {"x_name": self.x_name, "x_values": self.x_values.tolist(), "y_name": self.y_name,
+                "y_values": self.y_values.tolist(), "model": self.model, "flow": self.flow,
+                "ripple": self.ripple.tolist(), "sustained": self.sustained.tolist(),
+                "oscillation_frequency": self.oscillation_frequency.tolist(),
+                "reach_time": self.reach_time.tolist(), "settling_time": self.settling_time.tolist(),
+                "ok": self.ok.tolist(),
+                "units": {"x": axis_unit(self.x_name), "y": axis_unit(self.y_name), "ripple": "Pa",
+                          "oscillation_frequency": "rad/s", "reach_time": "s", "settling_time": "s"}}
+
+    def to_csv(self, path=None) -> str:
+        """Long-format CSV (one row per point, SI)."""
+        Y, X = np.meshgrid(self.y_values, self.x_values, indexing="ij")
+        cols = {self.x_name: X, self.y_name: Y, "ripple": self.ripple, "sustained": self.sustained.astype(int),
+                "oscillation_frequency": self.oscillation_frequency, "reach_time": self.reach_time,
+                "settling_time": self.settling_time, "ok": self.ok.astype(int)}
+        return _write_csv(path, cols)
+
+
+def nonlinear_stability_map(params: ValveParameters | None = None, x=("d_r2", None), y=(AXIS_FLOW, None),
+                            model: str = "original", flow: float = RATED_FLOW, *, t_end: float | None = None,
+                            sim_options: dict | None = None, executor=None, client=None, results_file=None,
+                            progress: bool | None = None, chunk_size: int = NONLINEAR_CHUNK) -> NonlinearStabilityMap:
+    """Nonlinear stability map: the sustained ripple of the step response over two parameters.
+
+    Same axes and options as :func:`linear_stability_map`; every point is simulated by
+    :func:`reliefvalve_lti.design.nonlinear_metrics` (step 0 -> Q at 50 ms, long enough
+    for chamber A to charge unless ``t_end`` [s] is given).  The compiled simulator
+    already uses every core, so local worker threads take turns; a Dask cluster with
+    several machines runs chunks side by side.
+
+    Returns
+    -------
+    NonlinearStabilityMap
+        ``.ripple`` [Pa] of shape ``(len(y), len(x))``.
+    """
+    check_model(model)
+    base = ValveParameters() if params is None else params
+    xa = _spec(_default_axis(x), "x")
+    ya = _spec(_default_axis(y), "y")
+    if model == "contrast" and {"d_r2", "l_r2"} & {xa[0], ya[0]}:
+        raise ReliefValveError("model: the contrast valve has no orifice R2; an axis over d_r2 or l_r2 needs "
+                               "model='original'")
+    fields, flows, shape = grid_points(base, [ya, xa], flow)
+    sim_options = dict(sim_options or {})
+    slices = chunk_slices(flows.size, chunk_size)
+    payloads = [(base, {k: v[s] for k, v in fields.items()}, flows[s], model, t_end, sim_options) for s in slices]
+    keys = [f"{s.start}-{s.stop}" for s in slices]
+    study = _study("nonlinear_stability_map", base, [ya, xa], flow, model,
+                   {"t_end": t_end, "sim_options": sim_options, "chunk_size": chunk_size})
+    parts = run_tasks(_nonlinear_task, payloads, keys=keys, executor=executor, client=client,
+                      results_file=results_file, study=study, progress=progress, desc="nonlinear stability map")
+    r = {k: np.concatenate([p[k] for p in parts]).reshape(shape) for k in parts[0]}
+    return NonlinearStabilityMap(x_name=xa[0], x_values=xa[1], y_name=ya[0], y_values=ya[1], ripple=r["ripple"],
+                                 oscillation_frequency=r["oscillation_frequency"], reach_time=r["reach_time"],
+                                 settling_time=r["settling_time"], ok=r["sim_ok"].astype(bool), model=model,
+                                 flow=float(flow), params=base)

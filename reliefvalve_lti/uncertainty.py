@@ -244,10 +244,10 @@ class UncertaintyResult:
             out.append((name, rho))
         return sorted(out, key=lambda t: -abs(t[1]))
 
-    def plot(self, axes=None):
+    def plot(self, axes=None, **kw):
         """Draw the study (see :func:`reliefvalve_lti.plotting.design.plot_uncertainty`)."""
         from .plotting.design import plot_uncertainty
-        return plot_uncertainty(self, axes=axes)
+        return plot_uncertainty(self, axes=axes, **kw)
 
     def to_dict(self) -> dict:
         p, lo, hi = self.probability_stable()
@@ -286,7 +286,7 @@ def _wilson(p, n, z):
 
 def uncertainty_study(params: ValveParameters | None = None, d_r2=None, samples: int = 256, seed: int = 0,
                       distributions: Mapping | None = None, flows=None, *, nonlinear: bool = False,
-                      sim_options: dict | None = None, executor=None, client=None, results_file=None,
+                      sim_flow: float = RATED_FLOW, sim_options: dict | None = None, executor=None, client=None, results_file=None,
                       progress: bool | None = None, chunk_size: int | None = None) -> UncertaintyResult:
     """Latin-hypercube Monte Carlo of the valve's stability for candidate orifice diameters.
 
@@ -306,8 +306,10 @@ def uncertainty_study(params: ValveParameters | None = None, d_r2=None, samples:
         Flows [m^3/s]; each sample's metrics are the worst case over them.  Default: the
         rated 90 L/min.
     nonlinear : bool
-        Also simulate each sample's step response (ripple, reach and settling time) at
-        the first flow.
+        Also simulate each sample's step response 0 -> ``sim_flow`` (ripple, reach and
+        settling time).
+    sim_flow : float
+        Final flow of the simulated step [m^3/s], default 90 L/min.
     executor, client, results_file, progress, chunk_size
         See :func:`reliefvalve_lti.parallel.run_tasks`.
 
@@ -331,7 +333,8 @@ def uncertainty_study(params: ValveParameters | None = None, d_r2=None, samples:
     fields = {nm: np.repeat(a, m) for nm, a in varied.items()}
     fl = np.tile(flows, k * n)
     study = _study("uncertainty", base, [["d_r2", cands], [AXIS_FLOW, flows]], RATED_FLOW, "original",
-                   {"seed": int(seed), "samples": int(n), "distributions": {k_: d.describe() for k_, d in dists.items()}})
+                   {"seed": int(seed), "samples": int(n), "sim_flow": float(sim_flow),
+                    "distributions": {k_: d.describe() for k_, d in dists.items()}})
     res = run_linear_points(base, fields, fl, "original", executor=executor, client=client,
                             results_file=None if nonlinear else results_file, study=study, progress=progress,
                             desc="uncertainty (linear)", chunk_size=chunk_size or 2500)
@@ -342,7 +345,8 @@ def uncertainty_study(params: ValveParameters | None = None, d_r2=None, samples:
         metrics["min_damping"] = np.where(np.isnan(z).any(axis=2), np.nan, np.nanmin(z, axis=2) if m else z)
         metrics["max_real_part"] = np.where(np.isnan(r).any(axis=2), np.nan, np.nanmax(r, axis=2) if m else r)
     if nonlinear:
-        nl = run_design_points(base, varied, np.full(k * n, flows[0]), "original", nonlinear=True,
+        _, sf = axis_values(AXIS_FLOW, sim_flow, "sim_flow")
+        nl = run_design_points(base, varied, np.full(k * n, sf[0]), "original", nonlinear=True,
                                sim_options=sim_options, executor=executor, client=client,
                                results_file=results_file, study=dict(study, part="nonlinear"),
                                progress=progress, desc="uncertainty (nonlinear)", chunk_size=chunk_size)

@@ -151,7 +151,8 @@ def plot_nonlinear_map(m, ax=None, colorbar: bool = True, floor: float = 1e3):
     vmax = max(float(np.nanmax(rr)) if np.isfinite(rr).any() else 10 * f, 10 * f)
     mesh = ax.pcolormesh(_edges(xv, xlog), _edges(yv, ylog), rr, cmap="magma_r",
                          norm=LogNorm(vmin=f, vmax=vmax), shading="flat")
-    cb = fig.colorbar(mesh, ax=ax, label="ripple of $p_s$ (peak-to-peak) [MPa]") if colorbar else None
+    cb = (fig.colorbar(mesh, ax=ax, label=f"ripple of $p_s$ (peak-to-peak, last 20 ms) [MPa]; < {floor / 1e3:g} kPa "
+                                         f"shown at {floor / 1e3:g} kPa") if colorbar else None)
     handles = []
     failed = ~np.isfinite(r)
     if failed.any():
@@ -185,81 +186,92 @@ def plot_stability_maps(linear, nonlinear=None, axes=None, overlay_boundary: boo
     return axes, drawn
 
 
-def plot_tradeoff(sweep, axes=None, recommendation=None, rated_flow: float | None = 90e-3 / 60):
-    """The orifice trade-off: stability, rapidity, immunity and ripple against the swept
-    parameter, worst case over the flows (solid) and at the rated flow (dashed).
+def plot_tradeoff(sweep, axes=None, recommendation=None, rated_flow: float | None = 90e-3 / 60,
+                  recommendation_label: str | None = None):
+    """The orifice trade-off against the swept parameter: stability, rapidity, immunity
+    and (with the simulator) ripple; worst case over the sampled flows (solid) and at the
+    rated flow (dashed).
 
-    Returns ``(axes, lines)``."""
-    from ..design import METRIC_INFO
+    Returns ``(axes, lines)`` with ``lines`` a dict ``{metric or metric@rated: Line2D}``."""
+    from ..design import IMMUNITY_BAND
     has_nl = "reach_time" in sweep.metrics
     if axes is None:
-        fig, axes = plt.subplots(2, 2, figsize=(10.5, 7.2), layout="constrained", sharex=True)
+        fig, axes = plt.subplots(2, 2, figsize=(11.0, 7.6), layout="constrained", sharex=True)
         axes = axes.ravel()
     xv, xl = display(sweep.name, sweep.values)
     lines = {}
     fr = f"{sweep.flows.min() * 60e3:.3g}-{sweep.flows.max() * 60e3:.3g} L/min"
+    rated = (rated_flow is not None and sweep.flows.min() <= rated_flow <= sweep.flows.max())
+    rl = f"{rated_flow * 60e3:.3g} L/min" if rated_flow else ""
 
-    def both(ax, key, scale=1.0, label=None, color=None):
-        w = sweep.worst(key) * scale
-        (l1,) = ax.plot(xv, w, color=color, lw=1.8, label=f"{label or key}: worst over {fr}")
-        lines[key] = l1
-        if rated_flow is not None and sweep.flows.min() <= rated_flow <= sweep.flows.max():
-            (l2,) = ax.plot(xv, sweep.at_flow(key, rated_flow) * scale, color=l1.get_color(), ls="--", lw=1.1,
-                            label=f"{label or key}: at {rated_flow * 60e3:.3g} L/min")
+    def both(ax, key, label, scale=1.0, color=None, rated_only=False):
+        if not rated_only:
+            (l1,) = ax.plot(xv, sweep.worst(key) * scale, color=color, lw=1.8, label=f"{label}, worst over {fr}")
+            lines[key] = l1
+            color = l1.get_color()
+        if rated:
+            (l2,) = ax.plot(xv, sweep.at_flow(key, rated_flow) * scale, color=color, ls="--", lw=1.2,
+                            label=f"{label}, at {rl}")
             lines[key + "@rated"] = l2
-        return l1
+
+    def legend(ax, *extra):
+        h, l = ax.get_legend_handles_labels()
+        for e in extra:
+            h2, l2 = e.get_legend_handles_labels()
+            h, l = h + h2, l + l2
+        ax.legend(h, l, fontsize=7, loc="lower right", framealpha=0.85)
 
     ax = axes[0]
-    both(ax, "min_damping", label="$\\zeta_{min}$")
+    both(ax, "min_damping", "$\\zeta_{min}$ of the coupled poles", color="C0")
     ax.axhline(0.0, color="k", lw=0.8)
     ax.set_ylabel("smallest damping ratio $\\zeta_{min}$ [-]")
-    ax.set_title("stability: full coupled poles", fontsize=10)
+    ax.set_title("stability", fontsize=10)
     ax2 = ax.twinx()
     (lpm,) = ax2.plot(xv, sweep.worst("phase_margin_main"), color="C2", lw=1.2, ls="-.",
-                      label="phase margin, main loop (Eq. 32)")
+                      label="main-loop phase margin (Eq. 32), worst")
     lines["phase_margin_main"] = lpm
     ax2.set_ylabel("main-loop phase margin [deg]", color="C2")
     ax2.tick_params(axis="y", colors="C2")
-    h1, l1 = ax.get_legend_handles_labels()
-    h2, l2 = ax2.get_legend_handles_labels()
-    ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="lower right")
+    legend(ax, ax2)
 
     ax = axes[1]
-    both(ax, "bandwidth", label="bandwidth", color="C1")
-    ax.set_ylabel("closed-loop bandwidth of $T$ [rad/s]")
+    both(ax, "flow_bandwidth", "bandwidth of T (valve takes over the flow)", color="C1")
+    both(ax, "bandwidth", "bandwidth of $p_s/Q$ (margins.bandwidth)", color="C6")
+    ax.set_ylabel("closed-loop bandwidth [rad/s]")
+    ax.set_ylim(0, 1.2 * max(np.nanmax(sweep.worst("bandwidth")), np.nanmax(sweep.worst("flow_bandwidth"))))
     ax.set_title("rapidity", fontsize=10)
-    if has_nl:
+    extra = []
+    if has_nl and rated:
         ax3 = ax.twinx()
-        (lr,) = ax3.plot(xv, sweep.worst("reach_time") * 1e3, color="C4", lw=1.4, ls="-.",
-                         label="reach time (nonlinear), worst")
-        lines["reach_time"] = lr
-        ax3.set_ylabel("reach time of the 0 -> Q step [ms]", color="C4")
+        (lr,) = ax3.plot(xv, sweep.at_flow("reach_time", rated_flow) * 1e3, color="C4", lw=1.4, ls=":",
+                         marker=".", ms=3, label=f"reach time of the 0 -> {rl} step (nonlinear)")
+        lines["reach_time@rated"] = lr
+        ax3.set_ylabel("reach time [ms]", color="C4")
         ax3.tick_params(axis="y", colors="C4")
-        h1, l1 = ax.get_legend_handles_labels()
-        h2, l2 = ax3.get_legend_handles_labels()
-        ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="center right")
-    else:
-        ax.legend(fontsize=7, loc="lower right")
+        extra.append(ax3)
+    legend(ax, *extra)
 
     ax = axes[2]
-    both(ax, "immunity", label="immunity", color="C3")
-    from ..design import IMMUNITY_BAND
-    ax.set_ylabel("attenuation of $T$ over %.0e-%.0e rad/s [dB]" % IMMUNITY_BAND)
-    ax.set_title("immunity (high-frequency attenuation)", fontsize=10)
-    ax.legend(fontsize=7, loc="upper right")
+    both(ax, "flow_immunity", "attenuation of T over %.0e-%.0e rad/s" % IMMUNITY_BAND, color="C3")
+    both(ax, "immunity", "immunity of $p_s/Q$ (margins.immunity)", color="C8")
+    ax.set_ylabel("high-frequency attenuation [dB]")
+    ax.set_title("immunity (larger is better)", fontsize=10)
+    legend(ax)
     ax.set_xlabel(xl)
 
     ax = axes[3]
     if has_nl:
-        both(ax, "ripple", scale=1e-6, label="ripple", color="C5")
-        ax.set_ylabel("ripple of $p_s$ at the end of the step [MPa]")
-        ax.set_title("sustained fluctuation (nonlinear)", fontsize=10)
+        both(ax, "ripple", "ripple of $p_s$ (nonlinear)", scale=1e-6, color="C5")
+        ax.set_ylabel("peak-to-peak $p_s$ over the last 20 ms [MPa]")
+        ax.set_title("sustained fluctuation after the 0 -> Q step", fontsize=10)
         ax.set_yscale("symlog", linthresh=1e-3)
+        ax.set_ylim(bottom=0)
+        ax.legend(fontsize=7, loc="upper right")
     else:
-        both(ax, "gain_margin_main", label="gain margin, main loop", color="C2")
-        ax.set_ylabel("main-loop gain margin [dB]")
-        ax.set_title("main-loop gain margin (Eq. 32)", fontsize=10)
-    ax.legend(fontsize=7, loc="best")
+        both(ax, "gain_margin_main", "main-loop gain margin (Eq. 32)", color="C2")
+        ax.set_ylabel("gain margin [dB]")
+        ax.set_title("main-loop gain margin", fontsize=10)
+        ax.legend(fontsize=7, loc="upper right")
     ax.set_xlabel(xl)
     for a in axes:
         a.grid(True, alpha=0.3)
@@ -267,8 +279,9 @@ def plot_tradeoff(sweep, axes=None, recommendation=None, rated_flow: float | Non
         xr, _ = display("d_r2", [recommendation.d_r2])
         for a in axes:
             a.axvline(xr[0], color="0.3", ls=":", lw=1.2)
-        axes[0].annotate(f"recommended {xr[0]:.3g} mm", (xr[0], 0.0), xytext=(4, 6), textcoords="offset points",
-                         fontsize=7, color="0.2")
+        text = recommendation_label or f"recommended\n{xr[0]:.3g} mm"
+        axes[0].annotate(text, (xr[0], 0.0), xytext=(6, 12), textcoords="offset points",
+                         ha="left", fontsize=7, color="0.2")
     return axes, lines
 
 
@@ -293,61 +306,75 @@ def plot_recommendation(rec, ax=None):
     return drawn
 
 
-def plot_uncertainty(res, axes=None):
-    """Uncertainty study: probability of stability per candidate d_r2, distributions of the
-    smallest damping ratio (and of ripple and reach time with the simulator), and the
-    sensitivity ranking.  Returns ``(axes, drawn)``."""
+def plot_uncertainty(res, axes=None, damping_threshold: float | None = 0.1, ripple_floor: float = 1.0):
+    """Uncertainty study: probability of stability (and of meeting a damping threshold)
+    per candidate d_r2, distributions of the smallest damping ratio, of the reach time and
+    of the ripple (with the simulator), and the sensitivity rankings.
+
+    ``ripple_floor`` [Pa]: ripples below it are drawn at the floor (log axis).
+    Returns ``(axes, drawn)``."""
     has_nl = "ripple" in res.metrics
-    n = 4 if has_nl else 3
     if axes is None:
-        fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 4.2), layout="constrained")
+        fig, axes = plt.subplots(2, 3 if has_nl else 2, figsize=(13.5 if has_nl else 9.5, 7.6), layout="constrained")
+        axes = axes.ravel()
     d_mm = res.d_r2 * 1e3
+    pos = np.arange(len(d_mm))
+    ticks = [f"{v:.3g}" for v in d_mm]
     drawn = {}
     ax = axes[0]
     p, lo, hi = res.probability_stable()
-    drawn["probability"] = ax.errorbar(d_mm, p, yerr=[p - lo, hi - p], fmt="o-", capsize=3,
-                                       label="P(linearly stable), 95 % Wilson interval")
+    drawn["probability"] = ax.errorbar(d_mm, p, yerr=[np.maximum(p - lo, 0), np.maximum(hi - p, 0)], fmt="o-",
+                                       capsize=3, label="P(linearly stable), 95 % Wilson interval")
+    if damping_threshold is not None:
+        pz = res.probability("min_damping", damping_threshold)
+        (drawn["probability_damping"],) = ax.plot(d_mm, pz, "s--", color="C1",
+                                                  label=f"P($\\zeta_{{min}}$ >= {damping_threshold:g})")
     ax.set_ylim(-0.03, 1.05)
     ax.set_xlabel("orifice diameter $d_{r2}$ [mm]")
     ax.set_ylabel("probability [-]")
-    ax.set_title(f"{res.n_samples} samples (LHS, seed {res.seed})", fontsize=10)
-    ax.legend(fontsize=7, loc="lower right")
+    ax.set_title(f"{res.n_samples} samples (Latin hypercube, seed {res.seed})", fontsize=10)
+    ax.legend(fontsize=7, loc="center right")
+
+    def box(ax, data, ylabel, title, color):
+        b = ax.boxplot([v[np.isfinite(v)] for v in data], positions=pos, widths=0.6, patch_artist=True,
+                       boxprops=dict(facecolor=color, alpha=0.45), medianprops=dict(color="k"),
+                       flierprops=dict(ms=2))
+        ax.set_xticks(pos, ticks)
+        ax.set_xlabel("orifice diameter $d_{r2}$ [mm]")
+        ax.set_ylabel(ylabel)
+        ax.set_title(title, fontsize=10)
+        return b
+
     ax = axes[1]
-    z = res.metrics["min_damping"]
-    pos = np.arange(len(d_mm))
-    drawn["damping"] = ax.boxplot([v[np.isfinite(v)] for v in z], positions=pos, widths=0.6, showfliers=True,
-                                  flierprops=dict(ms=2))
-    ax.set_xticks(pos, [f"{v:.3g}" for v in d_mm])
+    drawn["damping"] = box(ax, res.metrics["min_damping"], "smallest damping ratio $\\zeta_{min}$ [-]",
+                           "distribution of $\\zeta_{min}$ (worst over the flows)", "C0")
     ax.axhline(0, color="k", lw=0.8)
-    ax.set_xlabel("orifice diameter $d_{r2}$ [mm]")
-    ax.set_ylabel("smallest damping ratio $\\zeta_{min}$ [-]")
-    ax.set_title("distribution of $\\zeta_{min}$", fontsize=10)
+    if damping_threshold is not None:
+        ax.axhline(damping_threshold, color="C1", ls="--", lw=0.9)
     k = 2
     if has_nl:
-        ax = axes[2]
-        r = res.metrics["ripple"] / 1e6
-        t = res.metrics["reach_time"] * 1e3
-        drawn["ripple"] = ax.boxplot([v[np.isfinite(v)] for v in r], positions=pos - 0.18, widths=0.3,
-                                     patch_artist=True, boxprops=dict(facecolor="C5", alpha=0.5), flierprops=dict(ms=2))
-        ax.set_ylabel("ripple of $p_s$ [MPa]", color="C5")
-        ax.set_yscale("symlog", linthresh=1e-3)
-        ax4 = ax.twinx()
-        drawn["reach_time"] = ax4.boxplot([v[np.isfinite(v)] for v in t], positions=pos + 0.18, widths=0.3,
-                                          patch_artist=True, boxprops=dict(facecolor="C4", alpha=0.5),
-                                          flierprops=dict(ms=2))
-        ax4.set_ylabel("reach time [ms]", color="C4")
-        ax.set_xticks(pos, [f"{v:.3g}" for v in d_mm])
-        ax.set_xlabel("orifice diameter $d_{r2}$ [mm]")
-        ax.set_title("ripple (left) and reach time (right)", fontsize=10)
-        k = 3
-    ax = axes[k]
-    ranking = res.sensitivity()
-    names = [r[0] for r in ranking][::-1]
-    vals = [r[1] for r in ranking][::-1]
-    drawn["sensitivity"] = ax.barh(names, vals, color=["C3" if v < 0 else "C0" for v in vals])
-    ax.axvline(0, color="k", lw=0.8)
-    ax.set_xlabel("Spearman rank correlation with $\\zeta_{min}$ [-]")
-    ax.set_title(f"sensitivity at d_r2 = {res.sensitivity_d_r2() * 1e3:.3g} mm", fontsize=10)
+        drawn["reach_time"] = box(axes[2], res.metrics["reach_time"] * 1e3, "reach time of the step [ms]",
+                                  "response time (nonlinear step to the rated flow)", "C4")
+        r = np.maximum(res.metrics["ripple"], ripple_floor) / 1e6
+        drawn["ripple"] = box(axes[3], r, "ripple of $p_s$ [MPa] (log)",
+                              f"ripple after the step (values < {ripple_floor:g} Pa at the floor)", "C5")
+        axes[3].set_yscale("log")
+        k = 4
+
+    def sens(ax, metric, label):
+        ranking = res.sensitivity(metric)
+        names = [r[0] for r in ranking][::-1]
+        vals = [r[1] for r in ranking][::-1]
+        bars = ax.barh(names, vals, color=["C3" if v < 0 else "C0" for v in vals])
+        ax.axvline(0, color="k", lw=0.8)
+        ax.set_xlim(-1, 1)
+        ax.set_xlabel(f"Spearman rank correlation with {label} [-]")
+        ax.set_title(f"sensitivity of {label} at d_r2 = {res.sensitivity_d_r2() * 1e3:.3g} mm", fontsize=10)
+        return bars
+
+    drawn["sensitivity"] = sens(axes[k], "min_damping", "$\\zeta_{min}$")
+    if has_nl:
+        drawn["sensitivity_reach"] = sens(axes[k + 1], "reach_time", "reach time")
     for a in axes:
         a.grid(True, alpha=0.3)
     return axes, drawn

@@ -1,0 +1,213 @@
+"""Report section "design": orifice trade-off, stability maps, uncertainty, recommendation.
+
+Beyond the paper: the paper's closing design rule (Sec. 6, "R2 small enough for
+stability, as large as possible for speed") is turned into numbers for the paper's
+valve (Table 3) over its operating range, the two-parameter maps show where the
+orifice matters, and a Latin-hypercube study shows how sure the answer is.
+Figures: ``tradeoff_dr2.png``, ``stability_map_dr2_VA.png``, ``uncertainty_dr2.png``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import Section, Verdict
+from ..design import orifice_tradeoff, recommend, default_flow_range
+from ..stability_map import linear_stability_map, nonlinear_stability_map
+from ..uncertainty import uncertainty_study, DEFAULT_DISTRIBUTIONS
+from ..steady_state import RATED_FLOW
+
+REQUIRED_DAMPING = 0.10
+"""Damping requirement of the report's recommendation [-] (a common design target for a
+hydraulic pressure regulator: overshoot of a second-order mode about 73 %, decaying to
+2 % in about six cycles)."""
+
+TIGHT_DAMPING = 0.107
+"""A requirement close to the best worst-case damping the orifice can give at Table 3 [-]:
+it shows where an upper bound on d_r2 appears."""
+
+SMALL_VA = 30e-6
+"""Chamber A volume of the compact-circuit variant [m^3] (30 mL instead of Table 3's 1.5 L)."""
+
+SMALL_VA_DAMPING = 0.05
+"""Damping requirement for the compact-circuit variant [-]."""
+
+MAX_RIPPLE = 0.39e6
+"""Ripple limit [Pa]: the fluctuation amplitude the paper measured on its original valve (Sec. 5.3)."""
+
+UNCERTAINTY_SAMPLES = 128
+UNCERTAINTY_SEED = 2024
+UNCERTAINTY_CANDIDATES = np.array([0.3e-3, 0.4e-3, 0.6e-3, 0.8e-3, 1.2e-3, 1.6e-3])
+
+
+def _mm(v):
+    return f"{v * 1e3:.3g} mm"
+
+
+def build(ctx) -> Section:
+    p = ctx.params
+    body, verdicts, readme = [], [], []
+    q_lo, q_hi = default_flow_range(p)
+    flows = np.linspace(q_lo, q_hi, 12)
+    fr = f"{q_lo * 60e3:.3g}-{q_hi * 60e3:.3g} L/min"
+    rated = ctx.flow
+
+    # -- recommendation for the paper's valve ---------------------------------------------
+    rec = recommend(p, min_damping=REQUIRED_DAMPING, max_ripple=MAX_RIPPLE, flow_range=(q_lo, q_hi))
+    rec_damp = recommend(p, min_damping=REQUIRED_DAMPING, flow_range=(q_lo, q_hi))
+    rec_tight = recommend(p, min_damping=TIGHT_DAMPING, flow_range=(q_lo, q_hi))
+    small = p.replace(V_A=SMALL_VA)
+    rec_small = recommend(small, min_damping=SMALL_VA_DAMPING, flow_range=(q_lo, q_hi))
+    rec_small0 = recommend(small, min_damping=0.0, flow_range=(q_lo, q_hi))
+    rec_stab = recommend(p, min_damping=0.0, flow_range=(q_lo, q_hi))
+    ctx.cache["design_recommendation"] = rec
+
+    # -- trade-off --------------------------------------------------------------------------
+    d_grid = np.linspace(0.2e-3, 2.0e-3, 37)
+    tr = orifice_tradeoff(p, d_grid, flows, nonlinear=True, progress=False if ctx.quiet else None)
+    ctx.cache["design_tradeoff"] = tr
+    z_w = tr.worst("min_damping")
+    k_best = int(np.nanargmax(z_w))
+    i_rated = int(np.argmin(np.abs(tr.flows - rated)))
+    k08 = int(np.argmin(np.abs(tr.values - p.d_r2)))
+    from ..plotting.design import plot_tradeoff
+    axes, _ = plot_tradeoff(tr, recommendation=rec_tight, rated_flow=tr.flows[i_rated],
+                            recommendation_label=f"largest d_r2 with\n$\\zeta_{{min}}$ >= {TIGHT_DAMPING}:\n"
+                                                 f"{rec_tight.d_r2 * 1e3:.3g} mm" if rec_tight.feasible else None)
+    fig = axes[0].figure
+    fig.suptitle(f"Orifice trade-off, Table 3 valve, {tr.flows.size} flows over {fr}", fontsize=11)
+    ctx.save_figure(fig, "tradeoff_dr2.png")
+
+    bw_T = tr.worst("flow_bandwidth")
+    imm_T = tr.worst("flow_immunity")
+    reach = tr.at_flow("reach_time", tr.flows[i_rated])
+    ripple_w = tr.worst("ripple")
+    unstable_d = tr.values[tr.worst("max_real_part") >= 0]
+    body += ["Beyond the paper: the design rule of Sec. 6 (\"R2 small enough for stability, as large as possible "
+             "for speed\") evaluated for the Table 3 valve over its operating range "
+             f"({tr.flows.size} flows, {fr}), every design at its own operating point.", "",
+             f"![orifice trade-off](tradeoff_dr2.png)", "",
+             "| d_r2 | worst zeta_min | worst max Re p [rad/s] | worst bandwidth of T [rad/s] | "
+             "worst attenuation of T [dB] | reach time at "
+             f"{tr.flows[i_rated] * 60e3:.3g} L/min [ms] | worst ripple [MPa] |", "|---|---|---|---|---|---|---|"]
+    for k in sorted({0, 2, 4, 7, 8, 12, k08, 20, 28, 36}):
+        body.append(f"| {_mm(tr.values[k])} | {z_w[k]:.4f} | {tr.worst('max_real_part')[k]:.4g} | {bw_T[k]:.4g} | "
+                    f"{imm_T[k]:.3g} | {reach[k] * 1e3:.4g} | {ripple_w[k] / 1e6:.3g} |")
+    body += ["", f"* **Stability.** The worst-case smallest damping ratio rises from {z_w[0]:.4f} at "
+             f"{_mm(tr.values[0])} to its best, {z_w[k_best]:.4f}, at {_mm(tr.values[k_best])}, and then falls "
+             f"slowly to {z_w[-1]:.4f} at {_mm(tr.values[-1])} (the contrast valve's value is approached). "
+             + (f"Linearly unstable at some flow of the range: d_r2 = {', '.join(_mm(v) for v in unstable_d)}. "
+                if unstable_d.size else "No design of the scan is linearly unstable. ")
+             + "At Table 3 a *small* orifice destabilises the valve: the opposite of the paper's rule.",
+             f"* **Rapidity.** The bandwidth of T (the valve taking over a flow change) grows from {bw_T[0]:.4g} "
+             f"rad/s at {_mm(tr.values[0])} to {bw_T[-1]:.4g} rad/s, saturating above about 0.7 mm, as the paper "
+             f"says (R2 slows the valve). The nonlinear reach time of the 0 -> {tr.flows[i_rated] * 60e3:.3g} L/min "
+             f"step, however, stays between {np.nanmin(reach) * 1e3:.4g} and {np.nanmax(reach) * 1e3:.4g} ms: "
+             "it is set by charging the 1.5 L chamber A, not by the orifice.",
+             f"* **Immunity.** The attenuation of T over 2e3-2e5 rad/s falls from {imm_T[2]:.3g} dB at "
+             f"{_mm(tr.values[2])} to {imm_T[-1]:.3g} dB at {_mm(tr.values[-1])}: a smaller orifice lets fewer "
+             "high-frequency disturbances move the poppets (the paper's immunity trend). The frequency-domain "
+             f"part's immunity of p_s/Q is {np.nanmin(tr.worst('immunity')):.4g}-{np.nanmax(tr.worst('immunity')):.4g} "
+             "dB for every d_r2: above 1e4 rad/s p_s/Q is the compliance of chamber A.",
+             f"* **Ripple.** The largest sustained ripple after the step is {ripple_w[0] / 1e6:.3g} MPa at "
+             f"{_mm(tr.values[0])} and below {ripple_w[4] / 1e6:.2g} MPa from {_mm(tr.values[4])} on.", ""]
+
+    # -- recommendation text ----------------------------------------------------------------
+    body += ["### Recommendation for the paper's valve", ""]
+    body += [f"Requirement: smallest damping ratio >= {REQUIRED_DAMPING} at every one of {rec.flows.size} flows over "
+             f"{fr}, and ripple after the 0 -> Q step <= {MAX_RIPPLE / 1e6:.2f} MPa (the paper's measured fluctuation "
+             f"of its original valve, Sec. 5.3) at {3} flows of the range.", "",
+             f"* **{rec.summary()}.**",
+             f"* Feasible diameters: " + ", ".join(f"{_mm(a)} to {_mm(b)}" for a, b in rec.feasible_intervals)
+             + ". The binding edge is the *lower* one: a smaller orifice fails the requirement.",
+             f"* Damping alone: {rec_damp.summary()}; re-checked per design (one `poles()` call per flow): "
+             f"{'yes' if rec_damp.verified else 'NO'}.",
+             f"* A tighter damping requirement, {TIGHT_DAMPING}, close to the best the orifice can give "
+             f"({z_w[k_best]:.4f}), produces an upper bound: {rec_tight.summary()} "
+             f"(feasible {', '.join(f'{_mm(a)}-{_mm(b)}' for a, b in rec_tight.feasible_intervals) or 'none'}; "
+             f"re-checked: {'yes' if rec_tight.verified else 'NO'}).",
+             f"* With a compact circuit (V_A = {SMALL_VA * 1e6:.3g} mL instead of {p.V_A * 1e6:.4g} mL) the "
+             f"paper's rule holds: {rec_small.summary()}; for bare stability (zeta_min >= 0): "
+             f"{rec_small0.summary()}.", ""]
+    verdicts.append(Verdict(
+        "Sec. 6 design rule: a small R2 stabilises",
+        "R2 small enough for stability, as large as possible for speed",
+        f"Table 3: worst zeta_min {z_w[0]:.3f} at 0.2 mm, best {z_w[k_best]:.4f} at {_mm(tr.values[k_best])}",
+        "differs",
+        f"with V_A = {p.V_A * 1e6:.4g} mL a small orifice destabilises (linearly stable over {fr} only for d_r2 in "
+        + ", ".join(f"{a * 1e3:.3g}-{b * 1e3:.3g} mm" for a, b in rec_stab.feasible_intervals) + "); "
+        f"the rule holds only with a small chamber A: at V_A = {SMALL_VA * 1e6:.3g} mL stable only for d_r2 in "
+        + ", ".join(f"{a * 1e3:.3g}-{b * 1e3:.3g} mm" for a, b in rec_small0.feasible_intervals)))
+
+    # -- stability maps d_r2 x V_A ------------------------------------------------------------
+    d_map = np.linspace(0.2e-3, 2.0e-3, 60)
+    va_map = np.geomspace(1e-6, 5e-3, 60)
+    lm = linear_stability_map(p, x=("d_r2", d_map), y=("V_A", va_map), flow=rated)
+    nm = nonlinear_stability_map(p, x=("d_r2", np.linspace(0.2e-3, 2.0e-3, 16)), y=("V_A", np.geomspace(1e-6, 5e-3, 16)),
+                                 flow=rated, progress=False if ctx.quiet else None)
+    ctx.cache["design_maps"] = (lm, nm)
+    from ..plotting.design import plot_stability_maps
+    axes, _ = plot_stability_maps(lm, nm)
+    axes[0].figure.suptitle(f"Stability over d_r2 x V_A at {rated * 60e3:.3g} L/min (Table 3 otherwise)", fontsize=11)
+    ctx.save_figure(axes[0].figure, "stability_map_dr2_VA.png")
+    from ..stability_map import linear_stability_map as _lsm
+    lin_at_nl = _lsm(p, x=("d_r2", nm.x_values), y=("V_A", nm.y_values), flow=rated)
+    agree = np.mean(lin_at_nl.stable == ~nm.sustained)
+    contrast_va = linear_stability_map(p, x=("V_A", va_map), y=("flow", [rated]), model="contrast")
+    va_c = va_map[~contrast_va.stable[0]]
+    body += ["### Where the orifice matters: stability map d_r2 x V_A", "",
+             "![stability map](stability_map_dr2_VA.png)", "",
+             f"Linear view {len(va_map)} x {len(d_map)} points, nonlinear view {len(nm.y_values)} x {len(nm.x_values)} "
+             f"step simulations (0 -> {rated * 60e3:.3g} L/min, long enough for chamber A to charge), at "
+             f"{rated * 60e3:.3g} L/min.", "",
+             f"* {100 * lm.stable_fraction:.1f} % of the map is linearly stable. The contrast valve (no R2) is "
+             f"linearly unstable for V_A up to {va_c.max() * 1e6:.3g} mL" if va_c.size else
+             f"* {100 * lm.stable_fraction:.1f} % of the map is linearly stable; the contrast valve is stable over "
+             "the whole V_A range",
+             ]
+    body[-1] += (": there a narrow band of small orifices stabilises the valve (the paper's mechanism), while "
+                 "for a large chamber A the orifice only matters below about 0.3 mm, where it destabilises.")
+    body += [f"* The nonlinear view agrees with the linear one at {100 * agree:.1f} % of its points (sustained "
+             f"oscillation where linearly unstable, none where stable); the largest sustained ripple is "
+             f"{np.nanmax(nm.ripple) / 1e6:.3g} MPa.", ""]
+
+    # -- uncertainty ------------------------------------------------------------------------------
+    un = uncertainty_study(p, UNCERTAINTY_CANDIDATES, UNCERTAINTY_SAMPLES, UNCERTAINTY_SEED,
+                           flows=np.array([q_lo, rated, q_hi]), nonlinear=True, sim_flow=rated,
+                           progress=False if ctx.quiet else None)
+    ctx.cache["design_uncertainty"] = un
+    axes, _ = un.plot(damping_threshold=REQUIRED_DAMPING)
+    axes[0].figure.suptitle(f"Uncertainty: {un.n_samples} Latin-hypercube samples of {len(un.names)} coefficients "
+                            f"(seed {un.seed}); worst case over {q_lo * 60e3:.3g}, {rated * 60e3:.3g}, "
+                            f"{q_hi * 60e3:.3g} L/min", fontsize=10)
+    ctx.save_figure(axes[0].figure, "uncertainty_dr2.png")
+    pst, plo, phi = un.probability_stable()
+    preq = un.probability("min_damping", REQUIRED_DAMPING)
+    qz = un.quantiles("min_damping")
+    qr = un.quantiles("ripple")
+    qt = un.quantiles("reach_time")
+    ranking = un.sensitivity()
+    body += ["### Uncertainty", "",
+             "![uncertainty](uncertainty_dr2.png)", "",
+             "Uncertain factors (multiplicative on Table 3; toolkit assumptions, see `reliefvalve_lti.uncertainty`): "
+             + "; ".join(f"{k}: {d.describe()}" for k, d in DEFAULT_DISTRIBUTIONS.items())
+             + ". The damping factors f_1, f_2 scale A_m, l_1 (A_p, l_2), which enter only the damping "
+             "coefficients. Ripple and reach time from the step to the rated flow.", "",
+             f"| d_r2 | P(stable) [95 % interval] | P(zeta_min >= {REQUIRED_DAMPING:.2f}) | zeta_min 5 / 50 / 95 % | "
+             "ripple median / 95 % [MPa] | reach time median / 95 % [ms] |", "|---|---|---|---|---|---|"]
+    for i, d in enumerate(un.d_r2):
+        body.append(f"| {_mm(d)} | {pst[i]:.3f} [{plo[i]:.3f}, {phi[i]:.3f}] | {preq[i]:.3f} | "
+                    f"{qz[i, 0]:.4f} / {qz[i, 1]:.4f} / {qz[i, 2]:.4f} | {qr[i, 1] / 1e6:.3g} / {qr[i, 2] / 1e6:.3g} | "
+                    f"{qt[i, 1] * 1e3:.4g} / {qt[i, 2] * 1e3:.4g} |")
+    body += ["", f"Sensitivity ranking of zeta_min at d_r2 = {_mm(un.sensitivity_d_r2())} (Spearman rank correlation): "
+             + ", ".join(f"{n} {r:+.2f}" for n, r in ranking) + f". The pilot damping f_2 matters most.", ""]
+    k_rec = int(np.argmin(np.abs(un.d_r2 - p.d_r2)))
+    readme += [f"- Design rule at Table 3 (issue 6): the worst-case damping over {fr} is best at d_r2 = "
+               f"{_mm(tr.values[k_best])} (zeta_min = {z_w[k_best]:.4f}); a *small* orifice destabilises "
+               f"(zeta_min = {z_w[0]:.3f} at 0.2 mm). {rec.summary()}.",
+               f"- With a compact circuit (V_A = {SMALL_VA * 1e6:.3g} mL) the paper's rule holds: {rec_small.summary()}.",
+               f"- Uncertainty ({un.n_samples} LHS samples): P(stable) = {pst[k_rec]:.3f} at d_r2 = {_mm(un.d_r2[k_rec])}; "
+               f"P(zeta_min >= {REQUIRED_DAMPING}) = {preq[k_rec]:.3f}; most influential: {ranking[0][0]} "
+               f"(rho = {ranking[0][1]:+.2f})."]
+    return Section("design", "Design exploration: orifice trade-off, stability maps, uncertainty",
+                   "\n".join(body), figures=["tradeoff_dr2.png", "stability_map_dr2_VA.png", "uncertainty_dr2.png"],
+                   verdicts=verdicts, readme="\n".join(readme))
