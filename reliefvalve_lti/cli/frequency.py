@@ -1,5 +1,165 @@
-"""Subcommands of this part of the toolkit (registered by :func:`register`)."""
+"""Frequency-domain subcommands: loops, margins, condition, locus."""
+from __future__ import annotations
+
+import numpy as np
+
+from .common import resolve, emit_json, emit_table, CLIError, parse_range, write_csv
 
 
 def register(sub, common):
-    return None
+    p = sub.add_parser("loops", parents=[common],
+                       help="exact loop transfer functions, Eqs. (28), (31), (32), (34): num/den in s [rad/s]",
+                       description="Exact loop transfer functions of the pilot and main stages (original and contrast "
+                                   "valves), solved from the linearised Eqs. (19)-(27). Coefficients in descending "
+                                   "powers of s (rad/s), leading denominator coefficient 1; loop gains dimensionless.")
+    p.set_defaults(func=cmd_loops)
+
+    p = sub.add_parser("margins", parents=[common],
+                       help="gain/phase margins at every crossover, damping, stability/rapidity/immunity",
+                       description="Loop-by-loop view (each loop closed on its own: every gain and phase crossover, "
+                                   "closed-loop poles) and coupled view (full linear model p_s/Q): damping and "
+                                   "frequency of each pole pair, resonant peak, bandwidth and the three qualities; "
+                                   "says where the two views disagree about stability.")
+    p.add_argument("--model", choices=["original", "contrast", "both"], default="both",
+                   help="which valve's loops and coupled model to print in the table (default: both; JSON has all)")
+    p.set_defaults(func=cmd_margins)
+
+    p = sub.add_parser("condition", parents=[common],
+                       help="Condition I / II of the main stage (Eqs. 35-49) from the exact roots",
+                       description="omega_c/omega_1, K_h1/K_m1, the exact roots omega_alpha, omega_beta, zeta_beta of "
+                                   "the cubic Eq. (35), the classification into Condition I, II or neither, and the "
+                                   "thresholds (and d_r2 ranges) the exact roots support next to the printed ones.")
+    p.add_argument("--tolerance", metavar="TOL", default="0.1",
+                   help="relative tolerance within which an approximation of Eqs. (42)-(48) holds (default 0.1)")
+    p.set_defaults(func=cmd_condition)
+
+    p = sub.add_parser("locus", parents=[common],
+                       help="poles of the full model as one parameter varies (each point at its own operating point)",
+                       description="Parameter locus of the full coupled linear model: NAME is any parameter of "
+                                   "Table 3 or 'flow'; every point is at its own operating point.")
+    p.add_argument("--param", metavar="NAME", default="d_r2", help="parameter swept (default d_r2)")
+    p.add_argument("--range", metavar="A:B:N", default="0.1mm:2mm:200", dest="range_",
+                   help="values swept, e.g. 0.1mm:2mm:200 or 10:120L/min:50 (default 0.1mm:2mm:200)")
+    p.add_argument("--model", choices=["original", "contrast"], default="original")
+    p.add_argument("--csv", metavar="FILE", default=None, help="write the tracked branches as CSV")
+    p.set_defaults(func=cmd_locus)
+
+
+def cmd_loops(args):
+    from ..loops import loop_coefficients, LOOP_EQUATIONS
+    params, flow = resolve(args)
+    coeffs = loop_coefficients(params, flow)
+    out = {name: {"num": num.tolist(), "den": den.tolist()} for name, (num, den) in coeffs.items()}
+    if args.json:
+        emit_json(out)
+        return 0
+    rows = []
+    for name, d in out.items():
+        rows.append([name, LOOP_EQUATIONS[name], " ".join(f"{c:.6g}" for c in d["num"]),
+                     " ".join(f"{c:.6g}" for c in d["den"])])
+    emit_table(rows, ["loop", "equation", "numerator (descending powers of s)", "denominator"],
+               title=f"Exact loop transfer functions at {flow * 60e3:.4g} L/min (s in rad/s, loop gains dimensionless)")
+    return 0
+
+
+def _fmt(vals, f="{:.4g}"):
+    vals = list(vals)
+    return ", ".join(f.format(v) for v in vals) if vals else "-"
+
+
+def cmd_margins(args):
+    from ..margins import stability_analysis
+    params, flow = resolve(args)
+    sa = stability_analysis(params, flow)
+    if args.json:
+        emit_json(sa.to_dict())
+        return 0
+    models = ["original", "contrast"] if args.model == "both" else [args.model]
+    rows = []
+    for name, la in sa.loops.items():
+        if not any(name.endswith(m) for m in models):
+            continue
+        m, q = la.margins, la.qualities
+        rows.append([name, _fmt(m.gain_crossovers), _fmt(m.phase_margins, "{:.1f}"), _fmt(m.phase_crossovers),
+                     _fmt(m.gain_margins_db, "{:.1f}"), "stable" if la.closed_loop_stable else "UNSTABLE",
+                     f"{q.stability:.4f}", f"{q.rapidity:.4g}", f"{q.immunity:.2f}"])
+    emit_table(rows, ["loop", "w_gc [rad/s]", "PM [deg]", "w_pc [rad/s]", "GM [dB]", "closed loop",
+                      "stability", "rapidity [rad/s]", "immunity [dB]"],
+               title=f"Loops closed on their own at {flow * 60e3:.4g} L/min")
+    print()
+    rows = []
+    for m in models:
+        ca = sa.coupled[m]
+        for md in ca.modes:
+            rows.append([m, f"{md.pole.real:.6g}", f"{md.pole.imag:+.6g}", f"{md.omega_n:.6g}", f"{md.zeta:.4f}"])
+    emit_table(rows, ["valve", "Re p [rad/s]", "Im p [rad/s]", "natural frequency [rad/s]", "damping"],
+               title="Coupled model p_s/Q: poles (pairs listed once)")
+    print()
+    rows = [[m, "stable" if sa.coupled[m].stable else "UNSTABLE", f"{sa.coupled[m].qualities.stability:.4f}",
+             f"{sa.coupled[m].qualities.rapidity:.4g}", f"{sa.coupled[m].metrics.resonant_peak_db:.3f}",
+             f"{sa.coupled[m].qualities.immunity:.2f}"] for m in models]
+    emit_table(rows, ["valve", "coupled", "stability (min damping)", "rapidity (bandwidth) [rad/s]",
+                      "resonant peak [dB]", "immunity [dB]"], title="Coupled model: three qualities")
+    print()
+    for s in sa.statements():
+        if any(s.startswith(m) for m in models):
+            print(s)
+    return 0
+
+
+def cmd_condition(args):
+    from ..normalisation import classify, dr2_ranges
+    try:
+        tol = float(args.tolerance)
+    except ValueError:
+        raise CLIError(f"--tolerance: {args.tolerance!r} is not a number (e.g. 0.1)") from None
+    if not (0 < tol < 1):
+        raise CLIError(f"--tolerance: {args.tolerance!r} must lie between 0 and 1 (a relative tolerance, e.g. 0.1)")
+    params, flow = resolve(args)
+    c = classify(params, flow, tol=tol)
+    r = dr2_ranges(params, flow, tol=tol)
+    if args.json:
+        d = c.to_dict()
+        d["d_r2_ranges"] = {k: v for k, v in r.to_dict().items() if k != "thresholds"}
+        d["tolerance"] = tol
+        emit_json(d)
+        return 0
+    th = c.thresholds
+    ro = c.roots
+    apx = ro.approximations()
+    print(f"omega_c/omega_1 = {c.ratio:.6g}, K_h1/K_m1 = {c.K:.6g}: Condition {c.condition} (exact roots, "
+          f"{100 * tol:g} % tolerance); printed inequalities satisfied: {', '.join(c.printed) or 'none'}")
+    rows = [[k, f"{float(getattr(ro, k)):.6g}", f"{float(apx['I'][i]):.6g}", f"{float(apx['II'][i]):.6g}"]
+            for i, k in enumerate(("omega_alpha", "omega_beta", "zeta_beta"))]
+    emit_table(rows, ["root (Eq. 35)", "exact", "Condition I (Eqs. 42-44)", "Condition II (Eqs. 46-48)"])
+    mm = lambda v: f"{v * 1e3:.4g} mm"  # noqa: E731
+    rows = [["Condition I", f">= {th.printed_I_min:.4g}", f">= {th.condition_I_min:.4g}", f">= {mm(r.condition_I_min)}"],
+            ["Condition II", f"<= {th.printed_II_max:.4g}", f"<= {th.condition_II_max:.4g}",
+             f"<= {mm(r.condition_II_max)}"]]
+    emit_table(rows, ["", "printed omega_c/omega_1", "exact roots support", "d_r2 range"])
+    if th.three_real_roots:
+        print(f"three real roots (no oscillatory quadratic) for omega_c/omega_1 = {th.three_real_roots[0]:.4g} to "
+              f"{th.three_real_roots[1]:.4g}")
+    return 0
+
+
+def cmd_locus(args):
+    from ..locus import parameter_locus
+    from ..parameters import resolve_name, parameter_info
+    params, flow = resolve(args)
+    name = args.param if args.param == "flow" else resolve_name(args.param, "--param")
+    unit = "m**3/s" if name == "flow" else parameter_info(name)["unit"]
+    values = parse_range("--range", args.range_, unit)
+    loc = parameter_locus(name, values, params, flow, model=args.model)
+    if args.csv:
+        loc.to_csv(args.csv)
+    if args.json:
+        emit_json(loc.to_dict())
+        return 0
+    rows = [[f"{v:.6g}", f"{mr:.6g}", f"{z:.4f}"] for v, mr, z in zip(loc.values, loc.max_real_part, loc.min_damping)]
+    emit_table(rows, [f"{name} [{loc.unit}]", "max Re p [rad/s]", "least damping"],
+               title=f"Locus of {name} ({args.model} valve)")
+    for b in loc.stability_boundaries():
+        print(f"stability boundary at {name} = {b['value']:.6g} {loc.unit} ({b['direction']} for increasing "
+              f"{name}; {b['frequency']:.4g} rad/s)")
+    return 0
