@@ -668,3 +668,118 @@ def integrate_fixed(c, model, z0, seat0, knots_t, knots_q, t_out, dt, out, stats
     for i in range(n):
         zf[i] = z[i]
     return status
+
+
+# -- response metrics (definitions in reliefvalve_lti.simulation) ---------------------------------
+M_FINAL, M_REACH, M_SETTLE, M_OVERSHOOT, M_PEAK, M_RIPPLE, M_FREQ = range(7)
+NM = 7
+METRIC_KEYS = ("final_p_s", "reach_time", "settling_time", "overshoot", "peak_p_s", "ripple",
+               "oscillation_frequency")
+
+
+@njit(cache=True)
+def metrics_kernel(t, p, t0, window, out):
+    """Metrics of one ``p_s`` trace ``p`` [Pa] at times ``t`` [s] into ``out`` (NM,).
+
+    ``t0``: time of the step [s]; ``window``: length of the final window [s].  See
+    :func:`reliefvalve_lti.simulation.response_metrics` for the definitions."""
+    n = t.shape[0]
+    w0 = 0
+    while w0 < n - 1 and t[w0] < t[n - 1] - window - 1e-12:
+        w0 += 1
+    s = 0.0
+    lo = math.inf
+    hi = -math.inf
+    for i in range(w0, n):
+        s += p[i]
+        lo = min(lo, p[i])
+        hi = max(hi, p[i])
+    final = s / (n - w0)
+    ripple = hi - lo
+    a0 = 0
+    while a0 < n - 1 and t[a0] < t0:
+        a0 += 1
+    peak = -math.inf
+    for i in range(a0, n):
+        peak = max(peak, p[i])
+    af = abs(final)
+    overshoot = max(peak - final, 0.0) / af if af > 0 else math.nan
+    thr = 0.98 * final
+    reach = math.nan
+    for i in range(a0, n):
+        if p[i] >= thr:
+            if i == a0:
+                reach = t[i] - t0
+            else:
+                reach = t[i - 1] + (thr - p[i - 1]) / (p[i] - p[i - 1]) * (t[i] - t[i - 1]) - t0
+            break
+    band = 0.02 * af
+    last = -1
+    for i in range(n - 1, a0 - 1, -1):
+        if abs(p[i] - final) > band:
+            last = i
+            break
+    if last < 0:
+        settle = 0.0
+    elif last + 1 >= n:
+        settle = math.nan
+    else:
+        p0, p1 = p[last], p[last + 1]
+        edge = final + (band if p0 > final else -band)
+        frac = (edge - p0) / (p1 - p0) if p1 != p0 else 1.0
+        frac = min(max(frac, 0.0), 1.0)
+        settle = t[last] + frac * (t[last + 1] - t[last]) - t0
+    # sustained oscillation in the window
+    nw = n - w0
+    half = nw // 2
+    lo1, hi1, lo2, hi2 = math.inf, -math.inf, math.inf, -math.inf
+    for i in range(w0, w0 + half):
+        lo1 = min(lo1, p[i])
+        hi1 = max(hi1, p[i])
+    for i in range(w0 + half, n):
+        lo2 = min(lo2, p[i])
+        hi2 = max(hi2, p[i])
+    freq = math.nan
+    if ripple >= 1e-3 * af and (hi2 - lo2) >= 0.5 * (hi1 - lo1):
+        count = 0
+        tc_first = 0.0
+        tc_last = 0.0
+        for i in range(w0, n - 1):
+            d0 = p[i] - final
+            d1 = p[i + 1] - final
+            if (d0 < 0.0) != (d1 < 0.0):
+                tc = t[i] + d0 / (d0 - d1) * (t[i + 1] - t[i])
+                if count == 0:
+                    tc_first = tc
+                tc_last = tc
+                count += 1
+        if count >= 3 and tc_last > tc_first:
+            freq = 2.0 * math.pi * 0.5 * (count - 1) / (tc_last - tc_first)
+    out[M_FINAL] = final
+    out[M_REACH] = reach
+    out[M_SETTLE] = settle
+    out[M_OVERSHOOT] = overshoot
+    out[M_PEAK] = peak
+    out[M_RIPPLE] = ripple
+    out[M_FREQ] = freq
+
+
+@njit(cache=True, parallel=True)
+def metrics_many(t, P, t0, window, OUT):
+    """:func:`metrics_kernel` over the rows of ``P`` (m, len(t)) into ``OUT`` (m, NM)."""
+    for r in prange(P.shape[0]):
+        metrics_kernel(t, P[r], t0, window, OUT[r])
+
+
+@njit(cache=True, parallel=True)
+def integrate_many_metrics(C, model, Z0, SEAT0, knots_t, knots_q, t_out, rtol, atol, sc_all, h_init, h_max,
+                           max_steps, evt_tol, t0, window, METRICS, STATS, ZF):
+    """Metrics-only batch: :func:`integrate_rodas` then :func:`metrics_kernel` per run, in
+    parallel; the ``p_s`` trace of each run lives only in a per-run work array."""
+    m = C.shape[0]
+    n_out = t_out.shape[0]
+    for r in prange(m):
+        work = np.empty((n_out, 1))
+        integrate_rodas(C[r], model, Z0[r], SEAT0[r], knots_t, knots_q, t_out, rtol, atol, sc_all[r],
+                        h_init, h_max, max_steps, evt_tol, work, STATS[r], ZF[r])
+        metrics_kernel(t_out, work[:, 0], t0, window, METRICS[r])

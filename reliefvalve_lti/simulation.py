@@ -110,7 +110,7 @@ from .steady_state import RATED_FLOW, operating_point, flow_force_coefficients, 
 __all__ = ["simulate", "simulate_step", "simulate_ramp", "simulate_batch", "SimulationResult",
            "BatchResult", "FlowProfile", "response_metrics", "METHODS", "DEFAULT_RTOL", "DEFAULT_ATOL",
            "STATE_SCALE", "METRIC_NAMES", "charging_time_bound", "paper_comparison", "ComparisonRow",
-           "kernel_constants", "linear_step_comparison", "stiffness_report"]
+           "kernel_constants", "linear_step_comparison", "stiffness_report", "warm_up"]
 
 METHODS = ("rodas4", "LSODA", "Radau", "BDF", "fixed-rk")
 """Integration methods (see the module docstring)."""
@@ -285,6 +285,45 @@ def _check_solver_args(method, rtol, atol, dt_out):
 # -------------------------------------------------------------------------------------------
 # runners: compiled RODAS4, compiled fixed-step RK, scipy solve_ivp
 # -------------------------------------------------------------------------------------------
+_WARM = set()
+
+
+def warm_up(kind: str = "rodas4") -> float:
+    """Load (or compile, the first time on this machine) a compiled kernel; return the seconds taken.
+
+    Called before the first timed run, so ``solver["wall_time"]`` measures the
+    integration alone.  ``kind``: ``"rodas4"`` or ``"fixed-rk"``.
+    """
+    if kind in _WARM:
+        return 0.0
+    from . import _kernels as K
+    start = time.perf_counter()
+    p = ValveParameters()
+    prof = FlowProfile((0.0, 1e-6), (0.0, 0.0))
+    t_out = np.array([0.0, 1e-6])
+    z0 = np.zeros(7)
+    seat = np.ones(2, dtype=np.int64)
+    if kind == "rodas4":
+        C = kernel_constants(p)[None, :]
+        t4 = np.linspace(0.0, 1.0, 4)
+        K.metrics_many(t4, np.zeros((1, 4)), 0.0, 0.5, np.zeros((1, K.NM)))
+        K.metrics_kernel(t4, np.zeros(4), 0.0, 0.5, np.zeros(K.NM))
+        K.integrate_rodas(kernel_constants(p), 0, z0, seat, np.asarray(prof.times), np.asarray(prof.flows), t_out,
+                          1e-6, 1e-6, _scales("original"), 1e-7, 1e-3, 100, 1e-9, np.zeros((2, 1)),
+                          np.zeros(K.NSTAT), np.zeros(7))
+        K.integrate_many_metrics(C, 0, z0[None, :], seat[None, :], np.asarray(prof.times), np.asarray(prof.flows),
+                                 t_out, 1e-6, 1e-6, _scales("original")[None, :], 1e-7, 1e-3, 100, 1e-9, 0.0, 0.5,
+                                 np.zeros((1, K.NM)), np.zeros((1, K.NSTAT)), np.zeros((1, 7)))
+        K.integrate_many(C, 0, z0[None, :], seat[None, :], np.asarray(prof.times), np.asarray(prof.flows), t_out,
+                         1e-6, 1e-6, _scales("original")[None, :], 1e-7, 1e-3, 100, 1e-9,
+                         np.zeros((1, 2, 1)), np.zeros((1, K.NSTAT)), np.zeros((1, 7)))
+    else:
+        K.integrate_fixed(kernel_constants(p), 0, z0, seat, np.asarray(prof.times), np.asarray(prof.flows), t_out,
+                          1e-6, np.zeros((2, 1)), np.zeros(K.NSTAT), np.zeros(7))
+    _WARM.add(kind)
+    return time.perf_counter() - start
+
+
 def _run_compiled(C, model, Z0, SEAT0, profile, t_out, rtol, atol, n_store, max_steps, h_max, evt_tol):
     from . import _kernels as K
     m, n = Z0.shape
@@ -292,11 +331,32 @@ def _run_compiled(C, model, Z0, SEAT0, profile, t_out, rtol, atol, n_store, max_
     OUT = np.zeros((m, len(t_out), n_store))
     STATS = np.zeros((m, K.NSTAT))
     ZF = np.zeros((m, n))
+    if m == 1:      # one run: the serial kernel (a parallel launch costs more than it saves)
+        K.integrate_rodas(np.ascontiguousarray(C[0]), 0 if model == "original" else 1, np.ascontiguousarray(Z0[0]),
+                          np.ascontiguousarray(SEAT0[0], dtype=np.int64), np.asarray(profile.times, float),
+                          np.asarray(profile.flows, float), t_out, float(rtol), float(atol), sc[0], 1e-7,
+                          float(h_max), int(max_steps), float(evt_tol), OUT[0], STATS[0], ZF[0])
+        return OUT, STATS, ZF
     K.integrate_many(np.ascontiguousarray(C), 0 if model == "original" else 1, np.ascontiguousarray(Z0),
                      np.ascontiguousarray(SEAT0, dtype=np.int64), np.asarray(profile.times, float),
                      np.asarray(profile.flows, float), t_out, float(rtol), float(atol), sc, 1e-7, float(h_max),
                      int(max_steps), float(evt_tol), OUT, STATS, ZF)
     return OUT, STATS, ZF
+
+
+def _run_compiled_metrics(C, model, Z0, SEAT0, profile, t_out, rtol, atol, max_steps, h_max, evt_tol, t0, window):
+    from . import _kernels as K
+    m, n = Z0.shape
+    sc = np.broadcast_to(_scales(model), (m, n)).copy()
+    METRICS = np.zeros((m, K.NM))
+    STATS = np.zeros((m, K.NSTAT))
+    ZF = np.zeros((m, n))
+    K.integrate_many_metrics(np.ascontiguousarray(C), 0 if model == "original" else 1, np.ascontiguousarray(Z0),
+                             np.ascontiguousarray(SEAT0, dtype=np.int64), np.asarray(profile.times, float),
+                             np.asarray(profile.flows, float), t_out, float(rtol), float(atol), sc, 1e-7,
+                             float(h_max), int(max_steps), float(evt_tol), float(t0), float(window), METRICS,
+                             STATS, ZF)
+    return STATS, {k: METRICS[:, i] for i, k in enumerate(K.METRIC_KEYS)}
 
 
 def _run_fixed(c, model, z0, seat0, profile, t_out, dt, n_store):
@@ -365,9 +425,10 @@ def _run_scipy(params, model, z0, seat0, profile, t_out, method, rtol, atol, max
                 t = float(sol.t[-1])
                 break
             t_new = float(sol.t[-1])
-            while ko < len(t_out) and t_out[ko] <= t_new:
-                out[ko] = sol.sol(t_out[ko])
-                ko += 1
+            k1 = int(np.searchsorted(t_out, t_new, side="right"))
+            if k1 > ko:
+                out[ko:k1] = sol.sol(t_out[ko:k1]).T
+                ko = k1
             pmin = min(pmin, float(np.min(sol.y[:3 if model == "original" else 2])))
             z = sol.y[:, -1].copy()
             t = t_new
@@ -425,62 +486,19 @@ def _solver_info(method, rtol, atol, dt, stats, wall):
 # metrics
 # -------------------------------------------------------------------------------------------
 def _metrics_arrays(t, P, t0, window=WINDOW):
-    """Metrics of many ``p_s`` traces ``P`` (m, len(t)) on the common grid ``t``; dict of (m,) arrays."""
-    t = np.asarray(t, float)
-    P = np.atleast_2d(np.asarray(P, float))
-    m = P.shape[0]
-    win = t >= t[-1] - window - 1e-12
-    after = t >= t0
-    Pw = P[:, win]
-    final = Pw.mean(axis=1)
-    ripple = Pw.max(axis=1) - Pw.min(axis=1)
-    Pa = P[:, after]
-    ta = t[after]
-    peak = Pa.max(axis=1)
-    overshoot = np.maximum(peak - final, 0.0) / np.abs(final)
-    # reach: first sample >= 98 % final, interpolated
-    thr = 0.98 * final
-    above = Pa >= thr[:, None]
-    reach = np.full(m, np.nan)
-    has = above.any(axis=1)
-    idx = np.argmax(above, axis=1)
-    for r in np.nonzero(has)[0]:
-        i = idx[r]
-        if i == 0:
-            reach[r] = ta[0] - t0
-        else:
-            p0, p1 = Pa[r, i - 1], Pa[r, i]
-            reach[r] = ta[i - 1] + (thr[r] - p0) / (p1 - p0) * (ta[i] - ta[i - 1]) - t0
-    # settling: last sample outside +-2 %, interpolated to the band edge
-    outside = np.abs(Pa - final[:, None]) > 0.02 * np.abs(final)[:, None]
-    settle = np.zeros(m)
-    any_out = outside.any(axis=1)
-    last = outside.shape[1] - 1 - np.argmax(outside[:, ::-1], axis=1)
-    for r in np.nonzero(any_out)[0]:
-        i = last[r]
-        if i + 1 >= len(ta):
-            settle[r] = np.nan
-            continue
-        p0, p1 = Pa[r, i], Pa[r, i + 1]
-        edge = final[r] + np.sign(p0 - final[r]) * 0.02 * abs(final[r])
-        frac = (edge - p0) / (p1 - p0) if p1 != p0 else 1.0
-        settle[r] = ta[i] + np.clip(frac, 0.0, 1.0) * (ta[i + 1] - ta[i]) - t0
-    # sustained oscillation in the window
-    tw = t[win]
-    half = len(tw) // 2
-    freq = np.full(m, np.nan)
-    r1 = Pw[:, :half].max(axis=1) - Pw[:, :half].min(axis=1)
-    r2 = Pw[:, half:].max(axis=1) - Pw[:, half:].min(axis=1)
-    sustained = (ripple >= 1e-3 * np.abs(final)) & (r2 >= 0.5 * r1)
-    for r in np.nonzero(sustained)[0]:
-        d = Pw[r] - final[r]
-        s = np.signbit(d)
-        cr = np.nonzero(s[1:] != s[:-1])[0]
-        if len(cr) >= 3:
-            tc = tw[cr] + d[cr] / (d[cr] - d[cr + 1]) * (tw[cr + 1] - tw[cr])
-            freq[r] = 2 * np.pi * 0.5 * (len(tc) - 1) / (tc[-1] - tc[0])
-    return {"final_p_s": final, "reach_time": reach, "settling_time": settle, "overshoot": overshoot,
-            "peak_p_s": peak, "ripple": ripple, "oscillation_frequency": freq}
+    """Metrics of many ``p_s`` traces ``P`` (m, len(t)) on the common grid ``t``; dict of (m,) arrays.
+
+    Computed by the compiled :func:`reliefvalve_lti._kernels.metrics_kernel` (the one
+    implementation of the definitions in the module docstring), in parallel over rows."""
+    from . import _kernels as K
+    t = np.ascontiguousarray(t, dtype=float)
+    P = np.ascontiguousarray(np.atleast_2d(P), dtype=float)
+    out = np.zeros((P.shape[0], K.NM))
+    if P.shape[0] == 1:
+        K.metrics_kernel(t, P[0], float(t0), float(window), out[0])
+    else:
+        K.metrics_many(t, P, float(t0), float(window), out)
+    return {k: out[:, i] for i, k in enumerate(K.METRIC_KEYS)}
 
 
 def response_metrics(t, p_s, t_step=0.05, window=WINDOW) -> dict:
@@ -729,6 +747,8 @@ def simulate(params: ValveParameters | None = None, model: str = "original", pro
         tk = np.asarray(profile.times)
         ch = np.nonzero(qk != qk[0])[0]
         t_metrics = float(tk[ch[0] - 1]) if len(ch) else float(tk[0])
+    if method in ("rodas4", "fixed-rk"):
+        warm_up(method)
     start = time.perf_counter()
     if method == "rodas4":
         C = kernel_constants(p)[None, :]
@@ -1005,14 +1025,20 @@ def simulate_batch(params, model: str = "original", scenario: str = "step", *, k
     P_keep = np.zeros((m, len(t_out))) if keep == "p_s" else None
     S_keep = np.zeros((m, len(t_out), n)) if keep == "all" else None
     STATS_ALL = np.zeros((m, K.NSTAT))
+    warm_up("rodas4")
     start = time.perf_counter()
     chunks = range(0, m, max(1, int(chunk)))
     if progress is not None:
         chunks = progress(chunks, desc=f"simulating {m} runs", total=len(chunks))
     for a in chunks:
         b = min(m, a + max(1, int(chunk)))
-        OUT, STATS, _ = _run_compiled(C[a:b], model, Z0[a:b], SEAT0[a:b], profile, t_out, rtol, atol, n_store,
-                                      max_steps, h_max, event_tol)
+        if keep == "none":
+            STATS, mm = _run_compiled_metrics(C[a:b], model, Z0[a:b], SEAT0[a:b], profile, t_out, rtol, atol,
+                                              max_steps, h_max, event_tol, t0, window)
+        else:
+            OUT, STATS, _ = _run_compiled(C[a:b], model, Z0[a:b], SEAT0[a:b], profile, t_out, rtol, atol, n_store,
+                                          max_steps, h_max, event_tol)
+            mm = _metrics_arrays(t_out, OUT[:, :, 0], t0, window)
         STATS_ALL[a:b] = STATS
         good = STATS[:, K.S_STATUS] == 0
         for j in np.nonzero(~good)[0]:
@@ -1023,7 +1049,6 @@ def simulate_batch(params, model: str = "original", scenario: str = "step", *, k
                     raise
                 errors[a + j] = str(exc)
         ok[a:b] = good
-        mm = _metrics_arrays(t_out, OUT[:, :, 0], t0, window)
         for k, v in mm.items():
             metrics[k][a:b] = np.where(good, v, np.nan)
         metrics["min_pressure"][a:b] = np.where(good, STATS[:, K.S_PMIN], np.nan)
@@ -1098,36 +1123,69 @@ def charging_time_bound(params: ValveParameters | None = None, flow: float = RAT
 
 def stiffness_report(params: ValveParameters | None = None, flow: float = RATED_FLOW, model: str = "original",
                      dt: float = DEFAULT_DT_FIXED) -> dict:
-    """Stiffness of the linear model and the stability of the paper's fixed-step RK.
+    """Stiffness of the linear model and the linear stability of the paper's fixed-step RK.
 
-    Returns ``{"lambda_max": fastest pole [rad/s] (real part), "dt_limit": largest stable
-    step of Dormand-Prince on the real axis, 3.307/|lambda_max| [s], "dt": dt,
-    "stable": dt <= dt_limit}``.  (3.307 is where the stability polynomial of the
-    Dormand-Prince 5th-order formula crosses 1 on the negative real axis.)
+    The fixed-step Dormand-Prince formula is stable on the linear model iff
+    ``|R(dt lambda)| <= 1`` for every pole ``lambda``, with ``R`` its stability
+    polynomial.  For each pole the largest stable step is found along the ray
+    ``dt lambda`` (bisection); the smallest over the poles is the step limit.
+
+    Returns
+    -------
+    dict
+        ``lambda_max``: pole of largest modulus [rad/s]; ``limiting_pole``: the pole that
+        sets the limit [rad/s]; ``dt_limit``: largest stable step [s]; ``dt`` [s];
+        ``stable``: ``dt <= dt_limit``; ``amplification``: ``max |R(dt lambda)|`` [-].
     """
     from .linear_model import poles
     p = ValveParameters() if params is None else params
     pl = poles(p, flow, model)
-    lam = pl[np.argmax(np.abs(pl))]
-    limit = _DP_REAL_STABILITY / abs(lam)
-    return {"lambda_max": complex(lam), "dt_limit": float(limit), "dt": dt, "stable": bool(dt <= limit)}
+    limits = np.array([_dp_ray_limit(lam) for lam in pl])
+    k = int(np.argmin(limits))
+    lam_max = pl[np.argmax(np.abs(pl))]
+    amp = float(max(abs(_dp_R(dt * lam)) for lam in pl))
+    return {"lambda_max": complex(lam_max), "limiting_pole": complex(pl[k]), "dt_limit": float(limits[k]),
+            "dt": dt, "stable": bool(dt <= limits[k]), "amplification": amp}
+
+
+_DP_A = [[], [0.2], [3 / 40, 9 / 40], [44 / 45, -56 / 15, 32 / 9],
+         [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729],
+         [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656]]
+_DP_B = [35 / 384, 0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84]
+
+
+def _dp_R(z):
+    """Stability function of the 5th-order Dormand-Prince formula at ``z = h lambda``."""
+    k = []
+    for i in range(6):
+        k.append(z * (1 + sum(_DP_A[i][j] * k[j] for j in range(i))))
+    return 1 + sum(bi * ki for bi, ki in zip(_DP_B, k))
+
+
+def _dp_ray_limit(lam):
+    """Largest ``h`` with ``|R(h lambda)| <= 1`` on ``[0, h]`` along the ray of ``lambda`` [s]."""
+    lam = complex(lam)
+    if lam == 0:
+        return math.inf
+    r = np.linspace(0.0, 5.0, 5001)[1:]         # |h lambda| up to 5, beyond the region
+    amp = np.abs(_dp_R(r * lam / abs(lam)))
+    bad = np.nonzero(amp > 1.0 + 1e-12)[0]
+    if len(bad) == 0:
+        return math.inf
+    i = bad[0]
+    lo, hi = (r[i - 1] if i > 0 else 0.0), r[i]
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if abs(_dp_R(mid * lam / abs(lam))) > 1.0:
+            hi = mid
+        else:
+            lo = mid
+    return lo / abs(lam)
 
 
 def _dp_real_stability_limit():
-    """Negative-real-axis stability limit of the 5th-order Dormand-Prince formula (computed)."""
-    A = [[], [0.2], [3 / 40, 9 / 40], [44 / 45, -56 / 15, 32 / 9],
-         [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729],
-         [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656]]
-    b = [35 / 384, 0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84]
-
-    def R(z):
-        k = []
-        for i in range(6):
-            k.append(z * (1 + sum(A[i][j] * k[j] for j in range(i))))
-        return 1 + sum(bi * ki for bi, ki in zip(b, k))
-
-    from scipy.optimize import brentq
-    return -brentq(lambda z: abs(R(z)) - 1.0, -4.0, -2.0)
+    """Negative-real-axis stability limit of the Dormand-Prince formula, ``|h lambda|`` (computed)."""
+    return _dp_ray_limit(-1.0)
 
 
 _DP_REAL_STABILITY = _dp_real_stability_limit()
@@ -1152,7 +1210,7 @@ class ComparisonRow:
 
 
 def paper_comparison(params: ValveParameters | None = None, flow: float = RATED_FLOW, results: dict | None = None,
-                     rel_tol: float = 0.05) -> list:
+                     time_tol: float = 0.05e-3, amplitude_tol: float = 0.005e6) -> list:
     """Response times (Sec. 5.4) and fluctuation amplitudes (Sec. 5.3) against the model.
 
     Parameters
@@ -1164,10 +1222,9 @@ def paper_comparison(params: ValveParameters | None = None, flow: float = RATED_
     results : dict, optional
         Precomputed step results ``{"contrast": r, "d_r2=1.6mm": r, "d_r2=0.8mm": r,
         "original": r}`` (original = ``params`` itself); computed when missing.
-    rel_tol : float
-        A response time within this relative distance of the paper's counts as
-        reproduced (the paper prints 3 significant figures but gives no
-        uncertainty; 5 % is the toolkit's choice).
+    time_tol, amplitude_tol : float
+        A value within this distance of the paper's counts as reproduced [s, Pa];
+        default half a unit of the last printed digit (0.1 ms, 0.01 MPa).
 
     Returns
     -------
@@ -1191,7 +1248,7 @@ def paper_comparison(params: ValveParameters | None = None, flow: float = RATED_
         r = results[key]
         ours = r.metrics["reach_time"]
         bound = charging_time_bound(pp, flow)
-        ok = abs(ours - paper) <= rel_tol * paper
+        ok = abs(ours - paper) <= time_tol
         if ok:
             reason = ""
         elif bound > paper:
@@ -1200,8 +1257,8 @@ def paper_comparison(params: ValveParameters | None = None, flow: float = RATED_
                       f"a reach time of {paper * 1e3:.1f} ms needs V_A <= "
                       f"{pp.E * flow * paper / (0.98 * r.metrics['final_p_s']) * 1e3:.3g} L")
         else:
-            reason = (f"model {ours * 1e3:.1f} ms vs paper {paper * 1e3:.1f} ms "
-                      f"(chamber-A charging bound {bound * 1e3:.1f} ms)")
+            reason = (f"{(ours - paper) * 1e3:+.1f} ms; the model's reach time is set by chamber A for every "
+                      f"variant (charging bound {bound * 1e3:.1f} ms), not by R2")
         label = {"contrast": "contrast valve", "d_r2=1.6mm": "original, d_r2 = 1.6 mm",
                  "d_r2=0.8mm": "original, d_r2 = 0.8 mm"}[key]
         fig = {"contrast": "Fig. 17", "d_r2=1.6mm": "Fig. 18", "d_r2=0.8mm": "Fig. 21"}[key]
@@ -1215,13 +1272,13 @@ def paper_comparison(params: ValveParameters | None = None, flow: float = RATED_
         slowest = float(np.max(pl.real))
         damping = float(np.min(-pl.real / np.abs(pl)))
         ours = r.metrics["ripple"]
-        ok = abs(ours - paper) <= 0.5 * paper
+        ok = abs(ours - paper) <= amplitude_tol
         t_settle = r.profile.t_end - WINDOW - r.t_step
         reason = "" if ok else (
             f"the linear model at 90 L/min is stable (slowest pole real part {slowest:.0f} rad/s, least "
             f"damping ratio {damping:.3f}): a disturbance decays by exp({slowest:.0f} x {t_settle * 1e3:.0f} ms) "
             f"= {math.exp(slowest * t_settle):.1e} before the last 20 ms; the simulated ripple is "
-            f"{ours / 1e6:.2g} MPa. The paper's amplitude is measured (experiment), not simulated")
+            f"{ours:.2g} Pa. The paper's amplitude is measured (experiment), not simulated")
         rows.append(ComparisonRow(f"fluctuation amplitude, {key} valve", paper, ours, "Pa",
                                   "reproduced" if ok else "differs", reason, "Sec. 5.3 (experiment)",
                                   {"slowest_pole_real": slowest, "least_damping_ratio": damping}))

@@ -1,5 +1,140 @@
-"""Subcommands of this part of the toolkit (registered by :func:`register`)."""
+"""Simulation subcommands: ``reliefvalve simulate step|ramp`` (nonlinear Eqs. 8-18).
+
+``simulate step`` steps the flow from ``--flow-initial`` (default 0, i.e. from rest) to
+``--flow`` at ``--t-step`` (Figs. 17-21); ``simulate ramp`` ramps it over ``--t-ramp``
+(Fig. 15).  Times may carry units (``50ms``); a bare number is seconds.  Output: a
+metrics table, or with ``--json`` the metrics, solver statistics and traces (SI);
+``--csv FILE`` also writes the traces.
+"""
+from __future__ import annotations
+
+import math
+
+from .common import resolve, emit_json, emit_table, CLIError, parse_flow
+from ..units import to_si
+
+L_PER_MIN = 60e3
+
+
+def _time(text, name):
+    v = to_si(name, text, "s")
+    if not math.isfinite(v) or v < 0:
+        raise CLIError(f"{name}: value {text!r} must be a non-negative time (e.g. '50 ms')")
+    return v
+
+
+def _positive(text, name):
+    try:
+        v = float(text)
+    except (TypeError, ValueError):
+        raise CLIError(f"{name}: value {text!r} is not a number") from None
+    if not math.isfinite(v) or v <= 0:
+        raise CLIError(f"{name}: value {text!r} must be a positive number")
+    return v
 
 
 def register(sub, common):
-    return None
+    p = sub.add_parser("simulate", help="nonlinear time-domain simulation (Eqs. 8-18): step or ramp",
+                       description="Simulate the nonlinear model of Eqs. (8)-(18) with seat contact.")
+    ssub = p.add_subparsers(dest="scenario", metavar="SCENARIO")
+    ssub.required = True
+    solver = _solver_parser()
+    s = ssub.add_parser("step", parents=[common, solver],
+                        help="flow step --flow-initial -> --flow at --t-step (Figs. 17-21)",
+                        description="Flow step from --flow-initial (default 0: start at rest, poppets seated) to "
+                                    "--flow at --t-step; metrics: reach_time (98 % of the final p_s), "
+                                    "settling_time (+-2 %), overshoot, final_p_s, ripple (peak-to-peak of p_s over "
+                                    "the last 20 ms), oscillation_frequency.")
+    s.add_argument("--t-step", metavar="T", default="50 ms", help="time of the step (default 50 ms)")
+    s.add_argument("--t-end", metavar="T", default="150 ms", help="end of the run (default 150 ms)")
+    s.set_defaults(func=cmd_step)
+    r = ssub.add_parser("ramp", parents=[common, solver],
+                        help="flow ramp --flow-initial -> --flow over --t-ramp (Fig. 15)",
+                        description="Flow ramp from --flow-initial (default 0) to --flow over --t-ramp, held for "
+                                    "--t-hold; the ripple of the last 20 ms is the fluctuation amplitude at the "
+                                    "final flow.")
+    r.add_argument("--t-ramp", metavar="T", default="1 s", help="duration of the ramp (default 1 s)")
+    r.add_argument("--t-hold", metavar="T", default="50 ms", help="hold at the final flow (default 50 ms)")
+    r.set_defaults(func=cmd_ramp)
+
+
+def _solver_parser():
+    import argparse
+    from ..simulation import METHODS, DEFAULT_RTOL, DEFAULT_ATOL
+    sp = argparse.ArgumentParser(add_help=False)
+    g = sp.add_argument_group("simulation options")
+    g.add_argument("--model", choices=["original", "contrast"], default="original",
+                   help="original (with R2) or contrast (no R2) valve (default: original)")
+    g.add_argument("--flow-initial", metavar="Q", default=None,
+                   help="flow before the step / at the start of the ramp (default 0: from rest); "
+                        "a positive flow starts from its equilibrium")
+    g.add_argument("--method", choices=list(METHODS), default="rodas4",
+                   help="integrator: rodas4 (compiled, default), LSODA/Radau/BDF (scipy), fixed-rk (the paper's "
+                        "fixed-step Runge-Kutta)")
+    g.add_argument("--rtol", metavar="R", default=str(DEFAULT_RTOL), help=f"relative tolerance (default {DEFAULT_RTOL:g})")
+    g.add_argument("--atol", metavar="A", default=str(DEFAULT_ATOL),
+                   help=f"absolute tolerance relative to 10 MPa / 1 mm / 1 m/s (default {DEFAULT_ATOL:g})")
+    g.add_argument("--dt", metavar="T", default="1 us", help="step of --method fixed-rk (default 1 us, the paper's)")
+    g.add_argument("--dt-out", metavar="T", default="10 us", help="output sampling interval (default 10 us)")
+    g.add_argument("--csv", metavar="FILE", default=None, help="also write the traces as CSV (SI units)")
+    return sp
+
+
+def _solver_kwargs(args):
+    return dict(method=args.method, rtol=_positive(args.rtol, "--rtol"), atol=_positive(args.atol, "--atol"),
+                dt=_time(args.dt, "--dt") or _bad_zero("--dt"), dt_out=_time(args.dt_out, "--dt-out") or _bad_zero("--dt-out"))
+
+
+def _bad_zero(name):
+    raise CLIError(f"{name}: must be a positive time")
+
+
+def _flow_initial(args):
+    if args.flow_initial is None:
+        return 0.0
+    q = to_si("--flow-initial", args.flow_initial, "m**3/s")
+    if q == 0:
+        return 0.0
+    return parse_flow(args.flow_initial, "--flow-initial")
+
+
+def cmd_step(args):
+    from ..simulation import simulate_step
+    params, flow = resolve(args)
+    res = simulate_step(params, args.model, flow, t_step=_time(args.t_step, "--t-step"),
+                        t_end=_time(args.t_end, "--t-end"), flow_initial=_flow_initial(args), **_solver_kwargs(args))
+    return _emit(args, res, f"Step {_flow_initial(args) * L_PER_MIN:.4g} -> {flow * L_PER_MIN:.4g} L/min at "
+                            f"{res.t_step * 1e3:.4g} ms, {args.model} valve")
+
+
+def cmd_ramp(args):
+    from ..simulation import simulate_ramp
+    params, flow = resolve(args)
+    res = simulate_ramp(params, args.model, flow, t_ramp=_time(args.t_ramp, "--t-ramp") or _bad_zero("--t-ramp"),
+                        t_hold=_time(args.t_hold, "--t-hold"), flow_initial=_flow_initial(args),
+                        **_solver_kwargs(args))
+    return _emit(args, res, f"Ramp {_flow_initial(args) * L_PER_MIN:.4g} -> {flow * L_PER_MIN:.4g} L/min over "
+                            f"{(res.profile.times[2] - res.profile.times[1]):.4g} s, {args.model} valve")
+
+
+_UNITS = {"final_p_s": ("Pa", 1e-6, "MPa"), "reach_time": ("s", 1e3, "ms"), "settling_time": ("s", 1e3, "ms"),
+          "overshoot": ("-", 100.0, "%"), "peak_p_s": ("Pa", 1e-6, "MPa"), "ripple": ("Pa", 1e-6, "MPa"),
+          "oscillation_frequency": ("rad/s", 1 / (2 * math.pi), "Hz"), "min_pressure": ("Pa", 1e-6, "MPa")}
+
+
+def _emit(args, res, title):
+    if args.csv:
+        res.to_csv(args.csv)
+    if args.json:
+        emit_json(res.to_dict())
+        return 0
+    rows = []
+    for k, v in res.metrics.items():
+        si, f, u = _UNITS.get(k, ("", 1.0, ""))
+        rows.append([k, f"{v:.6g}", si, f"{v * f:.4g} {u}" if math.isfinite(v) else "n/a"])
+    emit_table(rows, ["metric", "SI value", "SI unit", "engineering"], title=title)
+    s = res.solver
+    tol = f"dt = {s['dt']:g} s" if "dt" in s else f"rtol = {s['rtol']:g}, atol = {s['atol']:g}"
+    print(f"solver: {s['method']} ({tol}), {s['n_steps']} steps, {s['n_events']} seat events, "
+          f"{s['wall_time'] * 1e3:.1f} ms")
+    return 0

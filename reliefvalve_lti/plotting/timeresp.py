@@ -134,21 +134,46 @@ def plot_pq_ramp(results, static=None, ax=None, labels=None, flow_range=None, p_
     return drawn
 
 
-def plot_responses(results, labels, ax=None, quantity="p_s", t_range=None, **kw):
-    """Overlay one quantity of several responses against time (e.g. several ``d_r2``).
+def plot_responses(results, labels, ax=None, quantities=("p_s",), t_range=None, figsize=(7.0, 6.4), **kw):
+    """Overlay quantities of several responses against time (e.g. several ``d_r2``).
 
-    Returns the list of Line2D drawn (time in ms; pressure in MPa, openings in mm)."""
-    fig, ax = axes(ax, figsize=(6.4, 4.4))
-    scale, ylabel = _QUANTITY[quantity]
-    drawn = []
-    for r, lab in zip(results, labels):
-        data = r.flow if quantity == "flow" else getattr(r, quantity)
-        (line,) = ax.plot(r.t * 1e3, data * scale, label=lab, **kw)
-        drawn.append(line)
-    ax.set_xlabel("time $t$ [ms]")
-    ax.set_ylabel(ylabel)
+    Parameters
+    ----------
+    results : sequence of SimulationResult
+    labels : sequence of str
+    ax : Axes or sequence of Axes, optional
+        One per quantity; default a new figure with stacked panels.
+    quantities : sequence of str
+        From ``p_s, p_b, p_c, x, y, flow``.
+    t_range : (float, float), optional
+        Time range [s]; the value axes are scaled to the data inside it.
+
+    Returns
+    -------
+    dict
+        ``{quantity: [Line2D, ...]}`` (time in ms; pressures in MPa, openings in mm).
+    """
+    fig, axs = _axes_list(ax, len(quantities), figsize)
+    quantities = list(quantities)[:len(axs)]
+    drawn = {}
+    for a, q in zip(axs, quantities):
+        scale, ylabel = _QUANTITY[q]
+        drawn[q] = []
+        lo, hi = np.inf, -np.inf
+        for r, lab in zip(results, labels):
+            data = (r.flow if q == "flow" else getattr(r, q)) * scale
+            (line,) = a.plot(r.t * 1e3, data, label=lab, **kw)
+            drawn[q].append(line)
+            sel = np.ones(len(r.t), bool) if t_range is None else (r.t >= t_range[0]) & (r.t <= t_range[1])
+            if np.any(sel):
+                lo, hi = min(lo, float(np.min(data[sel]))), max(hi, float(np.max(data[sel])))
+        if t_range is not None and np.isfinite(lo) and hi > lo:
+            pad = 0.05 * (hi - lo)
+            a.set_ylim(lo - pad, hi + pad)
+        a.set_ylabel(ylabel)
+        a.grid(True, alpha=0.3)
+    axs[-1].set_xlabel("time $t$ [ms]")
     if t_range is not None:
-        ax.set_xlim(t_range[0] * 1e3, t_range[1] * 1e3)
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
+        axs[-1].set_xlim(t_range[0] * 1e3, t_range[1] * 1e3)
+    axs[0].legend(fontsize=8)
     return drawn

@@ -1,0 +1,265 @@
+"""Report section "simulation": the nonlinear model of Eqs. (8)-(18) against Sec. 5 of the paper.
+
+Figures 15 and 17-21, the comparison of response times and fluctuation amplitudes
+with the paper (with model-computed bounds where Table 3 cannot produce the
+paper's number), the chamber-volume alternatives shown beside Table 3, the
+stability of the paper's fixed-step solver, and the linear-vs-nonlinear check.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import Section, Verdict
+from .. import simulation as sim
+from ..errors import SimulationError
+from ..linear_model import poles
+from ..paper_values import RESPONSE_TIMES, FLUCTUATION_AMPLITUDES
+from ..steady_state import static_characteristic, cracking_pressures
+
+L_PER_MIN = 60e3
+
+STEP_CASES = [
+    ("fig17_step_contrast.png", "Fig. 17", "contrast", None, "contrast"),
+    ("fig18_step_dr2_1.6mm.png", "Fig. 18", "original", 1.6e-3, "d_r2=1.6mm"),
+    ("fig19_step_dr2_1.2mm.png", "Fig. 19", "original", 1.2e-3, None),
+    ("fig20_step_dr2_1.0mm.png", "Fig. 20", "original", 1.0e-3, None),
+    ("fig21_step_dr2_0.8mm.png", "Fig. 21", "original", 0.8e-3, "d_r2=0.8mm"),
+]
+"""(file, paper figure, model, d_r2 [m] or None for the parameter set's own, key in RESPONSE_TIMES)."""
+
+V_A_ALTERNATIVES = (150e-6, 15e-6)
+"""Chamber-A volumes shown beside Table 3's 1500 mL [m^3]: the printed value read with
+its decimal point moved by one and two places (a misprint hypothesis, not a fit)."""
+
+
+def step_results(params, flow):
+    """The step scenarios of Figs. 17-21 (keyed by figure file name)."""
+    out = {}
+    for fname, _fig, model, d_r2, _key in STEP_CASES:
+        p = params if d_r2 is None else params.replace(d_r2=d_r2)
+        out[fname] = sim.simulate_step(p, model, flow)
+    return out
+
+
+def ramp_results(params, flow):
+    """The ramp scenario of Fig. 15 for both valves."""
+    return {m: sim.simulate_ramp(params, m, flow) for m in ("original", "contrast")}
+
+
+def _fmt_pole(z):
+    return f"{z.real:.3g} rad/s" if abs(z.imag) < 1e-9 * abs(z) else f"{z.real:.3g} +- {abs(z.imag):.3g}j rad/s"
+
+
+def _fmt_ms(v):
+    return "n/a" if not np.isfinite(v) else f"{v * 1e3:.2f} ms"
+
+
+def _fmt_mpa(v):
+    if not np.isfinite(v):
+        return "n/a"
+    return f"{v / 1e6:.3g} MPa" if abs(v) >= 1e3 else f"{v:.2g} Pa"
+
+
+def build(ctx) -> Section:
+    from ..plotting._util import axes
+    from ..plotting.timeresp import plot_time_response, plot_pq_ramp, plot_responses
+    p, flow = ctx.params, ctx.flow
+    body, verdicts, readme = [], [], []
+    # -- solver and its accuracy ----------------------------------------------------------------
+    ref = sim.simulate_step(p, "contrast", flow, rtol=1e-11, atol=1e-11)
+    steps = step_results(p, flow)
+    default = steps["fig17_step_contrast.png"]
+    err = float(np.max(np.abs(default.p_s - ref.p_s)) / abs(ref.metrics["final_p_s"]))
+    body += ["Nonlinear model of Eqs. (8)-(18), both valves, seat contact as a hybrid model with located "
+             "impact and lift-off events (see `reliefvalve_lti.nonlinear_model`). Solver: compiled RODAS4 "
+             f"(L-stable Rosenbrock, order 4), rtol = {sim.DEFAULT_RTOL:g}, atol = {sim.DEFAULT_ATOL:g} "
+             f"(relative to 10 MPa / 1 mm / 1 m/s). Against a reference at rtol = 1e-11 the step response of "
+             f"the contrast valve differs by at most {err:.1e} of the final p_s "
+             f"({default.solver['n_accepted']} steps, {default.solver['wall_time'] * 1e3:.1f} ms).", ""]
+    # -- Fig. 15: ramps -----------------------------------------------------------------------
+    ramps = ramp_results(p, flow)
+    cr = cracking_pressures(p)
+    diff_ramps = float(np.max(np.abs(ramps["original"].p_s - ramps["contrast"].p_s)))
+    ro = ramps["original"]
+    q_crack = float(ro.flow[np.argmax(ro.p_s >= cr.pilot)])
+    char = static_characteristic(p, np.linspace(0.05, flow * L_PER_MIN * 1.05, 300) / L_PER_MIN)
+    fig, ax = axes(figsize=(6.6, 4.6))
+    lines = plot_pq_ramp([ramps["original"], ramps["contrast"]], static=char, ax=ax,
+                 labels=["original (with R2), 0 -> 90 L/min in 1 s",
+                         "contrast (no R2), 0 -> 90 L/min in 1 s"],
+                 flow_range=(0, flow * L_PER_MIN * 1.05), p_range=(0.9 * cr.pilot / 1e6, 1.03 * ramps["original"].metrics["peak_p_s"] / 1e6))
+    lines[0].set_linewidth(3.0)
+    lines[0].set_alpha(0.6)
+    ax.text(0.02, 0.97, f"the two ramps overlap: largest difference {diff_ramps / 1e6:.3f} MPa\n"
+            f"chamber A charges (dp_s/dt <= E Q / V_A) until p_s reaches the pilot cracking\n"
+            f"pressure {cr.pilot / 1e6:.2f} MPa, at {q_crack * L_PER_MIN:.1f} L/min on this ramp", transform=ax.transAxes,
+            fontsize=8, va="top")
+    ax.set_title("Fig. 15: p-Q characteristic from a flow ramp (Table 3)")
+    f15 = ctx.save_figure(fig, "fig15_pq_characteristic.png")
+    dev = {m: r.static_deviation(flow / 3) for m, r in ramps.items()}
+    body += ["### Flow ramp, p-Q characteristic (Fig. 15)", "",
+             f"![Fig. 15]({f15})", "",
+             f"The flow rises from 0 to {flow * L_PER_MIN:.0f} L/min in 1 s (the paper gives no rate). "
+             f"Above {flow * L_PER_MIN / 3:.0f} L/min the simulated p_s stays within "
+             f"{100 * dev['original']:.3f} % (original) and {100 * dev['contrast']:.3f} % (contrast) of the "
+             f"static curve: the lag of the large chamber A, which the linear model predicts as "
+             f"rate x C A^-2 B (tested to 0.2 %). Below that the curve starts with chamber A charging at "
+             f"E Q / V_A until the pilot cracks ({cr.pilot / 1e6:.2f} MPa, reached at {q_crack * L_PER_MIN:.1f} L/min "
+             f"on this ramp). The two valves' ramps differ by at "
+             f"most {diff_ramps / 1e6:.3f} MPa; neither fluctuates at the rated point (ripple of the last 20 ms: "
+             f"{ramps['original'].metrics['ripple']:.2g} Pa and {ramps['contrast'].metrics['ripple']:.2g} Pa).", ""]
+    verdicts.append(Verdict("Fig. 15: p-Q characteristic barely changed by R2", "curves nearly equal",
+                            f"ramps differ by <= {diff_ramps / 1e6:.3f} MPa", "reproduced",
+                            ""))
+    verdicts.append(Verdict("Fig. 15: contrast p-Q curve fluctuates", "significant fluctuations",
+                            f"ripple {ramps['contrast'].metrics['ripple']:.2g} Pa at 90 L/min", "differs",
+                            "the Table 3 linear model of the contrast valve is stable, and so is the simulated ramp"))
+    # -- Figs. 17-21: steps ------------------------------------------------------------------------
+    body += ["### Flow step 0 -> 90 L/min at 50 ms (Figs. 17-21)", "",
+             "| figure | valve | d_r2 | reach time (98 %) | settling (+-2 %) | overshoot | final p_s | ripple | "
+             "paper response time |", "|---|---|---|---|---|---|---|---|---|"]
+    for fname, figlabel, model, d_r2, key in STEP_CASES:
+        r = steps[fname]
+        paper_t = RESPONSE_TIMES.get(key) if key else None
+        d_txt = "no R2" if model == "contrast" else f"d_r2 = {r.params.d_r2 * 1e3:.1f} mm"
+        lines = plot_time_response(r, paper_reach_time=paper_t)
+        fig = lines["p_s"].figure
+        lines["p_s"].axes.set_title(f"{figlabel}: step 0 -> {flow * L_PER_MIN:.0f} L/min, {model} valve ({d_txt})")
+        ctx.save_figure(fig, fname)
+        m = r.metrics
+        body.append(f"| {figlabel} | {model} | {'-' if model == 'contrast' else f'{r.params.d_r2 * 1e3:.1f} mm'} | "
+                    f"{_fmt_ms(m['reach_time'])} | {_fmt_ms(m['settling_time'])} | {100 * m['overshoot']:.2f} % | "
+                    f"{m['final_p_s'] / 1e6:.3f} MPa | {m['ripple']:.2g} Pa | "
+                    f"{'-' if paper_t is None else f'{paper_t * 1e3:.1f} ms'} |")
+    body.append("")
+    for fname, figlabel, *_ in STEP_CASES:
+        body.append(f"![{figlabel}]({fname})")
+    body.append("")
+    # overlay of p_s for all cases
+    drawn = plot_responses([steps[c[0]] for c in STEP_CASES],
+                           ["contrast (no R2)"] + [f"original, d_r2 = {c[3] * 1e3:.1f} mm" for c in STEP_CASES[1:]],
+                           quantities=("p_s", "x", "y"), t_range=(0.072, 0.095))
+    drawn["p_s"][0].axes.set_title("All step cases, zoom on the opening transient (72-95 ms)")
+    fo = ctx.save_figure(drawn["p_s"][0].figure, "step_overlay.png")
+    body += [f"![overlay]({fo})", ""]
+    # -- comparison with the paper ---------------------------------------------------------------
+    results = {"contrast": steps["fig17_step_contrast.png"], "d_r2=1.6mm": steps["fig18_step_dr2_1.6mm.png"],
+               "d_r2=0.8mm": steps["fig21_step_dr2_0.8mm.png"],
+               "original": steps["fig21_step_dr2_0.8mm.png"] if p.d_r2 == 0.8e-3 else sim.simulate_step(p, "original", flow)}
+    rows = sim.paper_comparison(p, flow, results)
+    body += ["### Comparison with Sec. 5 of the paper", "",
+             "| item | paper | toolkit (Table 3) | verdict | why |", "|---|---|---|---|---|"]
+    for row in rows:
+        unit = (lambda v: f"{v * 1e3:.2f} ms") if row.unit == "s" else _fmt_mpa
+        body.append(f"| {row.item} ({row.source}) | {unit(row.paper)} | {unit(row.toolkit)} | {row.verdict} | "
+                    f"{row.reason or '-'} |")
+        verdicts.append(Verdict(row.item, unit(row.paper), unit(row.toolkit), row.verdict, row.reason))
+    bound = sim.charging_time_bound(p, flow)
+    reach = {k: results[k].metrics["reach_time"] for k in ("contrast", "d_r2=1.6mm", "d_r2=0.8mm")}
+    spread = max(reach.values()) - min(reach.values())
+    verdicts.append(Verdict("R2 lengthens the response time (Sec. 5.4)", "9.9 -> 12.5 -> 31.6 ms",
+                            f"{reach['contrast'] * 1e3:.2f} / {reach['d_r2=1.6mm'] * 1e3:.2f} / "
+                            f"{reach['d_r2=0.8mm'] * 1e3:.2f} ms", "differs",
+                            f"all within {spread * 1e3:.2f} ms of each other: the charging of chamber A "
+                            f"(>= {bound * 1e3:.1f} ms) dominates"))
+    pl_c = poles(p, flow, "contrast")
+    verdicts.append(Verdict("contrast valve unstable (Sec. 5.3 conclusion)", "unstable",
+                            f"step settles, ripple {results['contrast'].metrics['ripple']:.2g} Pa", "differs",
+                            f"linear poles all stable (largest real part {np.max(pl_c.real):.0f} rad/s) and the "
+                            f"nonlinear step response settles"))
+    body += ["", f"Bound used above (Eq. 8): until p_s first reaches 98 % of its final value, the outflows are "
+             f"non-negative and the main poppet has only moved up, so dp_s/dt <= E Q / V_A = "
+             f"{p.E * flow / p.V_A / 1e6:.0f} MPa/s and the reach time is at least "
+             f"V_A 0.98 p_s / (E Q) = {bound * 1e3:.2f} ms for every valve variant with Table 3's V_A = "
+             f"{p.V_A * 1e3:.4g} L. The simulated reach times exceed it by "
+             f"{(min(reach.values()) - bound) * 1e3:.2f} to {(max(reach.values()) - bound) * 1e3:.2f} ms.", ""]
+    # -- beside Table 3: other chamber A volumes -------------------------------------------------------
+    body += ["### Beside Table 3: other chamber-A volumes (not substituted)", "",
+             "Table 3's V_A = 1500 mL makes chamber A's charging dominate every step response. Shown beside "
+             "it, never replacing it: V_A read with its decimal point moved by one and two places "
+             "(150 mL, 15 mL), a misprint hypothesis chosen before simulating, not fitted to a paper number. "
+             "Everything else is Table 3.", "",
+             "| V_A | valve | reach time | ripple (last 20 ms) | oscillation | largest linear pole real part |",
+             "|---|---|---|---|---|---|"]
+    alt_rows = []
+    for V_A in (p.V_A,) + tuple(v for v in V_A_ALTERNATIVES if v != p.V_A):
+        pa = p.replace(V_A=V_A, allow_implausible=True)
+        for label, model, d in (("contrast", "contrast", None), ("original, d_r2 = 1.6 mm", "original", 1.6e-3),
+                                ("original, d_r2 = 0.8 mm", "original", 0.8e-3)):
+            pp = pa if d is None else pa.replace(d_r2=d)
+            try:
+                r = sim.simulate_step(pp, model, flow)
+                m = r.metrics
+            except SimulationError as exc:
+                body.append(f"| {V_A * 1e6:.0f} mL | {label} | failed: {exc} | | | |")
+                continue
+            pr = float(np.max(poles(pp, flow, model).real))
+            osc = "-" if not np.isfinite(m["oscillation_frequency"]) else f"{m['oscillation_frequency'] / (2 * math.pi):.0f} Hz"
+            alt_rows.append((V_A, label, m))
+            body.append(f"| {V_A * 1e6:.0f} mL{' (Table 3)' if V_A == p.V_A else ''} | {label} | "
+                        f"{_fmt_ms(m['reach_time'])} | {_fmt_mpa(m['ripple'])} | {osc} | {pr:.0f} rad/s |")
+    body += ["", "No chamber-A volume reproduces the paper's pattern: a smaller V_A shortens every response "
+             "alike (R2 does not separate them), and where the valve becomes unstable it does so with and "
+             "without R2.", ""]
+    # -- the paper's solver ----------------------------------------------------------------------
+    body += ["### The paper's solver: fixed-step Runge-Kutta at 1e-6 s", "",
+             "| case | pole limiting the step | largest stable step of Dormand-Prince | 1e-6 s stable? | run |",
+             "|---|---|---|---|---|"]
+    stiff_rows = []
+    for fname, figlabel, model, d_r2, _key in STEP_CASES:
+        pp = p if d_r2 is None else p.replace(d_r2=d_r2)
+        s = sim.stiffness_report(pp, flow, model)
+        try:
+            rf = sim.simulate_step(pp, model, flow, method="fixed-rk")
+            outcome = f"completes; max |p_s - p_s(RODAS4)| = {_fmt_mpa(np.max(np.abs(rf.p_s - steps[fname].p_s)))}"
+        except SimulationError as exc:
+            outcome = "diverges (SimulationError: " + str(exc).split(": ", 1)[-1] + ")"
+        stiff_rows.append((figlabel, s, outcome))
+        body.append(f"| {figlabel} ({model}{'' if model == 'contrast' else f', d_r2 = {pp.d_r2 * 1e3:.1f} mm'}) | "
+                    f"{_fmt_pole(s['limiting_pole'])} | {s['dt_limit'] * 1e6:.3g} us | "
+                    f"{'yes' if s['stable'] else 'no'} | {outcome} |")
+    n_unstable = sum(1 for _, s, _o in stiff_rows if not s["stable"])
+    body += ["", "The stiffness comes from the equalisation of chambers B and C through R2 (pole near "
+             "-E G_r (1/V_B + 1/V_C), growing as d_r2^4); an explicit method must keep dt |lambda| below "
+             f"{sim._DP_REAL_STABILITY:.3f}.", ""]
+    verdicts.append(Verdict("paper's solver (fixed-step RK, 1e-6 s, Sec. 5.1)", "used for Figs. 15-21",
+                            f"unstable for {n_unstable} of {len(stiff_rows)} step cases",
+                            "differs" if n_unstable else "reproduced",
+                            "; ".join(f"{f}: dt limit {s['dt_limit'] * 1e6:.2g} us" for f, s, _ in stiff_rows
+                                      if not s["stable"])))
+    # -- linear vs nonlinear -------------------------------------------------------------------------
+    lin = {m: sim.linear_step_comparison(p, m, flow) for m in ("original", "contrast")}
+    body += ["### Linear vs nonlinear: a 1 % flow step at the operating point", "",
+             "| valve | p_s | y | x |", "|---|---|---|---|"]
+    for m, c in lin.items():
+        e = c["rel_error"]
+        body.append(f"| {m} | {100 * e['p_s']:.3f} % | {100 * e['y']:.3f} % | {100 * e['x']:.3f} % |")
+    body += ["", "Largest difference between the nonlinear response and the linear model's "
+             "(`control.forced_response`) over 50 ms, relative to the largest linear deviation.", ""]
+    worst = max(max(c["rel_error"].values()) for c in lin.values())
+    verdicts.append(Verdict("linear model = nonlinear model for small steps", "(assumed, Sec. 2.4)",
+                            f"within {100 * worst:.2f} % for a 1 % step", "reproduced" if worst < 0.01 else "differs",
+                            "" if worst < 0.01 else f"difference {100 * worst:.2f} %"))
+    ctx.cache["simulation"] = {"steps": steps, "ramps": ramps, "comparison": rows}
+    # -- README bullets -----------------------------------------------------------------------------
+    rc = {r.item: r for r in rows}
+    readme = "\n".join([
+        f"- Nonlinear step 0 -> 90 L/min (Table 3): p_s reaches 98 % in "
+        f"{reach['contrast'] * 1e3:.1f} ms (contrast), {reach['d_r2=1.6mm'] * 1e3:.1f} ms (d_r2 = 1.6 mm), "
+        f"{reach['d_r2=0.8mm'] * 1e3:.1f} ms (d_r2 = 0.8 mm); paper 9.9 / 12.5 / 31.6 ms. With V_A = 1.5 L "
+        f"chamber A alone needs >= {bound * 1e3:.1f} ms to charge, so the orifice cannot change the response time.",
+        f"- Fluctuation amplitude at 90 L/min: {_fmt_mpa(results['original'].metrics['ripple'])} (original) and "
+        f"{_fmt_mpa(results['contrast'].metrics['ripple'])} (contrast) in simulation, vs 0.39 / 1.64 MPa measured: "
+        f"both linear models are stable (slowest decay {rc['fluctuation amplitude, contrast valve'].extra['slowest_pole_real']:.0f} rad/s).",
+        f"- The paper's fixed-step RK at 1e-6 s is unstable for {n_unstable} of the 5 step cases "
+        f"(the R2 pole reaches {min(s['lambda_max'].real for _, s, _o in stiff_rows):.2g} rad/s at d_r2 = 1.6 mm); the compiled "
+        f"RODAS4 solver runs a 0.15 s step in about {default.solver['wall_time'] * 1e3:.0f} ms.",
+        f"- Linear and nonlinear models agree within {100 * worst:.2f} % for a 1 % flow step; a 1 s ramp follows "
+        f"the static curve within {100 * max(dev.values()):.3f} % above {flow * L_PER_MIN / 3:.0f} L/min.",
+    ])
+    return Section("simulation", "Nonlinear simulation (Eqs. 8-18, Sec. 5)", "\n".join(body),
+                   figures=[n for n in ctx.written if n.startswith(("fig15", "fig17", "fig18", "fig19", "fig20",
+                                                                    "fig21", "step_overlay"))],
+                   verdicts=verdicts, readme=readme)
