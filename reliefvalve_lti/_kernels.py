@@ -83,7 +83,7 @@ def _ssqrt(dp, reg):
         return (r if dp >= 0.0 else -r), 0.5 / r
     sr = math.sqrt(reg)
     u = dp / reg
-    return 0.5 * sr * u * (3.0 - u * u), 1.5 * (1.0 - u * u) / sr
+    return 0.25 * sr * u * (5.0 - u * u), 0.25 * (5.0 - 3.0 * u * u) / sr
 
 
 @njit(cache=True, inline="always")
@@ -485,6 +485,11 @@ def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc
                     cont2 = H21 * k1[i] + H22 * k2[i] + H23 * k3[i] + H24 * k4[i] + H25 * k5[i]
                     cont3 = H31 * k1[i] + H32 * k2[i] + H33 * k3[i] + H34 * k4[i] + H35 * k5[i]
                     out[ko, i] = sc[i] * ((1.0 - th) * u[i] + th * (unew[i] + (1.0 - th) * (cont2 + th * cont3)))
+                # the interpolant of a free poppet near its seat may dip ~1e-12 m below it: clip
+                if iy < n_store and out[ko, iy] < 0.0:
+                    out[ko, iy] = 0.0
+                if ix < n_store and out[ko, ix] < 0.0:
+                    out[ko, ix] = 0.0
                 ko += 1
             t = t_new
             for i in range(n):

@@ -29,7 +29,7 @@ Modelling choices the paper leaves open
 ----------------------------------------
 * **Square roots.** Turbulent flows use a sign-correct square root ``sign(dp) sqrt|dp|``
   (flow reverses with the pressure difference); below :data:`DP_REG` [Pa] it is
-  replaced by the odd cubic matching value and slope at ``|dp| = DP_REG``
+  replaced by the odd cubic matching value and slope at ``|dp| = DP_REG`` (C1)
   (:func:`ssqrt`), so the derivative stays finite at zero pressure difference (a
   step from rest starts at ``p = 0``).  The transient-flow damping ``f_1``, ``f_2``
   (Eqs. 12, 18) use ``sqrt|p|``, regularised the same way by an even quadratic
@@ -95,13 +95,14 @@ def ssqrt(dp, dp_reg=DP_REG):
     """Sign-correct, regularised square root of a pressure difference [sqrt(Pa)].
 
     ``sign(dp) sqrt|dp|`` for ``|dp| >= dp_reg``; below, the odd cubic
-    ``(sqrt(reg)/2) u (3 - u^2)``, ``u = dp/reg``, which matches value and slope at
-    ``|dp| = reg`` and has the finite slope ``1.5/sqrt(reg)`` at 0.
+    ``(sqrt(reg)/4) u (5 - u^2)``, ``u = dp/reg``, which matches value and slope
+    (``1/(2 sqrt(reg))``) at ``|dp| = reg`` and has the finite slope ``1.25/sqrt(reg)``
+    at 0 (increasing throughout).
     """
     a = np.abs(dp)
     r = np.sqrt(np.maximum(a, dp_reg))
-    # for |dp| < dp_reg: (3/2) sqrt(reg) (dp/reg) - (1/2) sqrt(reg) (dp/reg)^3, C1 at |dp| = reg
-    small = 0.5 * np.sqrt(dp_reg) * (dp / dp_reg) * (3.0 - (dp / dp_reg) ** 2)
+    # for |dp| < dp_reg: sqrt(reg) (5u - u^3)/4, u = dp/reg: value and slope continuous at |dp| = reg
+    small = 0.25 * np.sqrt(dp_reg) * (dp / dp_reg) * (5.0 - (dp / dp_reg) ** 2)
     return np.where(a >= dp_reg, np.sign(dp) * r, small)
 
 
@@ -350,7 +351,7 @@ class PlainRHS:
         if a >= reg:
             return math.copysign(math.sqrt(a), dp)
         u = dp / reg
-        return 0.5 * math.sqrt(reg) * u * (3.0 - u * u)
+        return 0.25 * math.sqrt(reg) * u * (5.0 - u * u)
 
     @staticmethod
     def _rs(p, reg):

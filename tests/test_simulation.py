@@ -1,0 +1,355 @@
+"""Nonlinear simulation (Eqs. 8-18): convergence, independent routes, seats, ramp vs static,
+linear vs nonlinear, metrics, batches, failures, and the comparison with Sec. 5 of the paper."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from reliefvalve_lti import (ValveParameters, operating_point, state_matrices, RATED_FLOW, SimulationError,
+                             simulate_step, simulate_ramp, simulate_batch, simulate, FlowProfile,
+                             response_metrics, cracking_pressures)
+from reliefvalve_lti import simulation as sim
+from reliefvalve_lti.paper_values import RESPONSE_TIMES, FLUCTUATION_AMPLITUDES
+
+MODELS = ["original", "contrast"]
+L = 1 / 60e3   # 1 L/min in m^3/s
+
+
+@pytest.fixture(scope="module", autouse=True)
+def compiled():
+    """Compile (or load from the numba cache) the kernels once for the module."""
+    return sim.warm_up()
+
+
+@pytest.fixture(scope="module")
+def steps():
+    """Table 3 steps 0 -> 90 L/min at 50 ms, both valves, and the stiffest case d_r2 = 1.6 mm."""
+    p = ValveParameters()
+    return {"original": simulate_step(p, "original"), "contrast": simulate_step(p, "contrast"),
+            "1.6mm": simulate_step(p.replace(d_r2=1.6e-3), "original")}
+
+
+def _err(a, b):
+    return float(np.max(np.abs(a.p_s - b.p_s)) / abs(b.metrics["final_p_s"]))
+
+
+# -- convergence and independent routes ---------------------------------------------------------
+@pytest.mark.parametrize("case", ["original", "contrast", "1.6mm"])
+def test_convergence_against_tight_reference(steps, case):
+    """Default tolerances: error <= 0.1 % of the final p_s (issue 4); measured ~1e-7, asserted 1e-5.
+    Tightening the tolerance reduces the error (convergence)."""
+    r = steps[case]
+    p = r.params
+    ref = simulate_step(p, r.model, rtol=1e-11, atol=1e-11)
+    e_default = _err(r, ref)
+    assert e_default < 1e-5
+    errs = [_err(simulate_step(p, r.model, rtol=t, atol=t), ref) for t in (1e-3, 1e-5, 1e-8)]
+    assert errs[0] < 1e-3                     # even rtol = 1e-3 meets the 0.1 % target
+    assert errs[0] > errs[1] > errs[2]
+    for q in ("x", "y"):
+        assert np.max(np.abs(getattr(r, q) - getattr(ref, q))) < 1e-4 * np.max(getattr(ref, q))
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_compiled_solver_equals_scipy_radau(model):
+    """Independent route: scipy Radau on the plain-Python RHS with terminal seat events."""
+    a = simulate_step(model=model, rtol=1e-9, atol=1e-9)
+    b = simulate_step(model=model, method="Radau", rtol=1e-9, atol=1e-9)
+    assert _err(a, b) < 1e-7
+    for q in ("x", "y"):
+        assert np.max(np.abs(getattr(a, q) - getattr(b, q))) < 1e-5 * np.max(getattr(b, q))
+    assert a.metrics["reach_time"] == pytest.approx(b.metrics["reach_time"], abs=1e-7)
+
+
+def test_lsoda_route_runs_and_agrees(steps):
+    r = simulate_step(method="LSODA", rtol=1e-6, atol=1e-6)
+    assert _err(r, steps["original"]) < 1e-5
+    assert r.solver["method"] == "LSODA" and r.solver["n_fev"] > 0
+
+
+# -- the step from rest: physics --------------------------------------------------------------
+@pytest.mark.parametrize("model", MODELS)
+def test_step_settles_at_the_static_operating_point(steps, model):
+    r = steps[model]
+    op = operating_point()
+    assert r.p_s[-1] == pytest.approx(op.p_s, rel=1e-7)
+    assert r.x[-1] == pytest.approx(op.x, rel=1e-6)
+    assert r.y[-1] == pytest.approx(op.y, rel=1e-6)
+    assert r.metrics["final_p_s"] == pytest.approx(op.p_s, rel=1e-7)
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_rest_before_the_step_and_no_poppet_below_its_seat(steps, model):
+    r = steps[model]
+    before = r.t < 0.05
+    assert np.all(r.states[before] == 0.0)
+    assert np.min(r.y) >= 0.0 and np.min(r.x) >= 0.0
+    assert r.solver["n_events"] <= 10              # lift-offs, no chatter
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_no_leak_while_seated(steps, model):
+    """While both poppets are seated every pumped volume is stored by compressibility:
+    Q (t - t_step) = (V_A p_s + V_B p_b + V_C p_c) / E (Eqs. 8, 13, 14 summed)."""
+    r = steps[model]
+    p = r.params
+    t_open = r.t[np.argmax(r.x > 0)]
+    sel = (r.t > 0.05) & (r.t < t_open - 1e-4)
+    assert sel.sum() > 100
+    if model == "original":
+        stored = (p.V_A * r.p_s + p.V_B * r.p_b + p.V_C * r.p_c) / p.E
+    else:
+        stored = (p.V_A * r.p_s + (p.V_B + p.V_C) * r.p_c) / p.E
+    pumped = RATED_FLOW * (r.t - 0.05)
+    assert np.allclose(stored[sel], pumped[sel], rtol=1e-7)
+    # the pilot lifts exactly at its cracking pressure (seat event located in time)
+    i = np.argmax(r.x > 0)
+    assert r.p_c[i] == pytest.approx(cracking_pressures(p).pilot, rel=1e-4)
+
+
+def test_main_stays_seated_below_main_stage_opening_flow():
+    """Below 1.22 L/min (Table 3) the static solution has the main poppet seated: so has the simulation."""
+    cr = cracking_pressures()
+    q = 0.6 * cr.main_flow
+    r = simulate_step(flow=q, t_step=0.0, t_end=6.0, dt_out=1e-3)    # chamber A charges for ~3 s
+    assert np.all(r.y == 0.0)
+    op = operating_point(flow=q)
+    assert not op.main_open
+    assert r.p_s[-1] == pytest.approx(op.p_s, rel=1e-5)
+    assert r.x[-1] == pytest.approx(op.x, rel=1e-4)
+
+
+def test_start_from_equilibrium_with_main_seated():
+    """A run started at a low-flow equilibrium (main seated) stays there while the flow is held."""
+    q = 0.5 * L
+    r = simulate(profile=FlowProfile((0.0, 0.05), (q, q)), dt_out=1e-4)
+    op = operating_point(flow=q)
+    assert np.all(r.y == 0.0)
+    assert np.allclose(r.p_s, op.p_s, rtol=1e-9)
+
+
+# -- ramp vs static ---------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def ramps():
+    return {m: simulate_ramp(model=m, t_ramp=1.0) for m in MODELS}
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_slow_ramp_follows_the_static_curve(ramps, model):
+    """Above 30 L/min (after chamber A has charged) a 1 s ramp stays within 0.05 % of Eqs. (1)-(7)."""
+    r = ramps[model]
+    assert r.static_deviation(30 * L) < 5e-4
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_ramp_lag_equals_the_linear_prediction(ramps, model):
+    """The ramp's lag behind the static curve is the linear model's ramp error rate * C A^-2 B
+    (first moment of G(s) = p_s/Q) within 1 %: a nonlinear vs linear cross-check."""
+    r = ramps[model]
+    rate = RATED_FLOW / 1.0
+    for q in (45 * L, 60 * L, 75 * L):
+        i = int(np.argmin(np.abs(r.flow - q)))
+        lag = operating_point(flow=r.flow[i]).p_s - r.p_s[i]
+        m = state_matrices(flow=r.flow[i], model=model)
+        pred = float((m.C[0] @ np.linalg.solve(m.A, np.linalg.solve(m.A, m.B)))[0]) * rate
+        assert lag == pytest.approx(pred, rel=0.01)
+
+
+def test_ramp_metrics_window_at_the_final_flow(ramps):
+    r = ramps["original"]
+    assert r.flow[-1] == RATED_FLOW
+    assert r.metrics["final_p_s"] == pytest.approx(operating_point().p_s, rel=1e-6)
+
+
+# -- linear vs nonlinear ----------------------------------------------------------------------------
+@pytest.mark.parametrize("model", MODELS)
+def test_small_step_matches_the_linear_model(model):
+    """A 1 % flow step at the operating point: nonlinear = linear within 1 % of the deviation."""
+    c = sim.linear_step_comparison(model=model, rel_step=0.01)
+    for q in ("p_s", "y", "x"):
+        assert c["rel_error"][q] < 0.01, q
+    assert c["final_p_s_nonlinear"] == pytest.approx(c["final_p_s_static"], rel=1e-9)
+
+
+# -- metrics -----------------------------------------------------------------------------------------
+def _numpy_metrics(t, p, t0, window):
+    """Reference implementation of the metric definitions (module docstring), plain NumPy."""
+    win = t >= t[-1] - window - 1e-12
+    final = p[win].mean()
+    ripple = np.ptp(p[win])
+    a = t >= t0
+    ta, pa = t[a], p[a]
+    peak = pa.max()
+    thr = 0.98 * final
+    i = int(np.argmax(pa >= thr)) if np.any(pa >= thr) else None
+    reach = math.nan if i is None else (ta[0] - t0 if i == 0 else
+                                        ta[i - 1] + (thr - pa[i - 1]) / (pa[i] - pa[i - 1]) * (ta[i] - ta[i - 1]) - t0)
+    out = np.nonzero(np.abs(pa - final) > 0.02 * abs(final))[0]
+    if len(out) == 0:
+        settle = 0.0
+    elif out[-1] + 1 >= len(pa):
+        settle = math.nan
+    else:
+        j = out[-1]
+        edge = final + np.sign(pa[j] - final) * 0.02 * abs(final)
+        settle = ta[j] + np.clip((edge - pa[j]) / (pa[j + 1] - pa[j]), 0, 1) * (ta[j + 1] - ta[j]) - t0
+    return {"final_p_s": final, "ripple": ripple, "peak_p_s": peak, "reach_time": reach, "settling_time": settle,
+            "overshoot": max(peak - final, 0) / abs(final)}
+
+
+def test_metrics_of_a_first_order_response():
+    t = np.linspace(0, 0.2, 20001)
+    tau = 3e-3
+    p = 2e7 * (1 - np.exp(-np.maximum(t - 0.05, 0) / tau))
+    m = response_metrics(t, p, 0.05)
+    assert m["reach_time"] == pytest.approx(tau * math.log(50), rel=1e-4)     # 98 %
+    assert m["settling_time"] == pytest.approx(tau * math.log(50), rel=1e-4)  # monotone: same band
+    assert m["overshoot"] == 0.0 and m["ripple"] < 1e-3
+    assert math.isnan(m["oscillation_frequency"])
+
+
+def test_metrics_of_a_damped_and_a_sustained_oscillation():
+    t = np.linspace(0, 0.15, 15001)
+    wn, zeta = 2000.0, 0.2
+    wd = wn * math.sqrt(1 - zeta ** 2)
+    s = np.maximum(t - 0.05, 0)
+    p = 2e7 * (1 - np.exp(-zeta * wn * s) * (np.cos(wd * s) + zeta / math.sqrt(1 - zeta ** 2) * np.sin(wd * s)))
+    m = response_metrics(t, p, 0.05)
+    assert m["overshoot"] == pytest.approx(math.exp(-zeta * math.pi / math.sqrt(1 - zeta ** 2)), rel=1e-3)
+    assert math.isnan(m["oscillation_frequency"])               # it decays
+    w = 2 * math.pi * 850.0
+    q = 2e7 + 1e6 * np.sin(w * t)
+    m2 = response_metrics(t, q, 0.05)
+    assert m2["ripple"] == pytest.approx(2e6, rel=1e-3)
+    assert m2["oscillation_frequency"] == pytest.approx(w, rel=1e-3)
+    assert m2["final_p_s"] == pytest.approx(2e7, rel=1e-4)
+
+
+def test_compiled_metrics_equal_the_numpy_reference(steps):
+    rng = np.random.default_rng(3)
+    t = np.linspace(0, 0.15, 3001)
+    signals = [steps["original"].p_s[::5], steps["contrast"].p_s[::5]]
+    signals += [2e7 * (1 - np.exp(-np.maximum(t - 0.05, 0) / 5e-3)) + rng.normal(0, 5e4, t.size) for _ in range(5)]
+    for p in signals:
+        ours = response_metrics(t, p, 0.05)
+        ref = _numpy_metrics(t, p, 0.05, 0.02)
+        for k, v in ref.items():
+            if math.isnan(v):
+                assert math.isnan(ours[k]), k
+            else:
+                assert ours[k] == pytest.approx(v, rel=1e-9, abs=1e-12), k
+
+
+# -- batches -------------------------------------------------------------------------------------------
+def test_batch_equals_single_runs():
+    b = ValveParameters.batch(d_r2=np.array([0.8e-3, 1.2e-3, 1.6e-3]), V_B=np.array([1.9e-6, 3e-6, 1.2e-6]))
+    for model in MODELS:
+        res = simulate_batch(b, model)
+        full = simulate_batch(b, model, keep="all")
+        assert res.ok.all() and len(res) == 3
+        for i in range(3):
+            single = simulate_step(b[i], model)
+            for k in ("final_p_s", "reach_time", "ripple", "overshoot", "settling_time"):
+                assert res.metrics[k][i] == pytest.approx(single.metrics[k], rel=1e-12, abs=1e-12), k
+            assert np.array_equal(full[i].p_s, single.p_s)
+            assert np.array_equal(full.p_s[i], single.p_s)
+
+
+def test_batch_of_a_list_and_a_2d_grid():
+    p = ValveParameters()
+    res = simulate_batch([p, p.replace(d_r2="1.0 mm")], "contrast", scenario="ramp", t_ramp=0.3, keep="p_s")
+    assert res.p_s.shape == (2, len(res.t))
+    g = ValveParameters.batch(d_r2=np.array([[0.8e-3, 1.0e-3], [1.2e-3, 1.6e-3]]))
+    r2 = simulate_batch(g, "original")
+    assert len(r2) == 4 and r2.ok.all()
+    assert r2.params.d_r2[3] == 1.6e-3
+    d = json.loads(json.dumps(r2.to_dict(), allow_nan=True))
+    assert d["n_runs"] == 4
+    text = r2.to_csv()
+    assert text.splitlines()[0].startswith("index,ok,d_r2,final_p_s")
+
+
+def test_batch_failure_is_named_or_recorded():
+    b = ValveParameters.batch(d_r2=np.array([0.8e-3, 1.6e-3]))
+    with pytest.raises(SimulationError, match=r"run 0 of 2: .*Table 3 parameters: maximum number of steps"):
+        simulate_batch(b, max_steps=50)
+    res = simulate_batch(b, max_steps=50, on_failure="nan")
+    assert not res.ok.any() and np.all(np.isnan(res.metrics["reach_time"]))
+    assert "d_r2=0.0016" in res.errors[1]
+
+
+# -- failures and bad input --------------------------------------------------------------------------
+def test_paper_fixed_step_solver_diverges_for_large_orifice():
+    """Fixed-step Dormand-Prince at 1e-6 s (Sec. 5.1): unstable at d_r2 = 1.6 mm, and reported."""
+    p = ValveParameters().replace(d_r2=1.6e-3)
+    s = sim.stiffness_report(p)
+    assert not s["stable"] and s["dt_limit"] < 1e-6
+    with pytest.raises(SimulationError, match=r"d_r2=0\.0016.*diverged"):
+        simulate_step(p, method="fixed-rk")
+    s8 = sim.stiffness_report(ValveParameters())
+    assert s8["stable"] and s8["dt_limit"] == pytest.approx(sim._DP_REAL_STABILITY / abs(s8["lambda_max"]), rel=1e-9)
+
+
+def test_paper_fixed_step_solver_agrees_where_stable(steps):
+    r = simulate_step(method="fixed-rk")
+    assert _err(r, steps["original"]) < 1e-5
+
+
+def test_dormand_prince_real_axis_limit():
+    assert sim._DP_REAL_STABILITY == pytest.approx(3.3066, abs=1e-3)
+    assert abs(sim._dp_R(-sim._DP_REAL_STABILITY)) == pytest.approx(1.0, abs=1e-9)
+
+
+def test_solver_failure_names_the_parameter_set():
+    p = ValveParameters().replace(V_B="1 mL")
+    with pytest.raises(SimulationError, match=r"V_B=1e-06 .*maximum number of steps"):
+        simulate_step(p, max_steps=30)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(method="rk4"), "method"), (dict(rtol=-1.0), "rtol"), (dict(atol=0.0), "atol"),
+    (dict(t_step=0.2), "t_step"), (dict(flow=-1.0), "flow"), (dict(flow=90.0), "implausibly large"),
+    (dict(flow_initial=float("nan")), "flow_initial"), (dict(dt_out=1.0), "dt_out"), (dict(model="x"), "model"),
+])
+def test_bad_input_raises_one_line_errors(kwargs, match):
+    from reliefvalve_lti.errors import ReliefValveError
+    with pytest.raises(ReliefValveError, match=match) as exc:
+        simulate_step(**kwargs)
+    assert "\n" not in str(exc.value)
+
+
+# -- results and the comparison with the paper ---------------------------------------------------------
+def test_result_exports(steps):
+    r = steps["contrast"]
+    d = r.to_dict()
+    json.dumps(d, allow_nan=True)
+    assert set(sim.METRIC_NAMES) == set(d["metrics"])
+    assert len(d["traces"]["p_s"]) == len(r.t) and d["units"]["p_s"] == "Pa"
+    text = r.to_csv()
+    lines = text.splitlines()
+    assert lines[0] == "t [s],flow [m^3/s],p_s [Pa],p_b [Pa],p_c [Pa],y [m],v_y [m/s],x [m],v_x [m/s]"
+    assert len(lines) == len(r.t) + 1
+    assert float(lines[-1].split(",")[2]) == r.p_s[-1]
+    t, p = r
+    assert t is r.t and np.array_equal(p, r.p_s)
+    assert np.array_equal(r.p_b, r.p_c)          # contrast: one chamber
+
+
+def test_paper_comparison_table_comes_from_the_code(steps):
+    results = {"contrast": steps["contrast"], "d_r2=1.6mm": steps["1.6mm"], "d_r2=0.8mm": steps["original"],
+               "original": steps["original"]}
+    rows = sim.paper_comparison(results=results)
+    by = {r.item: r for r in rows}
+    assert len(rows) == 5
+    c = by["response time, contrast valve"]
+    assert c.paper == RESPONSE_TIMES["contrast"] and c.toolkit == steps["contrast"].metrics["reach_time"]
+    bound = sim.charging_time_bound()
+    p = ValveParameters()
+    assert bound == pytest.approx(p.V_A * 0.98 * operating_point().p_s / (p.E * RATED_FLOW), rel=1e-12)
+    assert c.verdict == "differs" and f"{bound * 1e3:.1f} ms" in c.reason
+    for r in rows[:3]:
+        assert r.toolkit >= r.extra["charging_bound"]                 # the bound holds in the simulation
+    f = by["fluctuation amplitude, contrast valve"]
+    assert f.paper == FLUCTUATION_AMPLITUDES["contrast"] and f.toolkit == steps["contrast"].metrics["ripple"]
+    assert f.extra["slowest_pole_real"] < 0 and f.verdict == "differs"

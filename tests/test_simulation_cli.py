@@ -1,0 +1,170 @@
+"""`reliefvalve simulate step|ramp`, the time-response plots and the "simulation" report section."""
+import json
+
+import numpy as np
+import pytest
+
+from reliefvalve_lti import simulate_step, simulate_ramp, static_characteristic, ValveParameters
+from reliefvalve_lti import simulation as sim
+from reliefvalve_lti.cli import main
+
+
+@pytest.fixture(scope="module", autouse=True)
+def compiled():
+    return sim.warm_up()
+
+
+# -- CLI ------------------------------------------------------------------------------------------
+def test_step_table(capsys):
+    assert main(["simulate", "step", "--model", "contrast"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("Step 0 -> 90 L/min at 50 ms, contrast valve")
+    r = simulate_step(model="contrast")
+    assert f"{r.metrics['reach_time']:.6g}" in out and "reach_time" in out and "solver: rodas4" in out
+
+
+def test_step_json_holds_metrics_and_traces(capsys):
+    assert main(["simulate", "step", "--json", "--set", "d_r2=1.2mm", "--dt-out", "1ms"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert set(sim.METRIC_NAMES) == set(d["metrics"])
+    assert d["parameters"] == {"d_r2": pytest.approx(1.2e-3)}
+    r = simulate_step(ValveParameters().replace(d_r2=1.2e-3), dt_out=1e-3)
+    assert d["metrics"]["final_p_s"] == pytest.approx(r.metrics["final_p_s"], rel=1e-12)
+    assert d["metrics"]["oscillation_frequency"] is None            # NaN -> null: no sustained oscillation
+    assert len(d["traces"]["t"]) == 151 and d["traces"]["p_s"][-1] == pytest.approx(r.p_s[-1], rel=1e-12)
+
+
+def test_ramp_csv(tmp_path, capsys):
+    f = tmp_path / "ramp.csv"
+    assert main(["simulate", "ramp", "--model", "original", "--t-ramp", "300 ms", "--t-hold", "30ms",
+                 "--dt-out", "1ms", "--csv", str(f)]) == 0
+    assert "Ramp 0 -> 90 L/min over 0.3 s" in capsys.readouterr().out
+    lines = f.read_text().splitlines()
+    assert lines[0].startswith("t [s],flow [m^3/s],p_s [Pa]") and len(lines) == 332      # header + 331 samples
+    r = simulate_ramp(t_ramp=0.3, t_hold=0.03, dt_out=1e-3)
+    assert float(lines[-1].split(",")[2]) == pytest.approx(r.p_s[-1], rel=1e-12)
+
+
+def test_step_from_an_equilibrium_and_other_method(capsys):
+    assert main(["simulate", "step", "--flow-initial", "80 L/min", "--t-step", "0", "--t-end", "40ms",
+                 "--method", "Radau", "--rtol", "1e-7", "--json", "--dt-out", "1ms"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["solver"]["method"] == "Radau" and d["traces"]["flow"][0] == pytest.approx(90 / 60e3)
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["simulate", "step", "--method", "fixed-rk", "--set", "d_r2=1.6mm"], "d_r2=0.0016"),
+    (["simulate", "step", "--t-step", "200ms"], "t_step"),
+    (["simulate", "step", "--rtol", "-1"], "--rtol"),
+    (["simulate", "step", "--t-end", "5 kg"], "--t-end"),
+    (["simulate", "ramp", "--t-ramp", "0"], "--t-ramp"),
+    (["simulate", "step", "--model", "other"], "--model"),
+    (["simulate"], "SCENARIO"),
+])
+def test_bad_input_exit_2_no_stdout(capsys, argv, match):
+    assert main(argv) == 2
+    cap = capsys.readouterr()
+    assert cap.out == "" and match in cap.err and "Traceback" not in cap.err
+    assert len(cap.err.strip().splitlines()) == 1
+
+
+# -- plots: the drawn data is the computed trace -----------------------------------------------------
+def test_time_response_plot_draws_the_trace():
+    from reliefvalve_lti.plotting.timeresp import plot_time_response
+    r = simulate_step(model="contrast")
+    lines = r.plot(paper_reach_time=9.9e-3)
+    assert set(lines) == {"p_s", "x", "y"}
+    assert np.array_equal(lines["p_s"].get_xdata(), r.t * 1e3)
+    assert np.array_equal(lines["p_s"].get_ydata(), r.p_s * 1e-6)
+    assert np.array_equal(lines["x"].get_ydata(), r.x * 1e3)
+    assert np.array_equal(lines["y"].get_ydata(), r.y * 1e3)
+    axs = lines["p_s"].figure.axes
+    assert axs[0].get_ylabel() == "inlet pressure $p_s$ [MPa]" and axs[-1].get_xlabel() == "time $t$ [ms]"
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots()
+    one = plot_time_response(r, ax=ax)
+    assert list(one) == ["p_s"]
+    plt.close("all")
+
+
+def test_pq_ramp_plot_draws_flow_and_pressure():
+    import matplotlib.pyplot as plt
+    from reliefvalve_lti.plotting.timeresp import plot_pq_ramp
+    r = simulate_ramp(t_ramp=0.3, dt_out=1e-4)
+    st = static_characteristic()
+    drawn = plot_pq_ramp([r], static=st)
+    assert np.array_equal(drawn[0].get_xdata(), r.flow * 60e3)
+    assert np.array_equal(drawn[0].get_ydata(), r.p_s * 1e-6)
+    assert np.array_equal(drawn[1].get_ydata(), st.p_s * 1e-6)
+    assert drawn[0].axes.get_xlabel() == "flow $Q_p - Q_L$ [L/min]"
+    plt.close("all")
+
+
+# -- the report section ----------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def section(tmp_path_factory):
+    from reliefvalve_lti.reproduction import Context
+    from reliefvalve_lti.reproduction import simulation as section_mod
+    out = tmp_path_factory.mktemp("sim_figs")
+    ctx = Context(out, quiet=True)
+    captured = {}
+    save = ctx.save_figure
+
+    def spy(fig, name, **kw):
+        captured[name] = [(ln.get_xdata().copy(), ln.get_ydata().copy(), ln.axes.get_ylabel())
+                          for a in fig.axes for ln in a.get_lines()]
+        return save(fig, name, **kw)
+
+    ctx.save_figure = spy
+    sec = section_mod.build(ctx)
+    return out, ctx, sec, captured
+
+
+FIGURES = ["fig15_pq_characteristic.png", "fig17_step_contrast.png", "fig18_step_dr2_1.6mm.png",
+           "fig19_step_dr2_1.2mm.png", "fig20_step_dr2_1.0mm.png", "fig21_step_dr2_0.8mm.png"]
+
+
+def test_section_writes_the_named_figures(section):
+    out, ctx, sec, _ = section
+    import matplotlib.image as mpimg
+    for name in FIGURES:
+        assert (out / name).is_file()
+        img = mpimg.imread(out / name)
+        assert img.shape[0] > 300 and img.shape[1] > 400
+        assert f"({name})" in sec.body
+    assert sec.key == "simulation" and sec.readme.count("\n- ") >= 2
+
+
+@pytest.mark.parametrize("name, model, d_r2", [("fig17_step_contrast.png", "contrast", 0.8e-3),
+                                               ("fig18_step_dr2_1.6mm.png", "original", 1.6e-3),
+                                               ("fig21_step_dr2_0.8mm.png", "original", 0.8e-3)])
+def test_section_figure_data_is_the_simulated_trace(section, name, model, d_r2):
+    _, ctx, _, captured = section
+    r = ctx.cache["simulation"]["steps"][name]
+    assert r.model == model and r.params.d_r2 == d_r2
+    ref = simulate_step(ValveParameters().replace(d_r2=d_r2), model)
+    p_lines = [(x, y) for x, y, lab in captured[name] if lab.startswith("inlet pressure") and len(x) == len(r.t)]
+    assert np.array_equal(p_lines[0][1], ref.p_s * 1e-6)
+    y_lines = [(x, y) for x, y, lab in captured[name] if lab.startswith("main opening") and len(x) == len(r.t)]
+    assert np.array_equal(y_lines[0][1], ref.y * 1e3)
+
+
+def test_section_fig15_data_is_the_ramp(section):
+    _, ctx, _, captured = section
+    ramps = ctx.cache["simulation"]["ramps"]
+    lines = captured["fig15_pq_characteristic.png"]
+    assert np.array_equal(lines[0][0], ramps["original"].flow * 60e3)
+    assert np.array_equal(lines[1][1], ramps["contrast"].p_s * 1e-6)
+
+
+def test_section_verdicts_quote_computed_numbers(section):
+    _, ctx, sec, _ = section
+    v = {x.item: x for x in sec.verdicts}
+    rows = ctx.cache["simulation"]["comparison"]
+    for row in rows:
+        assert v[row.item].verdict == row.verdict
+    bound = sim.charging_time_bound()
+    assert f"{bound * 1e3:.1f} ms" in v["response time, contrast valve"].reason
+    assert v["linear model = nonlinear model for small steps"].verdict == "reproduced"
+    assert v["paper's solver (fixed-step RK, 1e-6 s, Sec. 5.1)"].toolkit == "unstable for 2 of 5 step cases"
+    assert "| 15 mL |" in sec.body and "| 1500 mL (Table 3) |" in sec.body
