@@ -22,8 +22,9 @@ stability [-]
     poles ``p``.  Negative means unstable.  The gain and phase margins of the open
     loop are reported beside it.
 rapidity [rad/s]
-    The closed-loop bandwidth: the lowest frequency at which ``|H(j w)|`` falls
-    3 dB below ``|H(0)|`` (python-control's ``bandwidth`` definition).
+    The closed-loop bandwidth: the lowest frequency at which ``|H(j w)|`` falls to
+    ``|H(0)|/sqrt(2)`` (half power, -3.01 dB; python-control's ``bandwidth`` uses
+    exactly -3 dB, 0.04 % lower in gain).
 immunity [dB]
     The rejection of high-frequency disturbances and noise:
     ``I = -20 log10( max_{w in band} |H(j w)| / |H(0)| )`` over the noise band
@@ -247,8 +248,9 @@ def all_margins(sys, omega_range=None, points_per_decade: int = 400) -> LoopMarg
     else:
         gm = np.array([])
     pm = np.remainder(np.degrees(np.angle(_freqresp(sys, wgc))), 360.0) - 180.0 if wgc.size else np.array([])
-    # stability margins: local minima of |1 + L|
-    d = np.abs(1.0 + L)
+    # stability margins: local minima of |1 + L|, located on g = |1 + L|^2 - 1 = 2 Re L + |L|^2,
+    # which has no cancellation where |L| << 1 (rounding of |1 + L| ~ 1 would fake minima there)
+    d = 2.0 * L.real + np.abs(L) ** 2
     wsm, sm = [], []
     for i in range(1, n - 1):
         if d[i] <= d[i - 1] and d[i] < d[i + 1]:
@@ -752,7 +754,7 @@ def bandwidth(params=None, flow=RATED_FLOW, model: str = "original", op: Operati
               omega_range=(1e-1, 1e8), points_per_decade: int = 40) -> np.ndarray:
     """Closed-loop bandwidth of ``p_s/Q`` (rapidity) over a batch [rad/s].
 
-    The lowest frequency at which ``|p_s/Q|`` falls 3 dB below its DC value; ``inf``
+    The lowest frequency at which ``|p_s/Q|`` falls to ``1/sqrt(2)`` of its DC value; ``inf``
     where it does not fall within ``omega_range``.  Grid search, then 50 bisection
     steps in ``log w`` (relative accuracy ~1e-12), all vectorised.
 

@@ -218,7 +218,7 @@ def build(ctx) -> Section:
                     f"{_fmt_list(mr.gain_margins_db, '{:.1f}')} | "
                     f"{'stable' if la.closed_loop_stable else 'UNSTABLE'} | {q.stability:.4f} | {q.rapidity:.4g} | "
                     f"{q.immunity:.2f} |")
-    body += ["", f"Stability = smallest damping ratio of the closed-loop poles; rapidity = closed-loop -3 dB "
+    body += ["", f"Stability = smallest damping ratio of the closed-loop poles; rapidity = closed-loop half-power (-3 dB) "
              f"bandwidth; immunity = attenuation of the closed loop relative to DC over "
              f"{IMMUNITY_BAND[0]:.0e} to {IMMUNITY_BAND[1]:.0e} rad/s (definitions in `reliefvalve_lti.margins`).", ""]
     fig, d7 = make_fig07(p, flow)
