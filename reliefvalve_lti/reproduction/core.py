@@ -117,9 +117,6 @@ def build(ctx) -> Section:
              f"{'stable' if stable['original'] else 'unstable'} and that of the contrast valve is "
              f"{'stable' if stable['contrast'] else 'unstable'} (largest real parts "
              f"{max(pl['original'].real):.4g} and {max(pl['contrast'].real):.4g} rad/s).", ""]
-    if not ctx.cache.get("pole_map_owner"):
-        fig_name = _pole_figure(ctx, pl)
-        body += [f"![poles]({fig_name})", ""]
     readme = [
         f"- Operating point at 90 L/min (Table 3): p_s = {op.p_s / 1e6:.3f} MPa, p_c = {op.p_c / 1e6:.3f} MPa, "
         f"x = {op.x * 1e3:.4f} mm, y = {op.y * 1e3:.4f} mm (Table 4: 23.0 MPa, 20.5 MPa, 0.10 mm, 0.45 mm); "
@@ -150,12 +147,3 @@ def _static_figure(ctx, char):
     ax.legend(loc="lower right", fontsize=8)
     ax.set_title("Static p-Q characteristic (Table 3)")
     return ctx.save_figure(fig, "static_pq_characteristic.png")
-
-
-def _pole_figure(ctx, pl):
-    from ..plotting._util import axes
-    from ..plotting.static import plot_pole_map
-    fig, ax = axes(figsize=(6.4, 4.8))
-    plot_pole_map({"original (with R2)": pl["original"], "contrast (no R2)": pl["contrast"]}, ax=ax, zoom=2.5e4)
-    ax.set_title(f"Poles of the full linear models at {ctx.flow * 60e3:.4g} L/min")
-    return ctx.save_figure(fig, "poles_original_vs_contrast.png")
