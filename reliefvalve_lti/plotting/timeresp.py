@@ -76,6 +76,9 @@ def plot_time_response(result, ax=None, quantities=("p_s", "x", "y"), label=None
         color = lines["p_s"].get_color()
         if mark_metrics:
             a.axvline(result.t_step * 1e3, color="0.5", lw=0.8, ls=":")
+            a.annotate("flow step", (result.t_step * 1e3, 0.5), xycoords=("data", "axes fraction"),
+                       xytext=(-3, 0), textcoords="offset points", ha="right", fontsize=8, color="0.4",
+                       rotation=90, va="center")
             if np.isfinite(m.get("reach_time", np.nan)):
                 tr = (result.t_step + m["reach_time"]) * 1e3
                 a.axhline(0.98 * m["final_p_s"] * 1e-6, color="0.6", lw=0.7, ls="--")

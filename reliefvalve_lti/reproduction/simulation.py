@@ -66,6 +66,7 @@ def build(ctx) -> Section:
     from ..plotting._util import axes
     from ..plotting.timeresp import plot_time_response, plot_pq_ramp, plot_responses
     p, flow = ctx.params, ctx.flow
+    pname = "Table 3" if ctx.is_table3 else "the given parameter set"
     body, verdicts, readme = [], [], []
     # -- solver and its accuracy ----------------------------------------------------------------
     ref = sim.simulate_step(p, "contrast", flow, rtol=1e-11, atol=1e-11)
@@ -96,7 +97,7 @@ def build(ctx) -> Section:
             f"chamber A charges (dp_s/dt <= E Q / V_A) until p_s reaches the pilot cracking\n"
             f"pressure {cr.pilot / 1e6:.2f} MPa, at {q_crack * L_PER_MIN:.1f} L/min on this ramp", transform=ax.transAxes,
             fontsize=8, va="top")
-    ax.set_title("Fig. 15: p-Q characteristic from a flow ramp (Table 3)")
+    ax.set_title(f"Fig. 15: p-Q characteristic from a flow ramp ({pname})")
     f15 = ctx.save_figure(fig, "fig15_pq_characteristic.png")
     dev = {m: r.static_deviation(flow / 3) for m, r in ramps.items()}
     body += ["### Flow ramp, p-Q characteristic (Fig. 15)", "",
@@ -115,7 +116,7 @@ def build(ctx) -> Section:
                             ""))
     verdicts.append(Verdict("Fig. 15: contrast p-Q curve fluctuates", "significant fluctuations",
                             f"ripple {ramps['contrast'].metrics['ripple']:.2g} Pa at 90 L/min", "differs",
-                            "the Table 3 linear model of the contrast valve is stable, and so is the simulated ramp"))
+                            f"the linear model of the contrast valve ({pname}) is stable, and so is the simulated ramp"))
     # -- Figs. 17-21: steps ------------------------------------------------------------------------
     body += ["### Flow step 0 -> 90 L/min at 50 ms (Figs. 17-21)", "",
              "| figure | valve | d_r2 | reach time (98 %) | settling (+-2 %) | overshoot | final p_s | ripple | "
@@ -150,7 +151,7 @@ def build(ctx) -> Section:
                "original": steps["fig21_step_dr2_0.8mm.png"] if p.d_r2 == 0.8e-3 else sim.simulate_step(p, "original", flow)}
     rows = sim.paper_comparison(p, flow, results)
     body += ["### Comparison with Sec. 5 of the paper", "",
-             "| item | paper | toolkit (Table 3) | verdict | why |", "|---|---|---|---|---|"]
+             f"| item | paper | toolkit ({pname}) | verdict | why |", "|---|---|---|---|---|"]
     for row in rows:
         unit = (lambda v: f"{v * 1e3:.2f} ms") if row.unit == "s" else _fmt_mpa
         body.append(f"| {row.item} ({row.source}) | {unit(row.paper)} | {unit(row.toolkit)} | {row.verdict} | "
@@ -172,15 +173,15 @@ def build(ctx) -> Section:
     body += ["", f"Bound used above (Eq. 8): until p_s first reaches 98 % of its final value, the outflows are "
              f"non-negative and the main poppet has only moved up, so dp_s/dt <= E Q / V_A = "
              f"{p.E * flow / p.V_A / 1e6:.0f} MPa/s and the reach time is at least "
-             f"V_A 0.98 p_s / (E Q) = {bound * 1e3:.2f} ms for every valve variant with Table 3's V_A = "
+             f"V_A 0.98 p_s / (E Q) = {bound * 1e3:.2f} ms for every valve variant with V_A = "
              f"{p.V_A * 1e3:.4g} L. The simulated reach times exceed it by "
              f"{(min(reach.values()) - bound) * 1e3:.2f} to {(max(reach.values()) - bound) * 1e3:.2f} ms.", ""]
     # -- beside Table 3: other chamber A volumes -------------------------------------------------------
     body += ["### Beside Table 3: other chamber-A volumes (not substituted)", "",
-             "Table 3's V_A = 1500 mL makes chamber A's charging dominate every step response. Shown beside "
-             "it, never replacing it: V_A read with its decimal point moved by one and two places "
-             "(150 mL, 15 mL), a misprint hypothesis chosen before simulating, not fitted to a paper number. "
-             "Everything else is Table 3.", "",
+             f"Table 3's V_A = 1500 mL makes chamber A's charging dominate every step response. Shown beside "
+             f"it, never replacing it: V_A read with its decimal point moved by one and two places "
+             f"({', '.join(f'{v * 1e6:.0f} mL' for v in V_A_ALTERNATIVES)}), a misprint hypothesis chosen before "
+             f"simulating, not fitted to a paper number. Everything else is {pname}.", "",
              "| V_A | valve | reach time | ripple (last 20 ms) | oscillation | largest linear pole real part |",
              "|---|---|---|---|---|---|"]
     alt_rows = []
@@ -198,7 +199,7 @@ def build(ctx) -> Section:
             pr = float(np.max(poles(pp, flow, model).real))
             osc = "-" if not np.isfinite(m["oscillation_frequency"]) else f"{m['oscillation_frequency'] / (2 * math.pi):.0f} Hz"
             alt_rows.append((V_A, label, m))
-            body.append(f"| {V_A * 1e6:.0f} mL{' (Table 3)' if V_A == p.V_A else ''} | {label} | "
+            body.append(f"| {V_A * 1e6:.0f} mL{f' ({pname})' if V_A == p.V_A else ''} | {label} | "
                         f"{_fmt_ms(m['reach_time'])} | {_fmt_mpa(m['ripple'])} | {osc} | {pr:.0f} rad/s |")
     body += ["", "No chamber-A volume reproduces the paper's pattern: a smaller V_A shortens every response "
              "alike (R2 does not separate them), and where the valve becomes unstable it does so with and "
@@ -245,16 +246,22 @@ def build(ctx) -> Section:
     ctx.cache["simulation"] = {"steps": steps, "ramps": ramps, "comparison": rows}
     # -- README bullets -----------------------------------------------------------------------------
     rc = {r.item: r for r in rows}
+    paper_rt = " / ".join(f"{RESPONSE_TIMES[k] * 1e3:.1f}" for k in ("contrast", "d_r2=1.6mm", "d_r2=0.8mm"))
+    paper_fa = " / ".join(f"{FLUCTUATION_AMPLITUDES[k] / 1e6:.2f}" for k in ("original", "contrast"))
+    decay = " / ".join(f"{rc[f'fluctuation amplitude, {k} valve'].extra['slowest_pole_real']:.0f}"
+                       for k in ("original", "contrast"))
+    stiffest = min(stiff_rows, key=lambda row: row[1]["lambda_max"].real)
     readme = "\n".join([
-        f"- Nonlinear step 0 -> 90 L/min (Table 3): p_s reaches 98 % in "
+        f"- Nonlinear step 0 -> {flow * L_PER_MIN:.0f} L/min ({pname}): p_s reaches 98 % in "
         f"{reach['contrast'] * 1e3:.1f} ms (contrast), {reach['d_r2=1.6mm'] * 1e3:.1f} ms (d_r2 = 1.6 mm), "
-        f"{reach['d_r2=0.8mm'] * 1e3:.1f} ms (d_r2 = 0.8 mm); paper 9.9 / 12.5 / 31.6 ms. With V_A = 1.5 L "
-        f"chamber A alone needs >= {bound * 1e3:.1f} ms to charge, so the orifice cannot change the response time.",
-        f"- Fluctuation amplitude at 90 L/min: {_fmt_mpa(results['original'].metrics['ripple'])} (original) and "
-        f"{_fmt_mpa(results['contrast'].metrics['ripple'])} (contrast) in simulation, vs 0.39 / 1.64 MPa measured: "
-        f"both linear models are stable (slowest decay {rc['fluctuation amplitude, contrast valve'].extra['slowest_pole_real']:.0f} rad/s).",
-        f"- The paper's fixed-step RK at 1e-6 s is unstable for {n_unstable} of the 5 step cases "
-        f"(the R2 pole reaches {min(s['lambda_max'].real for _, s, _o in stiff_rows):.2g} rad/s at d_r2 = 1.6 mm); the compiled "
+        f"{reach['d_r2=0.8mm'] * 1e3:.1f} ms (d_r2 = 0.8 mm); paper {paper_rt} ms. With V_A = {p.V_A * 1e3:.4g} L "
+        f"chamber A alone needs >= {bound * 1e3:.1f} ms to charge, so the response time is set by chamber A, "
+        f"not by R2 (the three differ by {spread * 1e3:.2f} ms).",
+        f"- Fluctuation amplitude at {flow * L_PER_MIN:.0f} L/min: {_fmt_mpa(results['original'].metrics['ripple'])} "
+        f"(original) and {_fmt_mpa(results['contrast'].metrics['ripple'])} (contrast) in simulation, vs {paper_fa} MPa "
+        f"measured: both linear models are stable (slowest decay rates {decay} rad/s).",
+        f"- The paper's fixed-step RK at 1e-6 s is unstable for {n_unstable} of the {len(stiff_rows)} step cases "
+        f"(the R2 pole reaches {stiffest[1]['lambda_max'].real:.2g} rad/s in {stiffest[0]}); the compiled "
         f"RODAS4 solver runs a 0.15 s step in about {default.solver['wall_time'] * 1e3:.0f} ms.",
         f"- Linear and nonlinear models agree within {100 * worst:.2f} % for a 1 % flow step; a 1 s ramp follows "
         f"the static curve within {100 * max(dev.values()):.3f} % above {flow * L_PER_MIN / 3:.0f} L/min.",
