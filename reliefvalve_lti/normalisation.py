@@ -675,7 +675,7 @@ def normalisation_curves(params=None, flow=RATED_FLOW, n: int = 800, ratios=None
         Points along each curve.
     ratios : array_like, optional
         ``omega_c/omega_1`` values of the exact-root sweep; default 60 log-spaced
-        from 1e-2 to 1e2.
+        from 1e-2 to 1e2 plus 5 inside the three-real-root band.
     designs : dict, optional
         Extra design points ``{label: ValveParameters}`` to mark.
     """
@@ -688,7 +688,14 @@ def normalisation_curves(params=None, flow=RATED_FLOW, n: int = 800, ratios=None
     qlo, qhi = 1 / np.sqrt(K), np.sqrt((K + 1) / K)
     q = np.logspace(np.log10(qlo), np.log10(qhi), n + 2)[1:-1]
     q = np.concatenate([q, [qhi]])
-    R = np.logspace(-2, 2, 60) if ratios is None else np.asarray(ratios, dtype=float)
+    if ratios is None:
+        R = np.logspace(-2, 2, 60)
+        th0 = condition_thresholds(K, tol)
+        if th0.three_real_roots:   # resolve the three-real-root band too
+            lo3, hi3 = th0.three_real_roots
+            R = np.unique(np.concatenate([R, np.linspace(lo3, hi3, 7)[1:-1]]))
+    else:
+        R = np.asarray(ratios, dtype=float)
     _, _, _, _, roots = normalised_roots(R, K)
     real = np.abs(roots.imag) <= 1e-10 * np.max(np.abs(roots), axis=-1, keepdims=True)
     exact_r = np.where(real, np.abs(roots.real) / R[:, None], np.nan)

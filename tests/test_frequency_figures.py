@@ -154,3 +154,16 @@ def test_section_writes_its_figures(tmp_path):
         if v.verdict == "differs":
             assert any(ch.isdigit() for ch in v.toolkit + v.reason), v.item
     assert s.readme.count("\n- ") >= 3 and "0.1076" in s.readme
+
+
+def test_condition_designs_exist_when_a_condition_holds_nowhere():
+    """With a larger chamber B and a softer main spring K_h1/K_m1 = 6.95 and Condition II holds nowhere
+    (omega_alpha/omega_c -> K/(K+1) = 0.87 misses Eq. (46) by more than 10 %): Fig. 12 then falls back to
+    omega_c/omega_1 = 0.05."""
+    p = P.replace(V_B="5 mL", k_1="5 N/mm")
+    r = dr2_ranges(p)
+    assert r.thresholds.condition_II_max == 0.0 and np.isnan(r.condition_II_max)
+    d = sec.condition_dr2(p, RATED_FLOW, r)
+    assert np.isfinite(d["I"]) and d["I"] >= r.condition_I_min
+    assert float(normalisation_roots(p.replace(d_r2=d["II"])).ratio) == pytest.approx(0.05, rel=1e-9)
+    assert sec._range_II(r.thresholds, r).startswith("nowhere")

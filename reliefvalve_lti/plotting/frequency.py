@@ -131,7 +131,7 @@ def plot_normalisation(curves, which: str = "alpha", ax=None):
             lines.append(ax.axhline(val, color=col, ls=ls, lw=1.0, label=f"{lab} {val:.3g}"))
     if th.three_real_roots:
         lo, hi = th.three_real_roots
-        lines.append(ax.axhspan(lo, hi, color="C7", alpha=0.3, lw=0, zorder=1.5,
+        lines.append(ax.axhspan(lo, hi, color="0.55", alpha=0.45, lw=0, zorder=2.5,
                                 label=f"three real roots: {lo:.3g} to {hi:.3g}"))
     ax.set_xlabel(xlabel)
     ax.set_ylabel(r"$\omega_c/\omega_1$ [-]")

@@ -46,11 +46,36 @@ def condition_dr2(params=None, flow=None, ranges=None) -> dict:
     the upper end of the Condition II range.
     """
     from ..steady_state import RATED_FLOW
+    from ..normalisation import _solve_dr2
     p = ValveParameters() if params is None else params
-    r = ranges if ranges is not None else dr2_ranges(p, RATED_FLOW if flow is None else flow)
-    d1 = 1.6e-3 if r.condition_I_min <= 1.6e-3 else 1.5 * r.condition_I_min
-    d2 = 0.75 * r.condition_II_max
+    q = RATED_FLOW if flow is None else flow
+    r = ranges if ranges is not None else dr2_ranges(p, q)
+    th = r.thresholds
+    if np.isfinite(r.condition_I_min):
+        d1 = 1.6e-3 if r.condition_I_min <= 1.6e-3 else 1.5 * r.condition_I_min
+    else:  # Condition I holds nowhere at this tolerance: show the large-orifice regime
+        d1 = float(_solve_dr2(p, q, np.array([10.0 * th.printed_I_min]), (1e-5, 2e-2))[0])
+    if np.isfinite(r.condition_II_max) and r.condition_II_max > 0:
+        d2 = 0.75 * r.condition_II_max
+    else:  # Condition II holds nowhere at this tolerance: show the small-orifice regime
+        d2 = float(_solve_dr2(p, q, np.array([0.05]), (1e-5, 2e-2))[0])
     return {"I": float(d1), "II": float(d2)}
+
+
+def _range_I(th, r):
+    if np.isfinite(th.condition_I_min) and np.isfinite(r.condition_I_min):
+        return f">= {th.condition_I_min:.3g} (d_r2 >= {_mm(r.condition_I_min)})"
+    if np.isfinite(th.condition_I_min):
+        return f">= {th.condition_I_min:.3g} (outside 0.01 to 20 mm)"
+    return f"nowhere (within {100 * th.tolerance:.0f} %)"
+
+
+def _range_II(th, r):
+    if th.condition_II_max > 0 and np.isfinite(r.condition_II_max):
+        return f"<= {th.condition_II_max:.3g} (d_r2 <= {_mm(r.condition_II_max)})"
+    if th.condition_II_max > 0:
+        return f"<= {th.condition_II_max:.3g} (outside 0.01 to 20 mm)"
+    return f"nowhere (within {100 * th.tolerance:.0f} %)"
 
 
 def _bode_main(p, op, title, approx_key=None):
@@ -315,12 +340,11 @@ def build(ctx) -> Section:
                     f"{float(apx['I'][i]):.5g} | {float(apx['II'][i]):.5g} |")
     body += ["", f"Thresholds on omega_c/omega_1 ({100 * th.tolerance:.0f} % tolerance on every approximation; "
              f"Condition II on Eqs. 46-47):", "",
-             "| | printed | exact roots support | d_r2 range (exact) | d_r2 at the printed threshold |",
-             "|---|---|---|---|---|",
-             f"| Condition I | >= {th.printed_I_min:.3g} | >= {th.condition_I_min:.4g} | d_r2 >= "
-             f"{_mm(ranges.condition_I_min)} | {_mm(ranges.printed_I_min)} |",
-             f"| Condition II | <= 2 sqrt(K_h1/K_m1) = {th.printed_II_max:.4g} | <= {th.condition_II_max:.4g} | "
-             f"d_r2 <= {_mm(ranges.condition_II_max)} | {_mm(ranges.printed_II_max)} |", ""]
+             "| | printed | exact roots support (d_r2 range) | d_r2 at the printed threshold |",
+             "|---|---|---|---|",
+             f"| Condition I | >= {th.printed_I_min:.3g} | {_range_I(th, ranges)} | {_mm(ranges.printed_I_min)} |",
+             f"| Condition II | <= 2 sqrt(K_h1/K_m1) = {th.printed_II_max:.4g} | {_range_II(th, ranges)} | "
+             f"{_mm(ranges.printed_II_max)} |", ""]
     if th.three_real_roots:
         lo, hi = th.three_real_roots
         body.append(f"Between the two the cubic has three real roots for omega_c/omega_1 = {lo:.4g} to {hi:.4g} "
@@ -342,21 +366,20 @@ def build(ctx) -> Section:
     n12 = ctx.save_figure(fig, "fig12_bode_main_condition2.png")
     body += [f"![Fig. 9]({figs_n['alpha']})", "", f"![Fig. 10]({figs_n['beta']})", "",
              f"Figs. 11 and 12 use d_r2 = {_mm(dsel['I'])} (Condition I) and {_mm(dsel['II'])} (Condition II), "
-             f"chosen inside the exact ranges.", "", f"![Fig. 11]({n11})", "", f"![Fig. 12]({n12})", ""]
+             f"chosen inside the exact ranges where they exist (else at omega_c/omega_1 = 5 and 0.05).", "", f"![Fig. 11]({n11})", "", f"![Fig. 12]({n12})", ""]
     verdicts.append(Verdict("Eqs. (40)-(41) from Eqs. (37)-(39)", "derived", "sympy elimination",
                             "reproduced" if symb["eq40"] and symb["eq41"] else "differs",
                             "holds with omega_10 = omega_c and omega_h1 = sqrt(K_h1/m_1) (printed without the root)"))
-    verdicts.append(Verdict("Condition I threshold", "omega_c/omega_1 >= 0.5",
-                            f">= {th.condition_I_min:.3g} (d_r2 >= {_mm(ranges.condition_I_min)})",
-                            "differs" if abs(th.condition_I_min - th.printed_I_min) > 0.1 * th.printed_I_min
+    verdicts.append(Verdict("Condition I threshold", "omega_c/omega_1 >= 0.5", _range_I(th, ranges),
+                            "differs" if not abs(th.condition_I_min - th.printed_I_min) <= 0.1 * th.printed_I_min
                             else "reproduced",
-                            f"Eqs. (42)-(44) within {100 * th.tolerance:.0f} % of the exact roots only above "
-                            f"{th.condition_I_min:.3g}" + (f"; three real roots at {th.three_real_roots[0]:.3g} to "
-                                                            f"{th.three_real_roots[1]:.3g}" if th.three_real_roots else "")))
+                            f"Eqs. (42)-(44) against the exact roots ({100 * th.tolerance:.0f} %): "
+                            f"{_range_I(th, ranges)}" + (f"; three real roots at {th.three_real_roots[0]:.3g} to "
+                                                          f"{th.three_real_roots[1]:.3g}" if th.three_real_roots else "")))
     verdicts.append(Verdict("Condition II threshold", f"omega_c/omega_1 <= 2 sqrt(K_h1/K_m1) = {th.printed_II_max:.3g}",
-                            f"<= {th.condition_II_max:.3g} (d_r2 <= {_mm(ranges.condition_II_max)})", "differs",
-                            f"the printed bound overlaps Condition I (>= 0.5); Eqs. (46)-(47) hold within "
-                            f"{100 * th.tolerance:.0f} % only below {th.condition_II_max:.3g}"))
+                            _range_II(th, ranges), "differs",
+                            f"the printed bound overlaps Condition I (>= 0.5); Eqs. (46)-(47) against the exact "
+                            f"roots: {_range_II(th, ranges)}"))
     verdicts.append(Verdict("Eq. (48) zeta_beta = omega_h1/(2 omega_7)", "Condition II",
                             f"within {100 * th.tolerance:.0f} % only for omega_c/omega_1 in "
                             f"{_fmt_list([f'{a:.3g}-{b:.3g}' for a, b in e48], '{}')}", "differs",
@@ -486,9 +509,8 @@ def build(ctx) -> Section:
                       f"{loc.min_damping[imax]:.4f} for d_r2 = {_mm(loc.values[imax])}, so a smaller orifice is not "
                       f"always more stable, contrary to Sec. 4.3.3.")
     readme += [
-        f"- Conditions (exact roots of Eq. 35): Condition I for omega_c/omega_1 >= {th.condition_I_min:.3g} "
-        f"(d_r2 >= {_mm(ranges.condition_I_min)}), Condition II for <= {th.condition_II_max:.3g} "
-        f"(d_r2 <= {_mm(ranges.condition_II_max)}); printed: >= 0.5 and <= 2 sqrt(K_h1/K_m1) = {th.printed_II_max:.3g} "
+        f"- Conditions (exact roots of Eq. 35): Condition I for omega_c/omega_1 {_range_I(th, ranges)}, "
+        f"Condition II for {_range_II(th, ranges)}; printed: >= 0.5 and <= 2 sqrt(K_h1/K_m1) = {th.printed_II_max:.3g} "
         f"(overlapping). Table 3 has omega_c/omega_1 = {cls.ratio:.3g}: Condition {cls.condition}.",
         f"- The text's assumptions: V_B/V_C = {c_vbvc.value:.3g} and omega_4/omega_7 = {c_w47.value:.3g} (Eq. 29 "
         f"assumes both >> 1), K_h1/K_m1 = {c_kh.value:.3g}, omega_7 is {c_w7.value:.3g} x the pilot gain crossover; "
