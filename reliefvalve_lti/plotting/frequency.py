@@ -11,9 +11,16 @@ import matplotlib.pyplot as plt
 from ._util import axes
 
 __all__ = ["plot_bode", "plot_normalisation", "plot_pole_zero_map", "plot_locus", "plot_locus_damping",
-           "bode_axes"]
+           "bode_axes", "panel_axes"]
 
 _TWO_PI = 2 * np.pi
+
+
+def panel_axes(n: int = 2, figsize=(11.0, 4.8), width_ratios=None):
+    """A new figure with ``n`` side-by-side axes (constrained layout); returns ``(fig, axes)``."""
+    fig, ax = plt.subplots(1, n, figsize=figsize, layout="constrained",
+                           gridspec_kw={"width_ratios": list(width_ratios)} if width_ratios else None)
+    return fig, ax
 
 
 def bode_axes(figsize=(7.0, 6.0)):
@@ -163,8 +170,7 @@ def plot_pole_zero_map(systems: dict, ax=None, zoom: float | None = 2.5e4,
         the scatter offsets are (Re, Im) [rad/s] and, for ``modes``, (|p| [rad/s], damping ratio).
     """
     if ax is None:
-        fig, ax = plt.subplots(1, 2, figsize=(11.0, 4.8), layout="constrained",
-                               gridspec_kw={"width_ratios": [1.25, 1.0]})
+        _, ax = panel_axes(2, (11.0, 4.8), (1.25, 1.0))
     a_pz, a_md = ax
     drawn = {}
     for k, (label, (pl, zr)) in enumerate(systems.items()):

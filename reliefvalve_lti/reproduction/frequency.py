@@ -144,13 +144,12 @@ def make_fig_normalisation(params, flow, which: str, designs=None):
 
 def make_pole_map(params, flow):
     """Poles of both full models and the zeros of p_s/Q, at the operating point."""
-    from ..plotting.frequency import plot_pole_zero_map
-    import matplotlib.pyplot as plt
+    from ..plotting.frequency import plot_pole_zero_map, panel_axes
     systems = {}
     for m, label in (("original", "original (with R2)"), ("contrast", "contrast (no R2)")):
         sys = state_space(params, flow, m)[0, 0]
         systems[label] = (np.linalg.eigvals(sys.A), transmission_zeros(sys))
-    fig, ax = plt.subplots(1, 2, figsize=(11.0, 4.8), layout="constrained", gridspec_kw={"width_ratios": [1.25, 1.0]})
+    fig, ax = panel_axes(2, (11.0, 4.8), (1.25, 1.0))
     plot_pole_zero_map(systems, ax=ax)
     fig.suptitle(f"Full coupled linear models at {flow * 60e3:.4g} L/min, d_r2 = {_mm(params.d_r2)}")
     return fig, systems
@@ -159,12 +158,11 @@ def make_pole_map(params, flow):
 def make_locus(params, flow, values=None, marks=None):
     """Poles of the full original model as d_r2 varies (each point at its own operating point),
     and the least damping ratio along the sweep, with the contrast valve as reference."""
-    import matplotlib.pyplot as plt
     from ..margins import min_damping
-    from ..plotting.frequency import plot_locus_damping
+    from ..plotting.frequency import plot_locus_damping, panel_axes
     vals = np.geomspace(0.1e-3, 2.0e-3, 400) if values is None else values
     loc = parameter_locus("d_r2", vals, params, flow)
-    fig, ax = plt.subplots(1, 2, figsize=(13.0, 5.2), layout="constrained", gridspec_kw={"width_ratios": [1.3, 1.0]})
+    fig, ax = panel_axes(2, (13.0, 5.2), (1.3, 1.0))
     mk = [d for d in (marks if marks is not None else PAPER_DR2) if loc.values[0] <= d <= loc.values[-1]]
     drawn = loc.plot(ax=ax[0], marks=mk)
     for b in loc.stability_boundaries():
