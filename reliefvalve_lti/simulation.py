@@ -972,7 +972,7 @@ def simulate_batch(params, model: str = "original", scenario: str = "step", *, k
     >>> from reliefvalve_lti import ValveParameters
     >>> b = ValveParameters.batch(d_r2=[0.8e-3, 1.6e-3])
     >>> res = simulate_batch(b)
-    >>> [round(v / 1e6, 2) for v in res.metrics["final_p_s"]]
+    >>> [round(float(v) / 1e6, 2) for v in res.metrics["final_p_s"]]
     [23.12, 23.12]
     """
     check_model(model)
