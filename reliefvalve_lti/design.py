@@ -330,21 +330,31 @@ core (``numba.prange``), so concurrent calls from worker threads would only over
 SIM_T_STEP = 0.05
 """Time of the 0 -> Q flow step of the nonlinear scenario [s] (Sec. 5.4)."""
 
-SIM_MIN_DURATION = 0.1
-"""Shortest simulated time after the step [s] (the paper's runs: 0.1 s after the step)."""
+SIM_MIN_DURATION = 0.2
+"""Shortest simulated time after the step [s] (the paper's runs end 0.1 s after the step;
+twice that lets slowly decaying transients die out before the final window)."""
 
 SIM_SETTLE_FACTOR = 4.0
 """The simulated time after the step is at least this many times the charging-time bound
-of chamber A (:func:`reliefvalve_lti.simulation.charging_time_bound`), so that the final
-window measures a sustained oscillation, not the end of the pressure rise."""
+of chamber A (:func:`reliefvalve_lti.simulation.charging_time_bound`) plus the window,
+so that the final window measures what is sustained, not the end of the pressure rise."""
+
+SIM_DURATION_STEP = 0.05
+"""Durations are rounded up to a multiple of this [s], so that designs share runs of equal
+length (one batch call each) while each design's duration depends on that design only."""
 
 
-def simulation_end_time(params, flow) -> float:
-    """End time of the nonlinear step scenario for a group of designs at one flow [s]:
-    ``t_step + max(SIM_MIN_DURATION, SIM_SETTLE_FACTOR * charging-time bound)``."""
+def simulation_end_time(params, flow):
+    """End time of the nonlinear step scenario of each design [s]:
+    ``t_step + max(SIM_MIN_DURATION, SIM_SETTLE_FACTOR * bound + window)``, the duration
+    rounded up to a multiple of :data:`SIM_DURATION_STEP`; ``bound`` is the charging-time
+    bound of chamber A at ``flow``.  Vectorised."""
     from .simulation import charging_time_bound, WINDOW
-    bound = float(np.max(charging_time_bound(params, float(flow))))
-    return SIM_T_STEP + max(SIM_MIN_DURATION, SIM_SETTLE_FACTOR * bound + WINDOW)
+    bound = np.asarray(charging_time_bound(params, flow), dtype=float)
+    need = SIM_SETTLE_FACTOR * bound + WINDOW
+    dur = np.maximum(SIM_MIN_DURATION, np.ceil(need / SIM_DURATION_STEP - 1e-9) * SIM_DURATION_STEP)
+    out = SIM_T_STEP + dur
+    return float(out) if np.ndim(out) == 0 else out
 
 
 def nonlinear_metrics(params=None, flow=RATED_FLOW, model: str = "original", *, t_end: float | None = None,
@@ -354,9 +364,10 @@ def nonlinear_metrics(params=None, flow=RATED_FLOW, model: str = "original", *, 
     Each design is simulated for the paper's scenario (Sec. 5.4): the flow steps from
     0 to ``flow`` at ``t = 50 ms`` (valve at rest before), with
     :func:`reliefvalve_lti.simulation.simulate_batch` (compiled RODAS4, every core).
-    The designs are grouped by flow (one batch call per distinct flow).  Unless
-    ``t_end`` is given, each group runs to :func:`simulation_end_time`, long enough
-    for chamber A to charge, so the final 20 ms window measures what is sustained.
+    Unless ``t_end`` is given, each design runs to its :func:`simulation_end_time`, long
+    enough for chamber A to charge, so the final 20 ms window measures what is
+    sustained; designs with equal flow and end time share one batch call (a design's
+    result does not depend on the other designs of the call).
     See :mod:`reliefvalve_lti.simulation` for the metric definitions.
 
     Parameters
@@ -394,10 +405,15 @@ def nonlinear_metrics(params=None, flow=RATED_FLOW, model: str = "original", *, 
     names = ("reach_time", "settling_time", "ripple", "oscillation_frequency", "final_p_s")
     out = {k: np.full(qf.size, np.nan) for k in names}
     out["sim_ok"] = np.zeros(qf.size)
-    for qv in np.unique(qf):
-        idx = np.nonzero(qf == qv)[0]
+    allp = ParameterBatch(arrays)
+    tes = (np.broadcast_to(simulation_end_time(allp, qf), qf.shape) if t_end is None
+           else np.full(qf.size, float(t_end)))
+    groups = {}
+    for i, key in enumerate(zip(qf.tolist(), np.round(tes, 9).tolist())):
+        groups.setdefault(key, []).append(i)
+    for (qv, te), idx in groups.items():
+        idx = np.asarray(idx)
         sub = ParameterBatch({n: a[idx] for n, a in arrays.items()})
-        te = simulation_end_time(sub, qv) if t_end is None else float(t_end)
         with _SIM_LOCK:
             res = simulate_batch(sub, model, "step", flow=float(qv), t_step=SIM_T_STEP, t_end=te,
                                  on_failure="nan", **sim_options)
@@ -684,7 +700,7 @@ def _worst_linear(params, d, flows, model="original"):
         bad = F[~res["main_open"]].min()
         raise OperatingPointError(
             f"flow range: at {bad * 60e3:.4g} L/min the main poppet is seated; the damping requirement needs "
-            f"the main stage open (Table 3: above {cracking_pressures(params).main_flow * 60e3:.4g} L/min)")
+            f"the main stage open (this valve opens its main stage at {cracking_pressures(params).main_flow * 60e3:.4g} L/min)")
     k = np.argmin(z, axis=1)
     return z.min(axis=1), flows[k]
 

@@ -9,12 +9,18 @@ Where the tasks run
 -------------------
 ``executor=None`` (default)
     all local cores, threads: ``ThreadPoolExecutor(os.cpu_count())``.  The tasks are
-    vectorised NumPy (bisection, lambdified expressions, stacked LAPACK ``geev``), which
-    releases the GIL, and threads avoid paying the symbolic derivation again in every
-    worker process (about 1.5 s per process).
+    vectorised NumPy (bisection, lambdified expressions, stacked LAPACK ``geev``);
+    threads start at once and share the compiled expressions, where a new worker
+    process pays about 1.5 s for the symbolic derivation.  The compiled nonlinear
+    simulator uses every core by itself (tasks take turns, see
+    :mod:`reliefvalve_lti.design`).
 ``executor="threads"`` / ``"processes"`` / ``"serial"``
-    threads, a process pool (``spawn``; each worker imports the toolkit once), or the
-    calling thread.
+    threads, a process pool kept for the session (``spawn``; each worker imports the
+    toolkit once, the first study pays about 1-2 s for it), or the calling thread.
+    (NumPy's stacked ``eigvals`` holds the GIL, so threads overlap only the rest of a
+    linear task; but for a 100 x 100 linear map a warm process pool was still slower
+    than threads on the 2-core development machine, 0.14 s against 0.09 s, because of
+    the inter-process transfers.  Processes pay off for heavier tasks.)
 ``executor=<concurrent.futures.Executor>``
     any executor you own (it is not shut down).
 ``client=<dask.distributed.Client>`` (or ``executor=client``)
@@ -94,9 +100,30 @@ def resolve_executor(executor=None, client=None, max_workers: int | None = None)
         return None, False, "serial"
     if name == "threads":
         return cf.ThreadPoolExecutor(max_workers=n, thread_name_prefix="reliefvalve"), True, f"{n} threads"
-    import multiprocessing
-    return (cf.ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn")), True,
-            f"{n} processes")
+    return _shared_process_pool(n), False, f"{n} processes"
+
+
+_POOLS: dict = {}
+
+
+def _shared_process_pool(n: int) -> cf.ProcessPoolExecutor:
+    """A process pool kept for the whole session (``spawn``), so that the workers import
+    the toolkit and compile its expressions once, not at every study."""
+    pool = _POOLS.get(n)
+    if pool is None or getattr(pool, "_broken", False) or getattr(pool, "_shutdown_thread", False):
+        import atexit
+        import multiprocessing
+        pool = cf.ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"))
+        _POOLS[n] = pool
+        if len(_POOLS) == 1:
+            atexit.register(_shutdown_pools)
+    return pool
+
+
+def _shutdown_pools():
+    for pool in _POOLS.values():
+        pool.shutdown(wait=False, cancel_futures=True)
+    _POOLS.clear()
 
 
 def study_fingerprint(study: Any) -> str:

@@ -50,8 +50,46 @@ LINEAR_CHUNK = 2500
 
 
 # -- point evaluation ------------------------------------------------------------------------
+STATIC_FIELDS = ("k_1", "k_2", "x_0", "y_0", "d_1", "d_2", "alpha", "beta", "d_r1", "C_r1", "C_d1", "C_d2",
+                 "C_v1", "C_v2", "rho")
+"""Fields that enter the static Eqs. (1)-(7).  The others (``d_r2, l_r2``: R2 carries no
+flow in steady state; ``V_A, V_B, V_C, E``: compressibility; ``m_1, m_2`` ... damping
+fields) act only on the dynamics, so designs that differ only in them share one
+operating point.
+``tests/test_stability_map.py`` checks that changing any other field leaves the
+operating point unchanged."""
+
+
+def _static_operating_point(p, flow, shape):
+    """Operating points of many designs, solved once per distinct static design (1-D, C order)."""
+    q = np.broadcast_to(np.asarray(flow, dtype=float), shape).ravel()
+    if not isinstance(p, ParameterBatch):
+        uq, inv = np.unique(q, return_inverse=True)
+        op = operating_point(p, uq, warn=False)
+        sub_p = p
+    else:
+        cols = [np.broadcast_to(getattr(p, n), shape).ravel() for n in STATIC_FIELDS]
+        cols = [c for c in cols if c.size and np.ptp(c) > 0] + [q]
+        key = np.column_stack(cols)
+        ukey, inv = np.unique(key, axis=0, return_inverse=True)
+        inv = np.ravel(inv)
+        first = np.zeros(ukey.shape[0], dtype=int)
+        first[inv[::-1]] = np.arange(inv.size)[::-1]               # first point of every distinct design
+        arrays = {n: np.broadcast_to(a, shape).ravel()[first] for n, a in p.to_dict().items()}
+        sub_p = ParameterBatch(arrays)
+        op = operating_point(sub_p, q[first], warn=False)
+    vals = {}
+    for name in ("flow", "p_s", "p_b", "p_c", "x", "y", "Q_x", "Q_y", "Q_r1", "Q_r2", "main_open", "pilot_open"):
+        vals[name] = np.atleast_1d(np.asarray(getattr(op, name)))[np.ravel(inv)]
+    return type(op)(params=None, **vals)
+
+
 def evaluate_linear(params=None, flow=RATED_FLOW, model: str = "original") -> dict:
     """Linear stability metrics of many designs at once, each at its own operating point.
+
+    The operating point (Eqs. 1-7) is solved once per distinct *static* design
+    (:data:`STATIC_FIELDS` and flow), the state matrices (Eqs. 19-27) and the poles for
+    every design.
 
     Parameters
     ----------
@@ -70,24 +108,35 @@ def evaluate_linear(params=None, flow=RATED_FLOW, model: str = "original") -> di
     """
     check_model(model)
     p = ValveParameters() if params is None else params
-    op = operating_point(p, flow, warn=False)
-    shape = np.shape(op.p_s)
-    open_ = np.broadcast_to(np.asarray(op.main_open, dtype=bool), shape)
-    out = {k: np.full(shape, np.nan) for k in ("max_real_part", "min_damping", "least_damped_frequency")}
+    q = np.asarray(flow, dtype=float)
+    if not np.all(np.isfinite(q)) or np.any(q <= 0):
+        operating_point(p, q, warn=False)                      # raises the toolkit's OperatingPointError
+    shape = np.broadcast_shapes(np.shape(q), p.shape if isinstance(p, ParameterBatch) else ())
+    op = _static_operating_point(p, q, shape)
+    open_ = np.asarray(op.main_open, dtype=bool)
+    n = open_.size
+    out = {k: np.full(n, np.nan) for k in ("max_real_part", "min_damping", "least_damped_frequency")}
     out["main_open"] = open_.copy()
-    if not open_.any():
-        return out
-    idx = np.nonzero(open_.ravel())[0]
-    sub_p, sub_op = _subset(p, op, shape, idx)
-    A = state_matrices(sub_p, model=model, op=sub_op).A
-    ev = np.linalg.eigvals(A.reshape((-1,) + A.shape[-2:]))
-    mag = np.abs(ev)
-    zeta = np.where(mag > 0, -ev.real / np.where(mag > 0, mag, 1.0), 1.0)
-    k = np.argmin(zeta, axis=-1)
-    for name, val in (("max_real_part", ev.real.max(axis=-1)), ("min_damping", zeta.min(axis=-1)),
-                      ("least_damped_frequency", np.take_along_axis(mag, k[:, None], -1)[:, 0])):
-        out[name].ravel()[idx] = val
-    return out
+    if open_.any():
+        if isinstance(p, ParameterBatch):
+            flat_p = ParameterBatch({k: np.broadcast_to(a, shape).ravel() for k, a in p.to_dict().items()})
+        else:
+            flat_p = p
+        if open_.all():
+            sub_p, sub_op = flat_p, op
+            idx = slice(None)
+        else:
+            idx = np.nonzero(open_)[0]
+            sub_p, sub_op = _subset(flat_p, op, (n,), idx)
+        A = state_matrices(sub_p, model=model, op=sub_op).A
+        ev = np.linalg.eigvals(A.reshape((-1,) + A.shape[-2:]))
+        mag = np.abs(ev)
+        zeta = np.where(mag > 0, -ev.real / np.where(mag > 0, mag, 1.0), 1.0)
+        k = np.argmin(zeta, axis=-1)
+        out["max_real_part"][idx] = ev.real.max(axis=-1)
+        out["min_damping"][idx] = zeta.min(axis=-1)
+        out["least_damped_frequency"][idx] = np.take_along_axis(mag, k[:, None], -1)[:, 0]
+    return {k: v.reshape(shape) for k, v in out.items()}
 
 
 def _subset(p, op, shape, idx):
@@ -279,7 +328,7 @@ class LinearStabilityMap:
 
 def _write_csv(path, cols: dict) -> str:
     buf = io.StringIO()
-    w = csv.writer(buf)
+    w = csv.writer(buf, lineterminator="\n")
     w.writerow(list(cols))
     flat = [np.ravel(v) for v in cols.values()]
     for row in zip(*flat):

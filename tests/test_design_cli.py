@@ -1,0 +1,130 @@
+"""CLI of the design exploration: sweep, map, uncertainty, recommend (in-process, via main(argv))."""
+import json
+
+import numpy as np
+import pytest
+
+from reliefvalve_lti import ValveParameters, linear_stability_map, recommend
+from reliefvalve_lti.cli import main
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_map_json_matches_the_library(capsys):
+    code, out, err = run(capsys, "map", "--x", "d_r2=0.3mm:2mm:6", "--y", "flow=10:120L/min:5", "--json", "--quiet")
+    assert code == 0, err
+    d = json.loads(out)["linear"]
+    assert np.array(d["min_damping"]).shape == (5, 6)
+    np.testing.assert_allclose(d["x_values"], np.linspace(0.3e-3, 2e-3, 6), rtol=1e-12)
+    np.testing.assert_allclose(d["y_values"], np.linspace(10, 120, 5) / 60e3, rtol=1e-12)
+    ref = linear_stability_map(x=("d_r2", d["x_values"]), y=("flow", d["y_values"]))
+    np.testing.assert_array_equal(np.array(d["min_damping"]), ref.min_damping)
+
+
+def test_map_log_axis_csv_png_and_table(capsys, tmp_path):
+    csv = tmp_path / "m.csv"
+    png = tmp_path / "m.png"
+    code, out, err = run(capsys, "map", "--x", "d_r2=0.2mm:2mm:8", "--y", "V_A=1mL:5L:7:log", "--csv", str(csv),
+                         "--png", str(png), "--quiet")
+    assert code == 0, err
+    assert "linearly stable" in out and "7 x 8 (V_A x d_r2)" in out
+    lines = csv.read_text().splitlines()
+    assert lines[0].startswith("d_r2,V_A,") and len(lines) == 1 + 56
+    va = sorted({float(l.split(",")[1]) for l in lines[1:]})
+    np.testing.assert_allclose(va, np.geomspace(1e-6, 5e-3, 7), rtol=1e-12)
+    assert png.stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("argv, option", [
+    (["map", "--x", "d_r2=0.3mm:2mm"], "--x"),
+    (["map", "--x", "d_r2=a:b:5"], "--x"),
+    (["map", "--x", "d_r2=0.3mm:2mm:x"], "--x"),
+    (["map", "--x", "d_r2:0.3mm:2mm:5"], "--x"),
+    (["map", "--x", "dr2=0.3mm:2mm:5"], "--x"),
+    (["map", "--y", "flow=10:120:5"], "--y"),
+    (["map", "--x", "d_r2=0.3:2:5"], "--x"),
+    (["map", "--x", "d_r2=0.3mm:2mm:5", "--y", "d_r2=0.3mm:2mm:5"], "--y"),
+    (["sweep", "--param", "d_r2=0.2kg:2kg:5"], "--param"),
+    (["sweep", "--flow-range", "10L/min"], "--flow-range"),
+    (["sweep", "--flow-range", "120:10L/min"], "--flow-range"),
+    (["sweep", "--flows", "many"], "--flows"),
+    (["uncertainty", "--samples", "x"], "--samples"),
+    (["uncertainty", "--seed", "-3"], "--seed"),
+    (["uncertainty", "--d-r2", "0.4mm,big"], "--d-r2"),
+    (["recommend", "--min-damping", "high"], "--min-damping"),
+    (["recommend", "--min-damping", "0.1", "--flow-range", "0.1:120L/min"], "flow range"),
+    (["recommend", "--max-ripple", "0.4 bar/s"], "--max-ripple"),
+    (["recommend", "--min-damping", "0.1", "--d-r2-range", "2mm:0.2mm"], "--d-r2-range"),
+    (["recommend"], "--min-damping"),
+])
+def test_bad_input_is_one_line_naming_the_option(capsys, argv, option):
+    code, out, err = run(capsys, *argv)
+    assert code == 2
+    assert out == ""
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert option in err
+
+
+def test_sweep_table_json_and_csv(capsys, tmp_path):
+    code, out, err = run(capsys, "sweep", "--param", "d_r2=0.2mm:2mm:4", "--flow-range", "10:120L/min", "--flows", "3",
+                         "--quiet")
+    assert code == 0, err
+    assert "zeta_min" in out and "0.2" in out
+    code, out, err = run(capsys, "sweep", "--param", "d_r2=0.2mm:2mm:4", "--flow-range", "10:120L/min", "--flows", "3",
+                         "--json", "--csv", str(tmp_path / "s.csv"), "--quiet")
+    d = json.loads(out)
+    assert len(d["worst_case"]["min_damping"]) == 4 and len(d["flows"]) == 3
+    assert d["worst_case"]["min_damping"][0] < 0 < d["worst_case"]["min_damping"][1]
+    assert len((tmp_path / "s.csv").read_text().splitlines()) == 1 + 12
+
+
+def test_sweep_with_the_simulator(capsys):
+    code, out, err = run(capsys, "sweep", "--param", "d_r2=0.8mm:1.6mm:2", "--flow", "90 L/min", "--nonlinear", "--json",
+                         "--quiet")
+    assert code == 0, err
+    d = json.loads(out)
+    assert d["flows"] == pytest.approx([90 / 60e3])
+    assert all(0.01 < t < 0.1 for t in d["metrics"]["reach_time"][0])
+
+
+def test_uncertainty_is_reproducible(capsys):
+    argv = ["uncertainty", "--samples", "24", "--seed", "5", "--d-r2", "0.3mm,0.8mm", "--json", "--quiet"]
+    code, out1, err = run(capsys, *argv)
+    assert code == 0, err
+    code, out2, err = run(capsys, *argv)
+    assert out1 == out2
+    d = json.loads(out1)
+    assert d["n_samples"] == 24 and d["seed"] == 5 and len(d["probability_stable"]) == 2
+    code, out, err = run(capsys, "uncertainty", "--samples", "24", "--seed", "5", "--d-r2", "0.3mm,0.8mm", "--quiet")
+    assert "P(stable)" in out and "Sensitivity ranking" in out
+
+
+def test_recommend_matches_the_library(capsys):
+    code, out, err = run(capsys, "recommend", "--min-damping", "0.107", "--flow-range", "10:120L/min", "--json")
+    assert code == 0, err
+    d = json.loads(out)
+    r = recommend(min_damping=0.107, flow_range=(10 / 60e3, 120 / 60e3))
+    assert d["d_r2"] == pytest.approx(r.d_r2, rel=1e-12) and d["verified"] is True
+    assert d["limited_by"] == "requirement" and d["margin"]["min_damping"] >= 0
+    code, out, err = run(capsys, "recommend", "--min-damping", "0.107", "--flow-range", "10:120L/min")
+    assert out.splitlines()[0].startswith(f"d_r2 = {r.d_r2 * 1e3:.5g} mm meets")
+    assert "fails just above" in out
+
+
+def test_recommend_infeasible_is_reported_not_an_error(capsys):
+    code, out, err = run(capsys, "recommend", "--min-damping", "0.3", "--flow-range", "10:120L/min", "--grid", "5")
+    assert code == 0 and out.startswith("no d_r2")
+
+
+def test_map_with_results_file_resumes(capsys, tmp_path):
+    res = tmp_path / "r.jsonl"
+    argv = ["map", "--x", "d_r2=0.3mm:2mm:6", "--y", "flow=10:120L/min:5", "--json", "--quiet", "--results", str(res)]
+    code, out1, _ = run(capsys, *argv)
+    code, out2, _ = run(capsys, *argv)
+    assert code == 0 and out1 == out2 and res.exists()
+    code, out, err = run(capsys, "map", "--x", "d_r2=0.3mm:2mm:7", "--y", "flow=10:120L/min:5", "--results", str(res))
+    assert code == 2 and "different study" in err and out == ""
