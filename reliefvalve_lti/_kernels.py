@@ -48,10 +48,11 @@ NC = 23
 S_STATUS, S_STEPS, S_ACCEPT, S_REJECT, S_FEV, S_JEV, S_EVENTS, S_TLAST, S_HLAST, S_PMIN, S_SEATY, S_SEATX = range(12)
 NSTAT = 12
 
-OK, MAX_STEPS, STEP_UNDERFLOW, NONFINITE, DIVERGED = 0, 1, 2, 3, 4
+OK, MAX_STEPS, STEP_UNDERFLOW, NONFINITE, DIVERGED, EVENT_FAILED = 0, 1, 2, 3, 4, 5
 STATUS_TEXT = {OK: "ok", MAX_STEPS: "maximum number of steps exceeded",
                STEP_UNDERFLOW: "step size underflow (the solver cannot meet the tolerance)",
-               NONFINITE: "the state became non-finite", DIVERGED: "the solution diverged (|p| > 1e10 Pa)"}
+               NONFINITE: "the state became non-finite", DIVERGED: "the solution diverged (|p| > 1e10 Pa)",
+               EVENT_FAILED: "the seat event could not be located (scipy solve_ivp)"}
 
 # -- RODAS4 coefficients (Hairer & Wanner, rodas.f, transformed formulation) --------------------
 GAMMA = 0.25
@@ -339,6 +340,8 @@ def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc
     unew = np.empty(n)
     znew = np.empty(n)
     zold = np.empty(n)
+    cd2 = np.empty(n)
+    cd3 = np.empty(n)
     dummy = np.empty((n, n))
     for s in range(NSTAT):
         stats[s] = 0.0
@@ -477,14 +480,16 @@ def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc
             # -- accept ------------------------------------------------------------------
             stats[S_ACCEPT] += 1
             t_new = tb if last else t + h
+            if ko < n_out and t_out[ko] <= t_new:
+                for i in range(n_store):      # dense-output coefficients of this step
+                    cd2[i] = H21 * k1[i] + H22 * k2[i] + H23 * k3[i] + H24 * k4[i] + H25 * k5[i]
+                    cd3[i] = H31 * k1[i] + H32 * k2[i] + H33 * k3[i] + H34 * k4[i] + H35 * k5[i]
             while ko < n_out and t_out[ko] <= t_new:
                 th = (t_out[ko] - t) / h
                 if th > 1.0:
                     th = 1.0
                 for i in range(n_store):
-                    cont2 = H21 * k1[i] + H22 * k2[i] + H23 * k3[i] + H24 * k4[i] + H25 * k5[i]
-                    cont3 = H31 * k1[i] + H32 * k2[i] + H33 * k3[i] + H34 * k4[i] + H35 * k5[i]
-                    out[ko, i] = sc[i] * ((1.0 - th) * u[i] + th * (unew[i] + (1.0 - th) * (cont2 + th * cont3)))
+                    out[ko, i] = sc[i] * ((1.0 - th) * u[i] + th * (unew[i] + (1.0 - th) * (cd2[i] + th * cd3[i])))
                 # the interpolant of a free poppet near its seat may dip ~1e-12 m below it: clip
                 if iy < n_store and out[ko, iy] < 0.0:
                     out[ko, iy] = 0.0

@@ -92,10 +92,11 @@ the last 20 ms of the run):
 """
 from __future__ import annotations
 
+import csv
+import functools
 import io
 import math
 import time
-import csv
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
@@ -392,17 +393,22 @@ def _run_scipy(params, model, z0, seat0, profile, t_out, method, rtol, atol, max
     tk, qk = profile.times, profile.flows
     n_events = 0
 
+    # thresholds a hair beyond zero, so that an event function is never exactly 0 at the
+    # start of a segment (just after an impact or a lift-off), where scipy's root
+    # bracketing would otherwise fail
+    y_eps, f_eps = 1e-15, 1e-12     # [m], [N]
+
     def ev_y(t, z):
-        return z[iy]
+        return z[iy] + y_eps
 
     def ev_fy(t, z):
-        return f.force_y(z)
+        return f.force_y(z) - f_eps
 
     def ev_x(t, z):
-        return z[ix]
+        return z[ix] + y_eps
 
     def ev_fx(t, z):
-        return f.force_x(z)
+        return f.force_x(z) - f_eps
 
     for e, d in ((ev_y, -1), (ev_fy, 1), (ev_x, -1), (ev_fx, 1)):
         e.terminal = True
@@ -417,8 +423,12 @@ def _run_scipy(params, model, z0, seat0, profile, t_out, method, rtol, atol, max
         t = ta
         while t < tb:
             events = [ev_fy if f.seat_y else ev_y, ev_fx if f.seat_x else ev_x]
-            sol = solve_ivp(f, (t, tb), z, method=method, rtol=rtol, atol=atol_v, events=events,
-                            dense_output=True)
+            try:
+                sol = solve_ivp(f, (t, tb), z, method=method, rtol=rtol, atol=atol_v, events=events,
+                                dense_output=True)
+            except ValueError:        # scipy's event bracketing failed
+                status = K.EVENT_FAILED
+                break
             stats[K.S_STEPS] += len(sol.t) - 1
             if sol.status == -1 or not np.all(np.isfinite(sol.y)):
                 status = K.STEP_UNDERFLOW
@@ -554,8 +564,6 @@ class SimulationResult:
         Time [s].
     states : ndarray, shape (len(t), n)
         The state at ``t`` (layout of :data:`reliefvalve_lti.linear_model.STATE_NAMES`).
-    flow : ndarray
-        The input flow ``Q(t)`` [m^3/s].
     model : str
         ``"original"`` or ``"contrast"``.
     scenario : str
@@ -568,6 +576,7 @@ class SimulationResult:
         Method, tolerances and statistics (steps, rejections, events, wall time [s]).
     params : ValveParameters
     profile : FlowProfile
+        The input; ``flow`` is ``Q(t)`` at ``t`` [m^3/s].
 
     ``p_s, p_b, p_c`` [Pa], ``x, y`` [m], ``v_x, v_y`` [m/s] are views of ``states``
     (contrast: ``p_b`` is ``p_c``).  The result unpacks as ``t, p_s = result``.
@@ -575,7 +584,6 @@ class SimulationResult:
 
     t: np.ndarray
     states: np.ndarray
-    flow: np.ndarray
     model: str
     scenario: str
     t_step: float
@@ -583,6 +591,11 @@ class SimulationResult:
     solver: dict
     params: Any = field(repr=False)
     profile: FlowProfile = field(repr=False)
+
+    @functools.cached_property
+    def flow(self) -> np.ndarray:
+        """The input flow ``Q(t)`` at :attr:`t` [m^3/s]."""
+        return self.profile(self.t)
 
     def _col(self, name):
         return self.states[:, STATE_INDEX[self.model][name]]
@@ -658,7 +671,7 @@ def _result(t_out, out, profile, model, scenario, t0, stats, solver, params, win
     from . import _kernels as K
     metrics = response_metrics(t_out, out[:, 0], t0, window)
     metrics["min_pressure"] = float(stats[K.S_PMIN])
-    return SimulationResult(t=t_out, states=out, flow=profile(t_out), model=model, scenario=scenario,
+    return SimulationResult(t=t_out, states=out, model=model, scenario=scenario,
                             t_step=t0, metrics=metrics, solver=solver, params=params, profile=profile)
 
 
@@ -676,7 +689,7 @@ def simulate(params: ValveParameters | None = None, model: str = "original", pro
              *, z0=None, seated=None, scenario: str = "custom", t_metrics: float | None = None,
              method: str = "rodas4", rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL,
              dt: float = DEFAULT_DT_FIXED, dt_out: float = 1e-5, window: float = WINDOW,
-             max_steps: int = 2_000_000, h_max: float = 1e-3, event_tol: float = EVENT_TIME_TOL) -> SimulationResult:
+             max_steps: int = 2_000_000, h_max: float = 1e-2, event_tol: float = EVENT_TIME_TOL) -> SimulationResult:
     """Simulate the nonlinear model for a piecewise-linear flow input.
 
     Parameters
@@ -905,7 +918,7 @@ class BatchResult:
             raise SimulationError("BatchResult: traces were not kept; call simulate_batch(..., keep='all')")
         if not self.ok[i]:
             raise SimulationError(f"BatchResult: run {i} failed: {self.errors.get(i, 'solver failure')}")
-        return SimulationResult(t=self.t, states=self.states[i], flow=self.profile(self.t), model=self.model,
+        return SimulationResult(t=self.t, states=self.states[i], model=self.model,
                                 scenario=self.scenario, t_step=self.t_step,
                                 metrics={k: float(v[i]) for k, v in self.metrics.items()},
                                 solver={"method": "rodas4", "batch_index": i}, params=self.params[i],
@@ -937,7 +950,7 @@ class BatchResult:
 def simulate_batch(params, model: str = "original", scenario: str = "step", *, keep: str = "none",
                    on_failure: str = "raise", chunk: int = 256, flow: float = RATED_FLOW,
                    rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL, dt_out: float = 1e-5,
-                   window: float = WINDOW, max_steps: int = 2_000_000, h_max: float = 1e-3,
+                   window: float = WINDOW, max_steps: int = 2_000_000, h_max: float = 1e-2,
                    event_tol: float = EVENT_TIME_TOL, progress=None, **scenario_kw) -> BatchResult:
     """Simulate many parameter sets in one call, in parallel over the cores (compiled RODAS4).
 
