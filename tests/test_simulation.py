@@ -353,3 +353,15 @@ def test_paper_comparison_table_comes_from_the_code(steps):
     f = by["fluctuation amplitude, contrast valve"]
     assert f.paper == FLUCTUATION_AMPLITUDES["contrast"] and f.toolkit == steps["contrast"].metrics["ripple"]
     assert f.extra["slowest_pole_real"] < 0 and f.verdict == "differs"
+
+
+def test_scipy_route_is_robust_at_loose_tolerance():
+    """The benchmark baseline (LSODA at rtol = 1e-2) completes on random designs: the seat-event
+    thresholds keep scipy's root bracketing valid right after impacts and lift-offs."""
+    rng = np.random.default_rng(1)
+    base = ValveParameters()
+    for _ in range(6):
+        p = base.replace(d_r2=rng.uniform(0.5e-3, 2.0e-3), V_B=base.V_B * rng.uniform(0.5, 2),
+                         V_C=base.V_C * rng.uniform(0.5, 2), m_1=base.m_1 * rng.uniform(0.7, 1.3))
+        r = simulate_step(p, method="LSODA", rtol=1e-2, atol=1e-2)
+        assert r.metrics["final_p_s"] == pytest.approx(operating_point(p).p_s, rel=2e-3)
