@@ -246,3 +246,28 @@ def test_nonlinear_metrics_match_simulate_step():
         assert out["reach_time"][k] == pytest.approx(m["reach_time"], rel=1e-6)
         assert out["ripple"][k] == pytest.approx(m["ripple"], rel=1e-3, abs=1.0)
     assert out["sim_ok"].all()
+
+
+def test_report_section_design(tmp_path, monkeypatch):
+    """The 'design' report section on reduced grids: its three figures, its recommendation (equal to a
+    direct recommend() call) and its verdict row with computed numbers."""
+    from reliefvalve_lti.reproduction import Context
+    from reliefvalve_lti.reproduction import design as section
+    monkeypatch.setattr(section, "GRID", {"tradeoff_d_r2": 7, "flows": 3, "map_linear": 8, "map_nonlinear": 3})
+    monkeypatch.setattr(section, "UNCERTAINTY_SAMPLES", 8)
+    monkeypatch.setattr(section, "UNCERTAINTY_CANDIDATES", np.array([0.3e-3, 0.8e-3]))
+    ctx = Context(tmp_path, quiet=True)
+    s = section.build(ctx)
+    assert set(s.figures) == {"tradeoff_dr2.png", "stability_map_dr2_VA.png", "uncertainty_dr2.png"}
+    for name in s.figures:
+        assert (tmp_path / name).stat().st_size > 20_000
+    lo, hi = design.default_flow_range(ValveParameters())
+    r = recommend(min_damping=section.REQUIRED_DAMPING, max_ripple=section.MAX_RIPPLE, flow_range=(lo, hi),
+                  ripple_flows=section.RIPPLE_FLOWS)
+    assert r.summary() in s.body and r.summary() in s.readme
+    (v,) = s.verdicts
+    assert v.verdict == "differs" and "0.2 mm" in v.toolkit
+    sweep = ctx.cache["design_tradeoff"]
+    assert f"{sweep.worst('min_damping')[0]:.4f}" in s.body
+    import matplotlib.pyplot as plt
+    plt.close("all")

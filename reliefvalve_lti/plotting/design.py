@@ -151,8 +151,7 @@ def plot_nonlinear_map(m, ax=None, colorbar: bool = True, floor: float = 1e3):
     vmax = max(float(np.nanmax(rr)) if np.isfinite(rr).any() else 10 * f, 10 * f)
     mesh = ax.pcolormesh(_edges(xv, xlog), _edges(yv, ylog), rr, cmap="magma_r",
                          norm=LogNorm(vmin=f, vmax=vmax), shading="flat")
-    cb = (fig.colorbar(mesh, ax=ax, label=f"ripple of $p_s$ (peak-to-peak, last 20 ms) [MPa]; < {floor / 1e3:g} kPa "
-                                         f"shown at {floor / 1e3:g} kPa") if colorbar else None)
+    cb = fig.colorbar(mesh, ax=ax, label="ripple of $p_s$, last 20 ms [MPa]") if colorbar else None
     handles = []
     failed = ~np.isfinite(r)
     if failed.any():
@@ -161,7 +160,8 @@ def plot_nonlinear_map(m, ax=None, colorbar: bool = True, floor: float = 1e3):
         handles.append(Patch(facecolor="0.75", label="no result"))
     if handles:
         ax.legend(handles=handles, loc="lower right", fontsize=7)
-    ax.set_title(f"nonlinear view ({m.model} valve)", fontsize=10)
+    ax.set_title(f"nonlinear view ({m.model} valve; ripple < {floor / 1e3:g} kPa drawn at {floor / 1e3:g} kPa)",
+                 fontsize=10)
     return {"mesh": mesh, "colorbar": cb}
 
 
