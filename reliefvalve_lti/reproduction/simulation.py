@@ -157,6 +157,9 @@ def build(ctx) -> Section:
         body.append(f"| {row.item} ({row.source}) | {unit(row.paper)} | {unit(row.toolkit)} | {row.verdict} | "
                     f"{row.reason or '-'} |")
         verdicts.append(Verdict(row.item, unit(row.paper), unit(row.toolkit), row.verdict, row.reason))
+    body += ["", f"Simulated ripples below the integration error ({err * abs(ref.metrics['final_p_s']):.2g} Pa, "
+             f"the largest p_s difference from the rtol = 1e-11 reference above) are zero within the solver's "
+             f"accuracy: the simulated valves do not oscillate at the rated point."]
     bound = sim.charging_time_bound(p, flow)
     reach = {k: results[k].metrics["reach_time"] for k in ("contrast", "d_r2=1.6mm", "d_r2=0.8mm")}
     spread = max(reach.values()) - min(reach.values())
