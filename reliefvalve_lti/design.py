@@ -225,7 +225,7 @@ def _T(lam, r, va_e, w):
     G = np.zeros(w.shape, dtype=complex)
     for i in range(lam.shape[1]):
         G += r[:, i, None] / (s - lam[:, i, None])
-    return 1.0 - s * va_e[:, None] * G
+    return 1.0 - s * va_e[:, None] * G                       # Eq. (8): Q - (V_A/E) s p_s = valve flow
 
 
 def pressure_loop_response(params=None, flow=RATED_FLOW, model: str = "original", omega=None, op=None):
@@ -672,6 +672,10 @@ class Recommendation:
                 "grid": {k: np.asarray(v).tolist() for k, v in self.grid.items()},
                 "verified": self.verified, "tol": self.tol,
                 "units": {"d_r2": "m", "flow_range": "m^3/s", "min_damping": "1", "max_ripple": "Pa"}}
+
+    def to_csv(self, path=None) -> str:
+        """The coarse scan as CSV: ``d_r2`` [m] and the worst case of each required metric (SI)."""
+        return _write_csv(path, {k: np.asarray(v) for k, v in self.grid.items()})
 
     def summary(self) -> str:
         """One line: the recommendation and its margin (SI values shown in mm, L/min, MPa)."""

@@ -115,6 +115,14 @@ def test_recommend_matches_the_library(capsys):
     assert "fails just above" in out
 
 
+def test_recommend_csv(capsys, tmp_path):
+    code, out, err = run(capsys, "recommend", "--min-damping", "0.1", "--flow-range", "10:120L/min", "--grid", "5",
+                         "--csv", str(tmp_path / "r.csv"))
+    assert code == 0, err
+    lines = (tmp_path / "r.csv").read_text().splitlines()
+    assert lines[0] == "d_r2,min_damping" and len(lines) == 1 + 5
+
+
 def test_recommend_infeasible_is_reported_not_an_error(capsys):
     code, out, err = run(capsys, "recommend", "--min-damping", "0.3", "--flow-range", "10:120L/min", "--grid", "5")
     assert code == 0 and out.startswith("no d_r2")

@@ -203,6 +203,8 @@ def register(sub, common):
     p.add_argument("--flows", metavar="N", default="12", help="flows sampled over the range (default 12)")
     p.add_argument("--d-r2-range", metavar="A:B", default="0.2mm:2mm", help="searched diameters (default 0.2mm:2mm)")
     p.add_argument("--grid", metavar="N", default="37", help="diameters of the coarse scan (default 37)")
+    p.add_argument("--csv", metavar="FILE", default=None,
+                   help="also write the coarse scan (d_r2 and the worst case of each required metric, SI) as CSV")
     p.set_defaults(func=cmd_recommend)
 
 
@@ -367,6 +369,8 @@ def cmd_recommend(args):
     rec = recommend(params, min_damping=z, max_ripple=r, flow_range=fr,
                     n_flows=_positive_int("--flows", args.flows, 1, 10_000), d_r2_range=dr,
                     n_grid=_positive_int("--grid", args.grid, 3, 100_000))
+    if args.csv:
+        rec.to_csv(args.csv)
     if args.json:
         emit_json(rec.to_dict())
         return 0
