@@ -8,6 +8,12 @@ from nbclient import NotebookClient
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 NOTEBOOKS = sorted(glob.glob(os.path.join(ROOT, "notebooks", "*.ipynb")))
+REQUIRED = ["01_reproduce_paper.ipynb", "02_orifice_design.ipynb", "03_symbolic_derivation.ipynb"]
+
+
+def test_required_notebooks_exist():
+    names = [os.path.basename(n) for n in NOTEBOOKS]
+    assert [r for r in REQUIRED if r not in names] == []
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=os.path.basename)
