@@ -189,6 +189,8 @@ def generate(outdir="figures", params: ValveParameters | None = None, flow: floa
     Context
         With ``.written`` the files written.
     """
+    from ..steady_state import operating_point
+    operating_point(params, flow).require_main_open("the reproduction report")   # before anything is written
     _check_outdir(outdir)
     _remove_stale_temporaries(outdir)
     ctx = Context(outdir, params, flow, quiet)
