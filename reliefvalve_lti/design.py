@@ -40,17 +40,14 @@ Dask cluster with ``client=``; resumable with ``results_file=``).
 from __future__ import annotations
 
 import functools
-import math
 import threading
 from dataclasses import dataclass, field
-from typing import Any, Sequence
-
 import numpy as np
 
 from . import symbolic
 from .errors import ReliefValveError, ParameterError, OperatingPointError
 from .linear_model import check_model, state_matrices
-from .parameters import ValveParameters, ParameterBatch, resolve_name
+from .parameters import ValveParameters, ParameterBatch
 from .parallel import run_tasks, chunk_slices
 from .stability_map import evaluate_linear, axis_values, axis_unit, _subset, _write_csv, _study, AXIS_FLOW
 from .steady_state import operating_point, cracking_pressures, RATED_FLOW

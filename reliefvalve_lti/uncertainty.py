@@ -47,7 +47,6 @@ smallest damping ratio at one candidate (default: the one nearest the base
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Mapping
 

@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from reliefvalve_lti import ValveParameters, linear_stability_map, recommend
+from reliefvalve_lti import linear_stability_map, recommend
 from reliefvalve_lti.cli import main
 
 

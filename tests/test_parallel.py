@@ -12,7 +12,7 @@ import pytest
 
 from reliefvalve_lti import ValveParameters, linear_stability_map, nonlinear_stability_map, uncertainty_study
 from reliefvalve_lti.errors import ReliefValveError
-from reliefvalve_lti import parallel, stability_map
+from reliefvalve_lti import stability_map
 from reliefvalve_lti.parallel import run_tasks, ResultsFile, chunk_slices
 
 D_R2 = np.linspace(0.2e-3, 2.0e-3, 12)

@@ -15,7 +15,7 @@ import re
 
 import numpy as np
 
-from .common import resolve, emit_json, emit_table, CLIError, parse_range, parse_flow
+from .common import resolve, emit_json, emit_table, CLIError, parse_range
 from ..parameters import parameter_info, resolve_name
 from ..units import to_si
 

@@ -15,7 +15,6 @@ from ..design import orifice_tradeoff, recommend, default_flow_range
 from ..stability_map import linear_stability_map, nonlinear_stability_map, evaluate_linear
 from ..simulation import charging_time_bound
 from ..uncertainty import uncertainty_study, DEFAULT_DISTRIBUTIONS
-from ..steady_state import RATED_FLOW
 
 REQUIRED_DAMPING = 0.10
 """Damping requirement of the report's recommendation [-] (a common design target for a
