@@ -46,7 +46,8 @@ def build(ctx) -> Section:
     txt1 = (f"d_r2 = 1.6 mm: coupled least damping {z_big:.4f} vs contrast {z_con:.4f} "
             f"({100 * (z_big - z_con) / z_con:+.1f} %); main loop closed alone: damping {zl_o:.3f} vs {zl_c:.3f}")
     verdicts.append(Verdict("Conclusion (1): large orifice changes little, damping ratio up", "Sec. 6 (1)", txt1,
-                            "reproduced" if ok1 else "differs", "" if ok1 else txt1))
+                            "reproduced" if ok1 else "differs",
+                            "" if ok1 else "the change is not small, or the damping ratio falls"))
 
     # (2) small orifice -----------------------------------------------------------------------------
     ranges = dr2_ranges(p, flow)
@@ -65,7 +66,8 @@ def build(ctx) -> Section:
             f"{z_con:.4f}; main-stage resonance omega_beta = {lift:.2f} omega_1{boundary}")
     verdicts.append(Verdict("Conclusion (2): small orifice stabilises, raises the main resonance", "Sec. 6 (2)",
                             txt2, "reproduced" if ok2 else "differs",
-                            "" if ok2 else "the resonance does rise, but the coupled damping falls: " + txt2))
+                            "" if ok2 else f"the resonance does rise ({lift:.2f} omega_1), but the coupled least damping "
+                                           f"falls {100 * (z_con - z_small) / z_con:.0f} % below the contrast valve's"))
 
     # (3) and (4): nonlinear -------------------------------------------------------------------------------------
     r_con = simulate_step(p, "contrast", flow)
@@ -75,14 +77,15 @@ def build(ctx) -> Section:
     txt3 = f"reach time d_r2 = 0.8 mm: {t_08 * 1e3:.2f} ms vs contrast {t_con * 1e3:.2f} ms (paper 31.6 vs 9.9 ms)"
     verdicts.append(Verdict("Conclusion (3): R2 lengthens the response time", "Sec. 6 (3)", txt3,
                             "reproduced" if ok3 else "differs",
-                            "" if ok3 else txt3 + "; chamber A (V_A/E) sets the rise, not R2"))
+                            "" if ok3 else "the charging of chamber A (V_A/E) sets the rise for every variant, not R2"))
     rip_con, rip_o = r_con.metrics["ripple"], r_08.metrics["ripple"]
     ok4 = rip_con > max(0.1e6, 2 * rip_o)
     re_con = float(np.max(poles(p, flow, "contrast").real))
-    txt4 = (f"ripple contrast {rip_con / 1e6:.3g} MPa vs original {rip_o / 1e6:.3g} MPa (paper, experiment: 1.64 vs "
-            f"0.39 MPa); contrast linear model max Re(pole) = {re_con:.4g} rad/s")
+    txt4 = (f"ripple contrast {rip_con:.3g} Pa vs original {rip_o:.3g} Pa (paper, experiment: 1.64 vs 0.39 MPa)")
     verdicts.append(Verdict("Conclusion (4): the orifice removes the fluctuations", "Sec. 6 (4)", txt4,
-                            "reproduced" if ok4 else "differs", "" if ok4 else txt4))
+                            "reproduced" if ok4 else "differs",
+                            "" if ok4 else f"both valves settle: the contrast valve's linear model is stable "
+                                           f"(largest real part of its poles {re_con:.4g} rad/s)"))
 
     body += ["The paper's four conclusions, each decided by the rule in "
              "`reliefvalve_lti/reproduction/conclusions.py` from numbers the toolkit computes:", "",
