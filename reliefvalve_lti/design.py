@@ -49,7 +49,8 @@ from .errors import ReliefValveError, ParameterError, OperatingPointError
 from .linear_model import check_model, state_matrices
 from .parameters import ValveParameters, ParameterBatch
 from .parallel import run_tasks, chunk_slices
-from .stability_map import evaluate_linear, axis_values, axis_unit, _subset, _write_csv, _study, AXIS_FLOW
+from .stability_map import evaluate_linear, axis_values, axis_unit, _subset, _study, AXIS_FLOW
+from .export import write_csv
 from .steady_state import operating_point, cracking_pressures, RATED_FLOW
 
 __all__ = ["frequency_metrics", "loop_margins", "pressure_loop_response", "evaluate_design",
@@ -525,7 +526,7 @@ class SweepResult:
         F, V = np.meshgrid(self.flows, self.values, indexing="ij")
         cols = {self.name: V, "flow": F, "main_open": self.main_open.astype(int)}
         cols.update(self.metrics)
-        return _write_csv(path, cols)
+        return write_csv(path, cols)
 
 
 def parameter_sweep(params: ValveParameters | None = None, name: str = "d_r2", values=None, flows=None,
@@ -672,7 +673,7 @@ class Recommendation:
 
     def to_csv(self, path=None) -> str:
         """The coarse scan as CSV: ``d_r2`` [m] and the worst case of each required metric (SI)."""
-        return _write_csv(path, {k: np.asarray(v) for k, v in self.grid.items()})
+        return write_csv(path, {k: np.asarray(v) for k, v in self.grid.items()})
 
     def summary(self) -> str:
         """One line: the recommendation and its margin (SI values shown in mm, L/min, MPa)."""

@@ -137,13 +137,12 @@ class ParameterLocus:
 
     def to_csv(self, path):
         """Write one row per value: the value, then Re and Im of each branch."""
-        from .cli.common import write_csv
-        header = [f"{self.name} [{self.unit}]"]
-        cols = [self.values]
+        from .export import write_csv
+        cols = {f"{self.name} [{self.unit}]": self.values}
         for j, b in enumerate(self.branches):
-            header += [f"branch{j} real [rad/s]", f"branch{j} imag [rad/s]"]
-            cols += [b.real, b.imag]
-        write_csv(path, header, cols)
+            cols[f"branch{j} real [rad/s]"] = b.real
+            cols[f"branch{j} imag [rad/s]"] = b.imag
+        return write_csv(path, cols)
 
 
 def _sweep_inputs(name, values, params, flow):

@@ -480,13 +480,13 @@ class BodeData:
 
     def to_csv(self, path):
         """Write ``omega`` and each label's magnitude [dB] and phase [deg] as CSV."""
-        from .cli.common import write_csv
+        from .export import write_csv
         mag, ph = self.magnitude_db, self.phase_deg
-        header, cols = ["omega_rad_s"], [self.omega]
+        cols = {"omega_rad_s": self.omega}
         for k in self.response:
-            header += [f"{k} magnitude_dB", f"{k} phase_deg"]
-            cols += [mag[k], ph[k]]
-        write_csv(path, header, cols)
+            cols[f"{k} magnitude_dB"] = mag[k]
+            cols[f"{k} phase_deg"] = ph[k]
+        return write_csv(path, cols)
 
 
 def bode_data(systems: dict, omega=None, title: str = "", units: str = "-", styles: dict | None = None) -> BodeData:

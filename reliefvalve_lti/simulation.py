@@ -92,9 +92,7 @@ the last 20 ms of the run):
 """
 from __future__ import annotations
 
-import csv
 import functools
-import io
 import math
 import time
 from dataclasses import dataclass, field
@@ -102,6 +100,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from .export import write_csv
 from .errors import SimulationError, ReliefValveError
 from .linear_model import check_model, STATE_NAMES
 from .nonlinear_model import (PlainRHS, DP_REG, EVENT_TIME_TOL, STATE_INDEX, equilibrium_state)
@@ -632,17 +631,8 @@ class SimulationResult:
 
     def to_csv(self, path=None) -> str:
         """Traces as CSV (header with units); written atomically to ``path`` if given. Returns the text."""
-        buf = io.StringIO()
-        w = csv.writer(buf)
-        w.writerow([f"{k} [{self.UNITS[k]}]" for k in self.COLUMNS])
         cols = self.columns()
-        for row in zip(*[cols[k] for k in self.COLUMNS]):
-            w.writerow([repr(float(v)) for v in row])
-        text = buf.getvalue()
-        if path is not None:
-            from .cli.common import atomic_write_text
-            atomic_write_text(path, text)
-        return text
+        return write_csv(path, {f"{k} [{self.UNITS[k]}]": np.asarray(cols[k], dtype=float) for k in self.COLUMNS})
 
     def plot(self, ax=None, **kwargs):
         """p_s, x, y against time (see :func:`reliefvalve_lti.plotting.timeresp.plot_time_response`)."""
@@ -934,17 +924,10 @@ class BatchResult:
         """One row per run: index, ok, the metrics (SI), and the parameters that vary."""
         d = self.params.to_dict()
         varying = [k for k, v in d.items() if np.ptp(np.ravel(v)) > 0]
-        buf = io.StringIO()
-        w = csv.writer(buf)
-        w.writerow(["index", "ok"] + varying + list(self.metrics))
-        for i in range(len(self)):
-            w.writerow([i, int(self.ok[i])] + [repr(float(np.ravel(d[k])[i])) for k in varying]
-                       + [repr(float(self.metrics[k][i])) for k in self.metrics])
-        text = buf.getvalue()
-        if path is not None:
-            from .cli.common import atomic_write_text
-            atomic_write_text(path, text)
-        return text
+        cols = {"index": np.arange(len(self)), "ok": np.asarray(self.ok, dtype=bool)}
+        cols.update({k: np.ravel(d[k]).astype(float) for k in varying})
+        cols.update({k: np.asarray(self.metrics[k], dtype=float) for k in self.metrics})
+        return write_csv(path, cols)
 
 
 def simulate_batch(params, model: str = "original", scenario: str = "step", *, keep: str = "none",

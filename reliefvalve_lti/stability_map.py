@@ -25,13 +25,12 @@ local cores or a Dask cluster, optionally resumable from a results file.
 """
 from __future__ import annotations
 
-import csv
-import io
 from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
 
+from .export import write_csv
 from .errors import ReliefValveError, ParameterError
 from .linear_model import check_model, state_matrices
 from .parameters import ValveParameters, ParameterBatch, resolve_name, parameter_info
@@ -323,21 +322,7 @@ class LinearStabilityMap:
         cols = {self.x_name: X, self.y_name: Y, "max_real_part": self.max_real_part,
                 "min_damping": self.min_damping, "least_damped_frequency": self.least_damped_frequency,
                 "main_open": self.main_open.astype(int)}
-        return _write_csv(path, cols)
-
-
-def _write_csv(path, cols: dict) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(list(cols))
-    flat = [np.ravel(v) for v in cols.values()]
-    for row in zip(*flat):
-        w.writerow([repr(float(v)) if isinstance(v, (float, np.floating)) else int(v) for v in row])
-    text = buf.getvalue()
-    if path is not None:
-        from .cli.common import atomic_write_text
-        atomic_write_text(path, text)
-    return text
+        return write_csv(path, cols)
 
 
 def linear_stability_map(params: ValveParameters | None = None, x=("d_r2", None), y=(AXIS_FLOW, None),
@@ -486,7 +471,7 @@ class NonlinearStabilityMap:
         cols = {self.x_name: X, self.y_name: Y, "ripple": self.ripple, "sustained": self.sustained.astype(int),
                 "oscillation_frequency": self.oscillation_frequency, "reach_time": self.reach_time,
                 "settling_time": self.settling_time, "ok": self.ok.astype(int)}
-        return _write_csv(path, cols)
+        return write_csv(path, cols)
 
 
 def nonlinear_stability_map(params: ValveParameters | None = None, x=("d_r2", None), y=(AXIS_FLOW, None),

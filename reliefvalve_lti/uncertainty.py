@@ -52,6 +52,7 @@ from typing import Mapping
 
 import numpy as np
 
+from .export import write_csv
 from .errors import ReliefValveError, ParameterError
 from .parameters import ValveParameters, ParameterBatch, PARAMETER_NAMES, resolve_name
 from .steady_state import RATED_FLOW
@@ -265,14 +266,13 @@ class UncertaintyResult:
 
     def to_csv(self, path=None) -> str:
         """One row per (candidate, sample): d_r2, factors, metrics (SI)."""
-        from .stability_map import _write_csv
         k, n = self.metrics["min_damping"].shape
         cols = {"d_r2": np.repeat(self.d_r2, n), "sample": np.tile(np.arange(n), k)}
         for i, name in enumerate(self.names):
             cols[f"factor_{name}"] = np.tile(self.factors[:, i], k)
         for m, v in self.metrics.items():
             cols[m] = v.ravel()
-        return _write_csv(path, cols)
+        return write_csv(path, cols)
 
 
 def _wilson(p, n, z):

@@ -3,13 +3,10 @@ output (tables, JSON, CSV) and the one-line error convention (exit status 2)."""
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import json
 import math
 import os
 import sys
-import tempfile
 from typing import Iterable
 
 import numpy as np
@@ -18,6 +15,7 @@ from ..errors import ReliefValveError, ParameterError, OutputError
 from ..parameters import ValveParameters, load_parameter_file, resolve_name
 from ..steady_state import RATED_FLOW
 from ..units import to_si
+from ..export import atomic_write_text, write_csv as _write_csv
 
 __all__ = ["common_parser", "resolve", "emit_json", "emit_table", "write_csv", "parse_flow",
            "CLIError", "atomic_write_text", "parse_range"]
@@ -160,32 +158,6 @@ def emit_table(rows, headers=None, stream=None, title=None):
             stream.write("  ".join("-" * w for w in widths) + "\n")
 
 
-def atomic_write_text(path, text: str):
-    """Write ``text`` to ``path`` atomically (temporary file in the same folder, then rename)."""
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    try:
-        os.makedirs(folder, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp", dir=folder)
-    except OSError as exc:
-        raise OutputError(f"output {path!r} cannot be written: {exc.strerror or exc}") from None
-    try:
-        with os.fdopen(fd, "w", newline="") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-
-
 def write_csv(path, header, columns):
-    """Write columns (equal-length sequences) as CSV, atomically."""
-    buf = io.StringIO()
-    w = csv.writer(buf)
-    w.writerow(header)
-    for row in zip(*columns):
-        w.writerow([repr(float(v)) if isinstance(v, (float, np.floating)) else v for v in row])
-    atomic_write_text(path, buf.getvalue())
+    """Write columns (equal-length sequences) under ``header`` as CSV, atomically."""
+    _write_csv(path, dict(zip(header, columns)))

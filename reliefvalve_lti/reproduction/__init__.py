@@ -92,7 +92,7 @@ class Context:
         return name
 
     def write_text(self, name: str, text: str) -> str:
-        from ..cli.common import atomic_write_text
+        from ..export import atomic_write_text
         atomic_write_text(self.path(name), text)
         self.written.append(name)
         return name

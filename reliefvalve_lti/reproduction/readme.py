@@ -46,7 +46,7 @@ def current_block(text: str) -> str:
 
 def update_readme(path, sections, outdir_rel: str = "figures"):
     """Rewrite the generated block of the README at ``path`` (atomically)."""
-    from ..cli.common import atomic_write_text
+    from ..export import atomic_write_text
     path = os.fspath(path)
     try:
         with open(path, encoding="utf-8") as fh:
