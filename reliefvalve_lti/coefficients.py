@@ -59,6 +59,15 @@ class Coefficients(Mapping):
     def to_dict(self) -> dict:
         return {k: (float(v) if np.ndim(v) == 0 else np.asarray(v).tolist()) for k, v in self._values.items()}
 
+    def to_csv(self, path=None) -> str:
+        """``name, value, unit`` rows (one value column per design over a batch); SI."""
+        from .export import write_csv
+        vals = np.array([np.ravel(v) for v in self._values.values()])
+        cols = {"name": list(self._values), "unit": [self.unit(k) for k in self._values]}
+        for j in range(vals.shape[1]):
+            cols["value" if vals.shape[1] == 1 else f"value_{j}"] = vals[:, j]
+        return write_csv(path, cols)
+
     def __repr__(self):
         return "Coefficients(" + ", ".join(f"{k}={float(np.ravel(v)[0]):.4g}" for k, v in self._values.items()) + ")"
 

@@ -86,6 +86,10 @@ def _bisect(fun, lo, hi, n=200):
     return 0.5 * (lo + hi)
 
 
+_OP_UNITS = {"flow": "m^3/s", "p_s": "Pa", "p_b": "Pa", "p_c": "Pa", "x": "m", "y": "m",
+             "Q_x": "m^3/s", "Q_y": "m^3/s", "Q_r1": "m^3/s", "Q_r2": "m^3/s"}
+
+
 @dataclass(frozen=True)
 class OperatingPoint:
     """Steady state of the valve at one flow (or arrays of them).
@@ -134,6 +138,13 @@ class OperatingPoint:
                 f"{what} needs the main stage open: linear models, loops, margins, poles and normalisation "
                 f"are defined only above the main-stage opening flow")
         return self
+
+    def to_csv(self, path=None) -> str:
+        """CSV of the point(s), one row per flow, SI units; written atomically to ``path`` if given."""
+        from .export import write_csv
+        cols = {f"{k} [{u}]": np.atleast_1d(getattr(self, k)) for k, u in _OP_UNITS.items()}
+        cols.update({k: np.atleast_1d(getattr(self, k)) for k in ("main_open", "pilot_open")})
+        return write_csv(path, cols)
 
     def to_dict(self) -> dict:
         """SI values (floats or lists) and the stage states, for JSON export."""
@@ -301,6 +312,10 @@ class StaticCharacteristic:
         """Draw the characteristic (see :func:`reliefvalve_lti.plotting.static.plot_static_characteristic`)."""
         from .plotting.static import plot_static_characteristic
         return plot_static_characteristic(self, ax=ax, **kwargs)
+
+    def to_csv(self, path=None) -> str:
+        """The characteristic as CSV (every static quantity at every flow, SI)."""
+        return self.operating_points.to_csv(path)
 
     def to_dict(self):
         return {"flow": self.flow.tolist(), "p_s": self.p_s.tolist(),

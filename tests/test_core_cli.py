@@ -99,7 +99,7 @@ def test_static_table_json_csv(tmp_path, capsys):
     assert rc == 0 and len(d["flow"]) == 7 and d["main_open"][0] is False and d["main_open"][-1] is True
     assert d["flow"][-1] == pytest.approx(150 / 60e3)
     lines = f.read_text().splitlines()
-    assert lines[0].startswith("flow_m3_s,p_s_Pa") and len(lines) == 8
+    assert lines[0].startswith("flow [m^3/s],p_s [Pa]") and len(lines) == 8
     rc, out, err = run(capsys, "static", "--range", "0.1e-3:3e-3m^3/s:3", "--json")
     assert rc == 0 and json.loads(out)["flow"][0] == pytest.approx(1e-4)  # the unit on B applies to A
 
@@ -111,4 +111,4 @@ def test_poles_and_coefficients_csv(tmp_path, capsys):
     g = tmp_path / "c.csv"
     rc, _, _ = run(capsys, "coefficients", "--csv", str(g))
     text = g.read_text()
-    assert rc == 0 and "omega_c," in text and text.startswith("name,value,unit")
+    assert rc == 0 and "omega_c,rad/s," in text and text.startswith("name,unit,value")

@@ -115,3 +115,17 @@ def test_static_characteristic(table3):
     assert ch.flow.shape == ch.p_s.shape == (200,)
     assert np.all(np.diff(ch.p_s) > 0)
     assert ch.p_s[-1] < 1.1 * ch.p_s[len(ch.p_s) // 2]  # flat override characteristic
+
+
+def test_csv_export_roundtrip(table3, tmp_path):
+    import csv
+    flows = np.array([0.5, 30, 90]) * LPM
+    ch = static_characteristic(table3, flows)
+    f = tmp_path / "s.csv"
+    text = ch.to_csv(f)
+    assert f.read_text() == text
+    rows = list(csv.DictReader(text.splitlines()))
+    assert [float(r["p_s [Pa]"]) for r in rows] == list(ch.p_s)          # full precision
+    assert [int(r["main_open"]) for r in rows] == [0, 1, 1]
+    one = operating_point(table3).to_csv().splitlines()
+    assert len(one) == 2 and float(one[1].split(",")[1]) == operating_point(table3).p_s

@@ -101,7 +101,7 @@ def cmd_coefficients(args):
     params, flow = resolve(args)
     c = coefficients(params, flow)
     if args.csv:
-        write_csv(args.csv, ["name", "value", "unit"], [list(c), [float(v) for v in c.values()], [c.unit(k) for k in c]])
+        c.to_csv(args.csv)
     if args.json:
         emit_json(c.to_dict())
         return 0
@@ -140,8 +140,7 @@ def cmd_static(args):
     ch = static_characteristic(params, flows)
     op = ch.operating_points
     if args.csv:
-        write_csv(args.csv, ["flow_m3_s", "p_s_Pa", "p_c_Pa", "x_m", "y_m", "main_open"],
-                  [flows, op.p_s, op.p_c, op.x, op.y, np.asarray(op.main_open).astype(int)])
+        ch.to_csv(args.csv)
     if args.json:
         emit_json(ch.to_dict())
         return 0

@@ -1,4 +1,4 @@
-"""Static characteristic and pole maps."""
+"""Static pressure-flow characteristic."""
 from __future__ import annotations
 
 import numpy as np
@@ -28,38 +28,3 @@ def plot_static_characteristic(char, ax=None, label="static, Eqs. (1)-(7)", mark
     ax.grid(True, alpha=0.3)
     ax.legend(loc="lower right", fontsize=8)
     return line
-
-
-def plot_pole_map(poles: dict, ax=None, markers=("x", "o", "+", "^", "s"), zoom=None):
-    """Pole-zero style map of several models' poles.
-
-    Parameters
-    ----------
-    poles : dict
-        ``{label: array of complex poles [rad/s]}``.
-    zoom : float, optional
-        Limit the axes to ``|Re|, |Im| <= zoom`` [rad/s] (the fast real poles of the
-        chambers are then shown as text).
-
-    Returns the list of scatter collections drawn.
-    """
-    fig, ax = axes(ax)
-    drawn = []
-    for (label, pl), m in zip(poles.items(), markers):
-        pl = np.asarray(pl)
-        kw = dict(facecolors="none") if m in ("o", "s", "^") else {}
-        drawn.append(ax.scatter(pl.real, pl.imag, marker=m, s=40, label=label, **kw))
-    ax.axvline(0, color="k", lw=0.8)
-    ax.axhline(0, color="0.5", lw=0.5)
-    ax.set_xlabel("real part [rad/s]")
-    ax.set_ylabel("imaginary part [rad/s]")
-    if zoom:
-        ax.set_xlim(-zoom, 0.1 * zoom)
-        ax.set_ylim(-zoom, zoom)
-        far = [(label, z) for label, pl in poles.items() for z in np.asarray(pl) if abs(z) > zoom]
-        if far:
-            txt = "outside the view: " + "; ".join(f"{lab}: {z.real:.3g}{z.imag:+.3g}j" for lab, z in far)
-            ax.text(0.01, 0.01, txt, transform=ax.transAxes, fontsize=7, va="bottom", wrap=True)
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
-    return drawn
