@@ -33,3 +33,17 @@ def test_small_orifice_file(capsys):
     d = json.loads(capsys.readouterr().out)
     assert d["parameters"]["d_r2"] == pytest.approx(0.6e-3) and d["parameters"]["V_A"] == pytest.approx(0.5e-3)
     assert d["flow"] == pytest.approx(1e-3)
+
+
+def test_readme_library_example_runs():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    with open(os.path.join(ROOT, "README.md"), encoding="utf-8") as fh:
+        text = fh.read()
+    code = text.split("## Library example", 1)[1].split("```python", 1)[1].split("```", 1)[0]
+    ns = {}
+    exec(compile(code, "README.md", "exec"), ns)
+    assert ns["op"].main_open and ns["rec"].d_r2 == pytest.approx(0.7078e-3, rel=1e-3)
+    assert ns["m"].min_damping.shape == (100, 100)
+    plt.close("all")

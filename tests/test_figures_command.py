@@ -110,3 +110,14 @@ def test_output_folder_errors(tmp_path, capsys):
     rc = main(["figures", "--out", str(tmp_path / "x"), "--only", "nosuch"])
     out, err = capsys.readouterr()
     assert rc == 2 and "unknown section" in err
+
+
+def test_readme_benchmark_block_is_generated():
+    """The README's performance numbers are the ones bench/run_all.py wrote to bench/RESULTS.md."""
+    with open(os.path.join(ROOT, "README.md"), encoding="utf-8") as fh:
+        readme = fh.read()
+    with open(os.path.join(ROOT, "bench", "RESULTS.md"), encoding="utf-8") as fh:
+        results = fh.read()
+    begin = "<!-- BEGIN GENERATED: python bench/run_all.py --readme README.md -->\n"
+    block = readme.split(begin, 1)[1].split("<!-- END GENERATED BENCH -->", 1)[0]
+    assert block.strip() and block in results

@@ -93,7 +93,7 @@ def build(ctx) -> Section:
     for v in verdicts:
         body.append(f"| {v.item} | {v.toolkit} | **{v.verdict}** |")
     n_ok = sum(v.verdict == "reproduced" for v in verdicts)
-    readme.append(f"- Of the paper's four conclusions, {n_ok} are reproduced by the model with Table 3; "
-                  "see the table above for the numbers behind each verdict.")
+    readme.append(f"- {n_ok} of the paper's four conclusions {'is' if n_ok == 1 else 'are'} reproduced by the model "
+                  "with Table 3; the table above gives the numbers behind each verdict.")
     return Section("conclusions", "The paper's conclusions (Sec. 6)", "\n".join(body), verdicts=verdicts,
                    readme="\n".join(readme))
