@@ -8,3 +8,8 @@ def axes(ax=None, figsize=(6.4, 4.4)):
         fig, ax = plt.subplots(figsize=figsize, layout="constrained")
         return fig, ax
     return ax.figure, ax
+
+
+def close(fig):
+    """Close a figure made by the plotting functions (frees its memory in pyplot's registry)."""
+    plt.close(fig)

@@ -75,7 +75,7 @@ class Context:
 
     def save_figure(self, fig, name: str, dpi: int = 110) -> str:
         """Save a matplotlib figure atomically as ``name`` in the output folder; close it."""
-        import matplotlib.pyplot as plt
+        from ..plotting._util import close
         final = self.path(name)
         fd, tmp = tempfile.mkstemp(prefix="." + name + ".", suffix=".tmp" + os.path.splitext(name)[1],
                                    dir=self.outdir)
@@ -87,7 +87,7 @@ class Context:
             _unlink(tmp)
             raise
         finally:
-            plt.close(fig)
+            close(fig)
         self.written.append(name)
         return name
 
