@@ -251,7 +251,7 @@ class ResultsFile:
 
 
 def _progress(total, initial, desc, enabled):
-    from tqdm.auto import tqdm
+    from tqdm import tqdm  # text bar everywhere (tqdm.auto needs ipywidgets in notebooks)
     if enabled is None:
         enabled = sys.stderr.isatty()
     return tqdm(total=total, initial=initial, desc=desc, disable=not enabled, leave=False, file=sys.stderr,

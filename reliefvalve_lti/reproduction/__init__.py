@@ -99,7 +99,7 @@ class Context:
 
     def progress(self, iterable=None, desc: str = "", total: int | None = None):
         """A tqdm progress bar on stderr (quiet when not a terminal or with --quiet)."""
-        from tqdm.auto import tqdm
+        from tqdm import tqdm  # text bar everywhere (tqdm.auto needs ipywidgets in notebooks)
         return tqdm(iterable, desc=desc, total=total, disable=self.quiet, leave=False, file=sys.stderr)
 
 
