@@ -10,6 +10,7 @@ finished chunks as they come and resumes an interrupted run.
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import re
 
@@ -105,6 +106,17 @@ def _positive_int(option, text, lo=1, hi=10_000_000):
     if not lo <= n <= hi:
         raise CLIError(f"{option}: {n} must be between {lo} and {hi}")
     return n
+
+
+@contextlib.contextmanager
+def _executor(args):
+    """The executor keyword arguments of a study; a dask client (--scheduler) is closed afterwards."""
+    kw, client = _executor_kwargs(args)
+    try:
+        yield kw
+    finally:
+        if client is not None:
+            client.close()
 
 
 def _executor_kwargs(args):
@@ -223,13 +235,9 @@ def cmd_sweep(args):
     if name == "flow":
         raise CLIError("--param: sweep a parameter; flows are set with --flow-range and --flows")
     flows = _flows(args, params, flow, args.flow is not None)
-    kw, client = _executor_kwargs(args)
-    try:
+    with _executor(args) as kw:
         res = parameter_sweep(params, name, values, flows, args.model, nonlinear=args.nonlinear,
                               results_file=args.results, progress=False if args.quiet else None, **kw)
-    finally:
-        if client is not None:
-            client.close()
     if args.csv:
         res.to_csv(args.csv)
     if args.json:
@@ -263,10 +271,9 @@ def cmd_map(args):
     y = parse_axis("--y", args.y, args.allow_implausible)
     if x[0] == y[0]:
         raise CLIError(f"--y: the same quantity {y[0]!r} is on both axes")
-    kw, client = _executor_kwargs(args)
     progress = False if args.quiet else None
     nl = None
-    try:
+    with _executor(args) as kw:
         lm = linear_stability_map(params, x=x, y=y, model=args.model, flow=flow, results_file=args.results,
                                   progress=progress, **kw)
         if args.nonlinear:
@@ -274,9 +281,6 @@ def cmd_map(args):
             nl_file = None if args.results is None else args.results + ".nonlinear"
             nl = nonlinear_stability_map(params, x=x, y=y, model=args.model, flow=flow, results_file=nl_file,
                                          progress=progress, **kw)
-    finally:
-        if client is not None:
-            client.close()
     if args.csv:
         lm.to_csv(args.csv)
         if nl is not None:
@@ -310,13 +314,9 @@ def cmd_uncertainty(args):
     seed = _positive_int("--seed", args.seed, 0, 2 ** 63 - 1)
     cands = parse_list("--d-r2", args.d_r2, "d_r2", args.allow_implausible)
     flows = _flows(args, params, flow, True)
-    kw, client = _executor_kwargs(args)
-    try:
+    with _executor(args) as kw:
         res = uncertainty_study(params, cands, n, seed, flows=flows, nonlinear=args.nonlinear,
                                 results_file=args.results, progress=False if args.quiet else None, **kw)
-    finally:
-        if client is not None:
-            client.close()
     if args.csv:
         res.to_csv(args.csv)
     if args.json:
