@@ -32,7 +32,7 @@ import numpy as np
 from .errors import ParameterError, ParameterFileError
 from .units import to_si, format_quantity
 
-__all__ = ["ValveParameters", "ParameterBatch", "PARAMETER_NAMES", "parameter_info",
+__all__ = ["ValveParameters", "ParameterBatch", "PARAMETER_NAMES", "parameter_info", "resolve_params",
            "load_parameter_file", "resolve_name"]
 
 _ALLOW_IMPLAUSIBLE = contextvars.ContextVar("allow_implausible", default=False)
@@ -395,3 +395,19 @@ class ParameterBatch:
 
     def __repr__(self):
         return f"ParameterBatch(shape={self.shape})"
+
+
+def resolve_params(params=None):
+    """The one way to default a parameter argument: ``None`` means Table 3.
+
+    Parameters
+    ----------
+    params : ValveParameters, ParameterBatch or None
+        A parameter set, a batch of them, or None for :class:`ValveParameters` () (Table 3).
+
+    Returns
+    -------
+    ValveParameters or ParameterBatch
+        ``params`` itself, or the Table 3 set.
+    """
+    return ValveParameters() if params is None else params

@@ -28,10 +28,30 @@ from .parameters import ValveParameters, ParameterBatch
 
 __all__ = ["OperatingPoint", "operating_point", "static_characteristic", "StaticCharacteristic",
            "cracking_pressures", "CrackingPressures", "SmallOpeningWarning", "RATED_FLOW",
-           "flow_force_coefficients", "static_residuals"]
+           "flow_force_coefficients", "static_residuals", "resolve_flow"]
 
 RATED_FLOW = 90e-3 / 60.0
 """Rated flow of the paper's valve, 90 L/min [m^3/s] (Table 4)."""
+
+
+
+def resolve_flow(params, flow=None):
+    """The one way to default a flow argument: ``None`` means the valve's operating flow.
+
+    Parameters
+    ----------
+    params : ValveParameters, ParameterBatch or None
+        The valve (its rating decides the default).
+    flow : float, array or None
+        Flow [m^3/s]; None for the default operating flow, :data:`RATED_FLOW`.
+
+    Returns
+    -------
+    float or ndarray
+        ``flow`` itself, or the default operating flow [m^3/s].
+    """
+    return RATED_FLOW if flow is None else flow
+
 
 SMALL_OPENING_LIMIT = 0.05
 """Largest accepted relative size of the area term neglected in Eqs. (3) and (7),

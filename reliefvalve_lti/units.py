@@ -15,7 +15,50 @@ import pint
 
 from .errors import UnitError, ParameterError
 
-__all__ = ["ureg", "to_si", "format_quantity"]
+__all__ = ["ureg", "to_si", "format_quantity", "to_lpm", "from_lpm", "to_mm", "from_mm", "to_mpa", "from_mpa",
+           "LPM_PER_M3S", "MM_PER_M", "MPA_PER_PA"]
+
+# -- display units ----------------------------------------------------------------------------
+# The three display units of the toolkit's human-readable output (flows in L/min, lengths in mm,
+# pressures in MPa) and their exact factors.  Every conversion between SI and these units goes
+# through the six functions below, so the arithmetic is the same everywhere (a test checks the
+# factors against pint).
+LPM_PER_M3S = 60.0e3
+"""L/min in one m^3/s (exact) [L/min / (m^3/s)]."""
+MM_PER_M = 1.0e3
+"""mm in one m (exact) [mm/m]."""
+MPA_PER_PA = 1.0e-6
+"""MPa in one Pa (exact) [MPa/Pa]."""
+
+
+def to_lpm(q):
+    """Flow [m^3/s] -> [L/min]."""
+    return q * LPM_PER_M3S
+
+
+def from_lpm(q):
+    """Flow [L/min] -> [m^3/s]."""
+    return q / LPM_PER_M3S
+
+
+def to_mm(x):
+    """Length [m] -> [mm]."""
+    return x * MM_PER_M
+
+
+def from_mm(x):
+    """Length [mm] -> [m]."""
+    return x / MM_PER_M
+
+
+def to_mpa(p):
+    """Pressure [Pa] -> [MPa]."""
+    return p / 1.0e6
+
+
+def from_mpa(p):
+    """Pressure [MPa] -> [Pa]."""
+    return p * 1.0e6
 
 
 @functools.lru_cache(maxsize=1)

@@ -1,5 +1,6 @@
 """`reliefvalve figures`: every named figure, REPORT.md, atomic writes, interruption, README block."""
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -56,7 +57,13 @@ def test_readme_block_is_generated(report_run):
     with open(os.path.join(ROOT, "README.md"), encoding="utf-8") as fh:
         text = fh.read()
     _, ctx = report_run
-    assert current_block(text) == readme_block(ctx.cache["sections"], "figures")
+    # wall-clock timings move with the machine's load; every computed result must not
+    assert _untimed(current_block(text)) == _untimed(readme_block(ctx.cache["sections"], "figures"))
+
+
+def _untimed(text):
+    """The text with its wall-clock timings ("in about 3 ms") replaced by a placeholder."""
+    return re.sub(r"in about \d+(\.\d+)? (ms|s)\b", "in about <time>", text)
 
 
 def _run_and_interrupt(out, sig, wait_for_files=1):

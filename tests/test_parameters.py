@@ -136,3 +136,26 @@ def test_batch_broadcasts_and_indexes(table3):
         ValveParameters.batch(dr2=[1e-3])
     with pytest.raises(ParameterError, match="must be positive"):
         ValveParameters.batch(d_r2=[1e-3, -1e-3])
+
+
+def test_display_unit_factors_equal_pint():
+    """units.LPM_PER_M3S, MM_PER_M and MPA_PER_PA against pint's own conversions."""
+    import pint
+    from reliefvalve_lti import units
+    reg = pint.UnitRegistry()
+    assert units.LPM_PER_M3S == pytest.approx(reg.Quantity(1, "m^3/s").to("L/min").magnitude, rel=1e-15)
+    assert units.MM_PER_M == pytest.approx(reg.Quantity(1, "m").to("mm").magnitude, rel=1e-15)
+    assert units.MPA_PER_PA == pytest.approx(reg.Quantity(1, "Pa").to("MPa").magnitude, rel=1e-15)
+    assert units.to_lpm(units.from_lpm(90.0)) == pytest.approx(90.0, rel=1e-15)
+    assert units.to_mpa(23.0e6) == 23.0 and units.from_mm(0.8) == 0.8e-3
+
+
+def test_one_way_to_default_params_and_flow():
+    """resolve_params(None) is Table 3; resolve_flow(p, None) is the rated 90 L/min (Table 4)."""
+    from reliefvalve_lti.parameters import resolve_params
+    from reliefvalve_lti.steady_state import resolve_flow
+    assert resolve_params(None) == ValveParameters()
+    p = ValveParameters(d_r2=0.5e-3)
+    assert resolve_params(p) is p
+    assert resolve_flow(p, None) == pytest.approx(90.0 / 60e3, rel=1e-15)
+    assert resolve_flow(p, 1e-3) == 1e-3
