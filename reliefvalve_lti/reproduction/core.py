@@ -10,6 +10,7 @@ from ..coefficients import coefficients
 from ..linear_model import poles, state_matrices
 from ..nonlinear_model import jacobian
 from ..paper_values import TABLE4, TABLE4_ROUNDING, TABLE4_FLOW
+from ..units import from_lpm, to_lpm, to_mm, to_mpa
 from ..steady_state import operating_point, static_characteristic, cracking_pressures, static_residuals
 
 _UNITS = {"p_s": (1e6, "MPa"), "p_c": (1e6, "MPa"), "x": (1e-3, "mm"), "y": (1e-3, "mm")}
@@ -17,7 +18,7 @@ _UNITS = {"p_s": (1e6, "MPa"), "p_c": (1e6, "MPa"), "x": (1e-3, "mm"), "y": (1e-
 
 def table4_comparison(params, flow=TABLE4_FLOW):
     """Rows (name, paper, toolkit, relative difference, within rounding) for Table 4."""
-    op = operating_point(params, flow)
+    op = operating_point(params, flow=flow)
     rows = []
     for k, paper in TABLE4.items():
         ours = getattr(op, k)
@@ -38,33 +39,26 @@ def build(ctx) -> Section:
     verdicts = []
     body = []
     # Table 4 ---------------------------------------------------------------------------
-    op, rows = table4_comparison(p)
-    ctx.cache["op_rated"] = op
-    res = static_residuals(p, TABLE4_FLOW, **TABLE4)
-    body += ["### Operating point at 90 L/min (Table 4)", "",
-             "| quantity | Table 4 | toolkit | difference | within the table's rounding |", "|---|---|---|---|---|"]
-    for k, paper, ours, rel, ok in rows:
-        s, u = _UNITS[k]
-        body.append(f"| {k} | {paper / s:.3g} {u} | {ours / s:.4g} {u} | {100 * rel:+.2f} % | {'yes' if ok else 'no'} |")
-    implied = res["implied_flow"] * 60e3
-    body += ["", f"Table 4's printed values are not an exact solution of Eqs. (1)-(7) with Table 3: at "
-             f"p_s = 23.0 MPa, p_c = 20.5 MPa, x = 0.10 mm, y = 0.45 mm, Eqs. (3) and (7) give a flow of "
-             f"{implied:.2f} L/min, not 90 L/min, and the pilot balance Eq. (5) at x = 0.10 mm gives "
-             f"p_c = {res['p_c_eq5'] / 1e6:.3f} MPa (poppet areas inferred as seat areas, "
-             f"A_1 = {p.A_1 * 1e6:.2f} mm^2, A_2 = {p.A_2 * 1e6:.3f} mm^2).", ""]
-    reason_y = (f"Table 4 itself violates Eq. (1): its p_s, x, y give {implied:.1f} L/min via Eqs. (3), (7)")
-    reason_pc = f"Eq. (5) at Table 4's x = 0.10 mm gives p_c = {res['p_c_eq5'] / 1e6:.2f} MPa"
-    for k, paper, ours, rel, ok in rows:
-        s, u = _UNITS[k]
-        reason = "" if ok else f"{100 * rel:+.2f} %; " + {"y": reason_y, "p_c": reason_pc,
-                                                               "p_s": reason_pc + ", and p_s = p_c + (p_s - p_c) follows"}[k]
-        verdicts.append(Verdict(f"Table 4 {k}", f"{paper / s:.3g} {u}", f"{ours / s:.4g} {u}",
-                                "reproduced" if ok else "differs", reason))
+    if ctx.is_table3:
+        op, implied = _table4_part(ctx, body, verdicts)
+    else:
+        op = operating_point(p, flow=ctx.flow)
+        ctx.cache["op_rated"] = op
+        implied = None
+        body += [f"### Operating point at {to_lpm(ctx.flow):.4g} L/min", "",
+                 "The comparison with the paper's Table 4 does not apply: the parameters differ from Table 3 "
+                 f"({', '.join(sorted(p.differences()))}).", "",
+                 "| quantity | toolkit |", "|---|---|"]
+        for k in ("p_s", "p_b", "p_c"):
+            body.append(f"| {k} | {to_mpa(getattr(op, k)):.4g} MPa |")
+        for k in ("x", "y"):
+            body.append(f"| {k} | {to_mm(getattr(op, k)):.4g} mm |")
+        body.append("")
     cr = cracking_pressures(p)
     body += [f"Cracking pressures: pilot {cr.pilot / 1e6:.3f} MPa, main {cr.main / 1e6:.3f} MPa; the main "
-             f"poppet opens at {cr.main_flow * 60e3:.3f} L/min (below it the pilot carries all the flow).", ""]
+             f"poppet opens at {to_lpm(cr.main_flow):.3f} L/min (below it the pilot carries all the flow).", ""]
     # static characteristic ---------------------------------------------------------------
-    char = static_characteristic(p, np.linspace(0.05, 180.0, 400) / 60e3)
+    char = static_characteristic(p, flows=from_lpm(np.linspace(0.05, 2.0 * to_lpm(ctx.flow), 400)))
     ctx.cache["static"] = char
     fig_name = _static_figure(ctx, char)
     body += [f"![static p-Q characteristic]({fig_name})", ""]
@@ -95,12 +89,12 @@ def build(ctx) -> Section:
     verdicts.append(Verdict("Table 2 (missing)", "not printed", "reconstructed: omega_1..omega_10, zeta_1, zeta_2",
                             "reproduced", "Eqs. (28), (31), (32), (34) hold identically with the reconstruction"))
     # linear models and poles --------------------------------------------------------------------
-    pl = {m: poles(p, ctx.flow, m) for m in ("original", "contrast")}
+    pl = {m: poles(p, flow=ctx.flow, model=m) for m in ("original", "contrast")}
     ctx.cache["poles"] = pl
     agree = []
     for m in ("original", "contrast"):
-        A_num, _ = jacobian(p, ctx.flow, m)
-        A_sym = state_matrices(p, ctx.flow, m).A
+        A_num, _ = jacobian(p, flow=ctx.flow, model=m)
+        A_sym = state_matrices(p, flow=ctx.flow, model=m).A
         mask = A_sym != 0
         agree.append(float(np.max(np.abs(A_num[mask] - A_sym[mask]) / np.abs(A_sym[mask]))))
     body += ["### Full coupled linear models", "",
@@ -118,19 +112,50 @@ def build(ctx) -> Section:
              f"{'stable' if stable['contrast'] else 'unstable'} (largest real parts "
              f"{max(pl['original'].real):.4g} and {max(pl['contrast'].real):.4g} rad/s).", ""]
     readme = [
-        f"- Operating point at 90 L/min (Table 3): p_s = {op.p_s / 1e6:.3f} MPa, p_c = {op.p_c / 1e6:.3f} MPa, "
-        f"x = {op.x * 1e3:.4f} mm, y = {op.y * 1e3:.4f} mm (Table 4: 23.0 MPa, 20.5 MPa, 0.10 mm, 0.45 mm); "
-        f"Table 4's own values carry {implied:.1f} L/min through Eqs. (3) and (7).",
+        f"- Operating point at {to_lpm(ctx.flow):.4g} L/min ({'Table 3' if ctx.is_table3 else 'own parameters'}): "
+        f"p_s = {op.p_s / 1e6:.3f} MPa, p_c = {op.p_c / 1e6:.3f} MPa, "
+        f"x = {op.x * 1e3:.4f} mm, y = {op.y * 1e3:.4f} mm"
+        + (f" (Table 4: 23.0 MPa, 20.5 MPa, 0.10 mm, 0.45 mm); "
+           f"Table 4's own values carry {implied:.1f} L/min through Eqs. (3) and (7)." if implied is not None else "."),
         f"- Cracking pressures: pilot {cr.pilot / 1e6:.3f} MPa, main {cr.main / 1e6:.3f} MPa "
-        f"(main stage opens at {cr.main_flow * 60e3:.3f} L/min).",
-        f"- Full linear models at 90 L/min: original {'stable' if stable['original'] else 'UNSTABLE'} "
+        f"(main stage opens at {to_lpm(cr.main_flow):.3f} L/min).",
+        f"- Full linear models at {to_lpm(ctx.flow):.4g} L/min: original {'stable' if stable['original'] else 'UNSTABLE'} "
         f"(least damping ratio {_min_damping(pl['original']):.3f}), contrast "
         f"{'stable' if stable['contrast'] else 'UNSTABLE'} (least damping ratio {_min_damping(pl['contrast']):.3f}); "
         f"symbolic and numeric-Jacobian routes agree to {max(agree):.0e}.",
-        "", "Reconstructed Table 2 (values at Table 3, 90 L/min):", "", symbolic.table2_markdown(c.to_dict()),
+        "", f"Reconstructed Table 2 (values at {'Table 3' if ctx.is_table3 else 'these parameters'}, {to_lpm(ctx.flow):.4g} L/min):", "", symbolic.table2_markdown(c.to_dict()),
     ]
     return Section("core", "Steady state, linearisation and linear models", "\n".join(body),
                    figures=list(ctx.written), verdicts=verdicts, readme="\n".join(readme))
+
+
+def _table4_part(ctx, body, verdicts):
+    """The Table 4 comparison (Table 3 only): rows, the computed reasons, verdicts."""
+    p = ctx.params
+    op, rows = table4_comparison(p)
+    ctx.cache["op_rated"] = op
+    res = static_residuals(p, TABLE4_FLOW, **TABLE4)
+    body += ["### Operating point at 90 L/min (Table 4)", "",
+             "| quantity | Table 4 | toolkit | difference | within the table's rounding |", "|---|---|---|---|---|"]
+    for k, paper, ours, rel, ok in rows:
+        s, u = _UNITS[k]
+        body.append(f"| {k} | {paper / s:.3g} {u} | {ours / s:.4g} {u} | {100 * rel:+.2f} % | {'yes' if ok else 'no'} |")
+    implied = to_lpm(res["implied_flow"])
+    body += ["", f"Table 4's printed values are not an exact solution of Eqs. (1)-(7) with Table 3: at "
+             f"p_s = 23.0 MPa, p_c = 20.5 MPa, x = 0.10 mm, y = 0.45 mm, Eqs. (3) and (7) give a flow of "
+             f"{implied:.2f} L/min, not 90 L/min, and the pilot balance Eq. (5) at x = 0.10 mm gives "
+             f"p_c = {res['p_c_eq5'] / 1e6:.3f} MPa (poppet areas inferred as seat areas, "
+             f"A_1 = {p.A_1 * 1e6:.2f} mm^2, A_2 = {p.A_2 * 1e6:.3f} mm^2).", ""]
+    reason_y = (f"Table 4 itself violates Eq. (1): its p_s, x, y give {implied:.1f} L/min via Eqs. (3), (7)")
+    reason_pc = f"Eq. (5) at Table 4's x = 0.10 mm gives p_c = {res['p_c_eq5'] / 1e6:.2f} MPa"
+    reasons = {"y": reason_y, "p_c": reason_pc, "p_s": reason_pc + ", and p_s = p_c + (p_s - p_c) follows",
+               "x": reason_pc}
+    for k, paper, ours, rel, ok in rows:
+        s, u = _UNITS[k]
+        reason = "" if ok else f"{100 * rel:+.2f} %; " + reasons[k]
+        verdicts.append(Verdict(f"Table 4 {k}", f"{paper / s:.3g} {u}", f"{ours / s:.4g} {u}",
+                                "reproduced" if ok else "differs", reason))
+    return op, implied
 
 
 def _min_damping(pl):
@@ -142,8 +167,10 @@ def _static_figure(ctx, char):
     from ..plotting._util import axes
     fig, ax = axes(figsize=(6.4, 4.2))
     char.plot(ax=ax)
-    from ..paper_values import TABLE4
-    ax.plot([TABLE4_FLOW * 60e3], [TABLE4["p_s"] / 1e6], "s", mfc="none", color="C3", label="Table 4")
+    if ctx.is_table3:
+        from ..paper_values import TABLE4
+        ax.plot([to_lpm(TABLE4_FLOW)], [to_mpa(TABLE4["p_s"])], "s", mfc="none", color="C3", label="Table 4")
     ax.legend(loc="lower right", fontsize=8)
-    ax.set_title("Static p-Q characteristic (Table 3)")
+    ax.set_title("Static p-Q characteristic (" + ("Table 3" if ctx.is_table3 else
+                 "changed: " + ", ".join(sorted(ctx.params.differences()))) + ")")
     return ctx.save_figure(fig, "static_pq_characteristic.png")
