@@ -36,9 +36,10 @@ from reliefvalve_lti import ValveParameters, linear_stability_map, nonlinear_sta
 from reliefvalve_lti import symbolic
 from reliefvalve_lti.linear_model import _flat_A
 from reliefvalve_lti.steady_state import flow_force_coefficients
+from reliefvalve_lti.units import from_lpm
 
 D_R2 = np.linspace(0.3e-3, 2.0e-3, 100)
-FLOWS = np.linspace(10.0, 120.0, 100) / 60e3
+FLOWS = from_lpm(np.linspace(10.0, 120.0, 100))
 
 
 class _Op:
@@ -74,7 +75,7 @@ def lean_design(p, q):
 
 def control_design(p, q):
     """One python-control model per design (its own operating point), then its poles."""
-    return control.poles(state_space(p, q))
+    return control.poles(state_space(p, flow=q))
 
 
 def median_time(fn, repeats):
@@ -159,7 +160,7 @@ def main(argv=None):
         nl_y = ("V_A", np.geomspace(1e-6, 5e-3, 20))
         nonlinear_stability_map(base, x=("d_r2", [0.8e-3]), y=("V_A", [1.5e-3]))   # warm-up: load the compiled kernels
         t_nl = median_time(lambda: nonlinear_stability_map(base, x=nl_x, y=nl_y), max(1, args.repeats // 2))
-        nl_y2 = ("flow", np.linspace(10.0, 120.0, 20) / 60e3)
+        nl_y2 = ("flow", from_lpm(np.linspace(10.0, 120.0, 20)))
         t_nl2 = median_time(lambda: nonlinear_stability_map(base, x=nl_x, y=nl_y2), max(1, args.repeats // 2))
         print(f"nonlinear ripple map 20 x 20 (d_r2 x V_A, 400 step simulations): {t_nl:6.2f} s (target < 60 s)")
         print(f"nonlinear ripple map 20 x 20 (d_r2 x flow 10-120 L/min):         {t_nl2:6.2f} s (target < 60 s)")

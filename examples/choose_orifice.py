@@ -14,15 +14,14 @@ import sys
 import numpy as np
 
 import reliefvalve_lti as rv
-
-LPM = 1 / 60e3
+from reliefvalve_lti.units import from_lpm, to_mm
 
 
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else argv
     params = rv.ValveParameters.from_toml(argv[0]) if argv else rv.ValveParameters()
     zeta_min = float(argv[1]) if len(argv) > 1 else 0.107
-    flows = np.linspace(30, 120, 10) * LPM
+    flows = from_lpm(np.linspace(30, 120, 10))
 
     rec = rv.recommend(params, min_damping=zeta_min, flow_range=(flows[0], flows[-1]), n_flows=len(flows))
     print(rec.summary())
@@ -32,8 +31,8 @@ def main(argv=None):
     # check it directly: worst-case damping over the flow range at d_r2 and 5 % above it
     for d in (rec.d_r2, 1.05 * rec.d_r2):
         batch = rv.ValveParameters.batch(params, d_r2=np.full(flows.shape, d))
-        worst = float(np.min(rv.min_damping(batch, flows)))
-        print(f"d_r2 = {d * 1e3:.3f} mm: least damping ratio over 30-120 L/min = {worst:.4f} "
+        worst = float(np.min(rv.min_damping(batch, flow=flows)))
+        print(f"d_r2 = {to_mm(d):.3f} mm: least damping ratio over 30-120 L/min = {worst:.4f} "
               f"({'meets' if worst >= zeta_min else 'misses'} {zeta_min})")
     return 0
 

@@ -28,5 +28,6 @@ from .margins import (all_margins, stability_analysis, loop_analysis, coupled_an
 from .locus import parameter_locus, ParameterLocus
 from .normalisation import normalisation_roots, classify, condition_thresholds, dr2_ranges, normalisation_curves
 from .stability_map import linear_stability_map, LinearStabilityMap, nonlinear_stability_map, NonlinearStabilityMap
-from .design import parameter_sweep, orifice_tradeoff, SweepResult, recommend, Recommendation
+from .sweep import parameter_sweep, orifice_tradeoff, SweepResult
+from .recommend import recommend, Recommendation
 from .uncertainty import uncertainty_study, UncertaintyResult

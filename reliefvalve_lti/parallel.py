@@ -13,7 +13,7 @@ Where the tasks run
     threads start at once and share the compiled expressions, where a new worker
     process pays about 1.5 s for the symbolic derivation.  The compiled nonlinear
     simulator uses every core by itself (tasks take turns, see
-    :mod:`reliefvalve_lti.design`).
+    :mod:`reliefvalve_lti.batch`).
 ``executor="threads"`` / ``"processes"`` / ``"serial"``
     threads, a process pool kept for the session (``spawn``; each worker imports the
     toolkit once, the first study pays about 1-2 s for it), or the calling thread.

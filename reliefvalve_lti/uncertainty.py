@@ -54,9 +54,9 @@ import numpy as np
 
 from .export import write_csv
 from .errors import ReliefValveError, ParameterError
-from .parameters import ValveParameters, ParameterBatch, PARAMETER_NAMES, resolve_name
-from .steady_state import RATED_FLOW
-from .stability_map import axis_values, _study, AXIS_FLOW
+from .parameters import ValveParameters, ParameterBatch, PARAMETER_NAMES, resolve_name, resolve_params
+from .steady_state import resolve_flow
+from .study import AXIS_FLOW, LINEAR_CHUNK, axis_values, run_points, study_description
 
 __all__ = ["Uniform", "LogUniform", "Normal", "DEFAULT_DISTRIBUTIONS", "DAMPING_FACTORS", "uncertainty_study",
            "UncertaintyResult", "sample_factors", "apply_factors", "DEFAULT_CANDIDATES"]
@@ -244,10 +244,11 @@ class UncertaintyResult:
             out.append((name, rho))
         return sorted(out, key=lambda t: -abs(t[1]))
 
-    def plot(self, axes=None, **kw):
-        """Draw the study (see :func:`reliefvalve_lti.plotting.design.plot_uncertainty`)."""
+    def plot(self, ax=None, **kw):
+        """Draw the study (see :func:`reliefvalve_lti.plotting.design.plot_uncertainty`); ``ax`` is a
+        sequence of axes or None.  Returns ``(axes, drawn)``."""
         from .plotting.design import plot_uncertainty
-        return plot_uncertainty(self, axes=axes, **kw)
+        return plot_uncertainty(self, ax=ax, **kw)
 
     def to_dict(self) -> dict:
         p, lo, hi = self.probability_stable()
@@ -283,10 +284,11 @@ def _wilson(p, n, z):
     return np.clip(centre - half, 0, 1), np.clip(centre + half, 0, 1)
 
 
-def uncertainty_study(params: ValveParameters | None = None, d_r2=None, samples: int = 256, seed: int = 0,
-                      distributions: Mapping | None = None, flows=None, *, nonlinear: bool = False,
-                      sim_flow: float = RATED_FLOW, sim_options: dict | None = None, executor=None, client=None, results_file=None,
-                      progress: bool | None = None, chunk_size: int | None = None) -> UncertaintyResult:
+def uncertainty_study(params=None, *, d_r2=None, samples: int = 256, seed: int = 0,
+                      distributions: Mapping | None = None, flows=None, nonlinear: bool = False,
+                      sim_flow=None, sim_options: dict | None = None, executor=None, client=None,
+                      results_file=None, progress: bool | None = None,
+                      chunk_size: int | None = None) -> UncertaintyResult:
     """Latin-hypercube Monte Carlo of the valve's stability for candidate orifice diameters.
 
     Parameters
@@ -303,26 +305,28 @@ def uncertainty_study(params: ValveParameters | None = None, d_r2=None, samples:
         ``{factor name: Uniform/LogUniform/Normal}``; default :data:`DEFAULT_DISTRIBUTIONS`.
     flows : array_like, optional
         Flows [m^3/s]; each sample's metrics are the worst case over them.  Default: the
-        rated 90 L/min.
+        operating flow (90 L/min).
     nonlinear : bool
         Also simulate each sample's step response 0 -> ``sim_flow`` (ripple, reach and
         settling time).
-    sim_flow : float
-        Final flow of the simulated step [m^3/s], default 90 L/min.
+    sim_flow : float, optional
+        Final flow of the simulated step [m^3/s], default the operating flow (90 L/min).
+    sim_options : dict, optional
+        Passed to the simulator.
     executor, client, results_file, progress, chunk_size
-        See :func:`reliefvalve_lti.parallel.run_tasks`.
+        See :func:`reliefvalve_lti.study.run_points`.
 
     Returns
     -------
     UncertaintyResult
     """
-    from .design import run_design_points
-    from .stability_map import run_linear_points
-    base = ValveParameters() if params is None else params
+    base = resolve_params(params)
+    q_op = float(resolve_flow(base))
+    sim_flow = resolve_flow(base, sim_flow)
     dists = _check_distributions(DEFAULT_DISTRIBUTIONS if distributions is None else distributions)
     cands = DEFAULT_CANDIDATES if d_r2 is None else d_r2
     _, cands = axis_values("d_r2", cands, "d_r2")
-    flows = np.array([RATED_FLOW]) if flows is None else axis_values(AXIS_FLOW, flows, "flows")[1]
+    flows = np.array([q_op]) if flows is None else axis_values(AXIS_FLOW, flows, "flows")[1]
     names = list(dists)
     factors = sample_factors(dists, samples, seed)
     n, k, m = factors.shape[0], cands.size, flows.size
@@ -331,12 +335,13 @@ def uncertainty_study(params: ValveParameters | None = None, d_r2=None, samples:
     varied = {nm: a for nm, a in batch.to_dict().items() if np.any(a != getattr(base, nm)) or nm == "d_r2"}
     fields = {nm: np.repeat(a, m) for nm, a in varied.items()}
     fl = np.tile(flows, k * n)
-    study = _study("uncertainty", base, [["d_r2", cands], [AXIS_FLOW, flows]], RATED_FLOW, "original",
-                   {"seed": int(seed), "samples": int(n), "sim_flow": float(sim_flow),
-                    "distributions": {k_: d.describe() for k_, d in dists.items()}})
-    res = run_linear_points(base, fields, fl, "original", executor=executor, client=client,
-                            results_file=None if nonlinear else results_file, study=study, progress=progress,
-                            desc="uncertainty (linear)", chunk_size=chunk_size or 2500)
+    study = study_description("uncertainty", base, [["d_r2", cands], [AXIS_FLOW, flows]], flow=q_op,
+                              model="original",
+                              extra={"seed": int(seed), "samples": int(n), "sim_flow": float(sim_flow),
+                                     "distributions": {k_: d.describe() for k_, d in dists.items()}})
+    res = run_points(base, fields=fields, flows=fl, task="linear", model="original", executor=executor,
+                     client=client, results_file=None if nonlinear else results_file, study=study,
+                     progress=progress, desc="uncertainty (linear)", chunk_size=chunk_size or LINEAR_CHUNK)
     metrics = {}
     with np.errstate(invalid="ignore"):
         z = res["min_damping"].reshape(k, n, m)
@@ -345,10 +350,10 @@ def uncertainty_study(params: ValveParameters | None = None, d_r2=None, samples:
         metrics["max_real_part"] = np.where(np.isnan(r).any(axis=2), np.nan, np.nanmax(r, axis=2) if m else r)
     if nonlinear:
         _, sf = axis_values(AXIS_FLOW, sim_flow, "sim_flow")
-        nl = run_design_points(base, varied, np.full(k * n, sf[0]), "original", nonlinear=True,
-                               sim_options=sim_options, executor=executor, client=client,
-                               results_file=results_file, study=dict(study, part="nonlinear"),
-                               progress=progress, desc="uncertainty (nonlinear)", chunk_size=chunk_size)
+        nl = run_points(base, fields=varied, flows=np.full(k * n, sf[0]), task="nonlinear", model="original",
+                        options={"sim_options": sim_options}, executor=executor, client=client,
+                        results_file=results_file, study=dict(study, part="nonlinear"), progress=progress,
+                        desc="uncertainty (nonlinear)", chunk_size=chunk_size)
         for key in ("ripple", "reach_time", "settling_time"):
             metrics[key] = nl[key].reshape(k, n)
     return UncertaintyResult(d_r2=cands, names=names, factors=factors, metrics=metrics, flows=flows,

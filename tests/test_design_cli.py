@@ -1,10 +1,11 @@
 """CLI of the design exploration: sweep, map, uncertainty, recommend (in-process, via main(argv))."""
 import json
 
+import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
-from reliefvalve_lti import linear_stability_map, recommend
+from reliefvalve_lti import linear_stability_map, parameter_sweep, recommend
 from reliefvalve_lti.cli import main
 
 
@@ -36,7 +37,8 @@ def test_map_log_axis_csv_png_and_table(capsys, tmp_path):
     assert lines[0].startswith("d_r2,V_A,") and len(lines) == 1 + 56
     va = sorted({float(l.split(",")[1]) for l in lines[1:]})
     np.testing.assert_allclose(va, np.geomspace(1e-6, 5e-3, 7), rtol=1e-12)
-    assert png.stat().st_size > 10_000
+    img = mpimg.imread(png)
+    assert img.shape[:2] == (528, 660) and float(img[..., :3].std()) > 0.05   # one panel, 6 x 4.8 in at 110 dpi
 
 
 @pytest.mark.parametrize("argv, option", [
@@ -73,7 +75,12 @@ def test_sweep_table_json_and_csv(capsys, tmp_path):
     code, out, err = run(capsys, "sweep", "--param", "d_r2=0.2mm:2mm:4", "--flow-range", "10:120L/min", "--flows", "3",
                          "--quiet")
     assert code == 0, err
-    assert "zeta_min" in out and "0.2" in out
+    assert "zeta_min" in out
+    # the table rows: d_r2 [mm] then the worst-case zeta_min (4 significant digits), as the library gives
+    ref = parameter_sweep(values=np.linspace(0.2e-3, 2e-3, 4), flows=np.linspace(10, 120, 3) / 60e3)
+    rows = [ln.split() for ln in out.splitlines() if ln.split() and ln.split()[0][0].isdigit()]
+    assert [float(r[0]) for r in rows] == pytest.approx([0.2, 0.8, 1.4, 2.0])
+    assert [float(r[1]) for r in rows] == pytest.approx(ref.worst("min_damping"), rel=5e-4)
     code, out, err = run(capsys, "sweep", "--param", "d_r2=0.2mm:2mm:4", "--flow-range", "10:120L/min", "--flows", "3",
                          "--json", "--csv", str(tmp_path / "s.csv"), "--quiet")
     d = json.loads(out)

@@ -12,7 +12,7 @@ import pytest
 
 from reliefvalve_lti import ValveParameters, linear_stability_map, nonlinear_stability_map, uncertainty_study
 from reliefvalve_lti.errors import ReliefValveError
-from reliefvalve_lti import stability_map
+from reliefvalve_lti import study
 from reliefvalve_lti.parallel import run_tasks, ResultsFile, chunk_slices
 
 D_R2 = np.linspace(0.2e-3, 2.0e-3, 12)
@@ -61,7 +61,7 @@ def test_unknown_executor_names_the_option():
         run_tasks(_square, [[1.0]], executor="gpu")
 
 
-@pytest.mark.parametrize("executor", ["threads", "processes"])
+@pytest.mark.parametrize("executor", ["threads", pytest.param("processes", marks=pytest.mark.slow)])
 def test_local_executors_give_identical_maps(local_map, executor):
     m = linear_stability_map(ValveParameters(), x=("d_r2", D_R2), y=("flow", FLOWS), executor=executor,
                              chunk_size=25)
@@ -110,7 +110,7 @@ class _Interrupting:
     def __init__(self, stop):
         self.stop = stop
         self.calls = 0
-        self.task = stability_map._linear_task
+        self.task = study._run_chunk
 
     def __call__(self, payload):
         self.calls += 1
@@ -124,7 +124,7 @@ def test_interrupted_map_resumes_to_the_same_result(tmp_path, monkeypatch, local
     n_chunks = len(chunk_slices(D_R2.size * FLOWS.size, 25))
     assert n_chunks >= 4
     stopper = _Interrupting(stop=3)
-    monkeypatch.setattr(stability_map, "_linear_task", stopper)
+    monkeypatch.setattr(study, "_run_chunk", stopper)
     with pytest.raises(KeyboardInterrupt):
         linear_stability_map(ValveParameters(), x=("d_r2", D_R2), y=("flow", FLOWS), executor="serial",
                              chunk_size=25, results_file=path)
@@ -133,7 +133,7 @@ def test_interrupted_map_resumes_to_the_same_result(tmp_path, monkeypatch, local
     assert len(lines) == 1 + 2            # header + the two chunks finished before the interruption
     monkeypatch.undo()
     counter = _Interrupting(stop=-1)
-    monkeypatch.setattr(stability_map, "_linear_task", counter)
+    monkeypatch.setattr(study, "_run_chunk", counter)
     m = linear_stability_map(ValveParameters(), x=("d_r2", D_R2), y=("flow", FLOWS), executor="serial",
                              chunk_size=25, results_file=path)
     assert counter.calls == n_chunks - 2   # only the missing chunks were computed
@@ -181,6 +181,7 @@ def test_results_file_round_trips_floats_exactly(tmp_path):
     np.testing.assert_array_equal(back, vals)
 
 
+@pytest.mark.slow
 def test_sigint_to_the_cli_then_resume(tmp_path):
     """A real interruption: SIGINT to `reliefvalve map --nonlinear --results`, then a re-run resumes."""
     res = tmp_path / "nl.jsonl"
@@ -200,7 +201,7 @@ def test_sigint_to_the_cli_then_resume(tmp_path):
     assert proc.returncode == 130, err.decode()
     assert out == b""
     done = len(open(nl_file).read().splitlines()) - 1
-    total = len(chunk_slices(900, stability_map.NONLINEAR_CHUNK))
+    total = len(chunk_slices(900, study.NONLINEAR_CHUNK))
     assert 2 <= done < total
     # resume in-process through the CLI, and compare with an uninterrupted library run
     from reliefvalve_lti.cli import main

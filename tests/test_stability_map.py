@@ -1,5 +1,6 @@
 """Two-parameter stability maps: the public contract, point-by-point agreement with per-design
 evaluation by two independent routes, the stability boundary, the nonlinear view and the plots."""
+import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
@@ -8,7 +9,7 @@ from reliefvalve_lti import ValveParameters, linear_stability_map, nonlinear_sta
 from reliefvalve_lti.errors import ParameterError, ReliefValveError, OperatingPointError
 from reliefvalve_lti.linear_model import poles
 from reliefvalve_lti.nonlinear_model import jacobian
-from reliefvalve_lti.stability_map import evaluate_linear, axis_values
+from reliefvalve_lti.study import axis_values
 
 D_R2 = np.array([0.2e-3, 0.3e-3, 0.5e-3, 0.8e-3, 1.6e-3])
 V_A = np.array([5e-6, 20e-6, 100e-6, 1.5e-3])
@@ -17,7 +18,7 @@ FLOWS = np.array([0.5, 10.0, 60.0, 120.0]) / 60e3      # 0.5 L/min: main poppet 
 
 def _per_design(p, flow):
     """Per-design route: the core's poles() at one parameter set and flow."""
-    pl = poles(p, flow)
+    pl = poles(p, flow=flow)
     return pl.real.max(), np.min(-pl.real / np.abs(pl))
 
 
@@ -52,7 +53,7 @@ def test_map_agrees_with_the_numeric_jacobian_route(map_flow):
     base = ValveParameters()
     for i in (1, 3):
         for j in (0, 3):
-            A, _ = jacobian(base.replace(d_r2=D_R2[j]), FLOWS[i])
+            A, _ = jacobian(base.replace(d_r2=D_R2[j]), flow=FLOWS[i])
             ev = np.linalg.eigvals(A)
             assert map_flow.min_damping[i, j] == pytest.approx(np.min(-ev.real / np.abs(ev)), rel=1e-6, abs=1e-8)
             assert map_flow.max_real_part[i, j] == pytest.approx(ev.real.max(), rel=1e-6)
@@ -62,7 +63,7 @@ def test_seated_main_stage_is_nan_not_an_error(map_flow):
     assert not map_flow.main_open[0].any() and map_flow.main_open[1:].all()
     assert np.isnan(map_flow.min_damping[0]).all() and np.isfinite(map_flow.min_damping[1:]).all()
     with pytest.raises(OperatingPointError):            # the core route refuses the same point
-        poles(ValveParameters(), FLOWS[0])
+        poles(ValveParameters(), flow=FLOWS[0])
 
 
 def test_flow_map_matches_per_design(map_flow):
@@ -93,19 +94,9 @@ def test_the_orifice_stabilises_only_with_a_small_chamber_A(map_va):
     with Table 3's 1.5 L the smallest orifice is the unstable one."""
     i20, i15 = 1, 3
     assert map_va.stable[i20, 1] and not map_va.stable[i20, 4]
-    pc = poles(ValveParameters().replace(V_A=20e-6), rv.RATED_FLOW, "contrast")
+    pc = poles(ValveParameters().replace(V_A=20e-6), flow=rv.RATED_FLOW, model="contrast")
     assert pc.real.max() > 0
     assert not map_va.stable[i15, 0] and map_va.stable[i15, 1:].all()
-
-
-def test_evaluate_linear_broadcasts_and_matches_batch():
-    b = ValveParameters.batch(d_r2=D_R2)
-    r = evaluate_linear(b, 90 / 60e3)
-    assert r["min_damping"].shape == (5,)
-    for j, d in enumerate(D_R2):
-        assert r["least_damped_frequency"][j] > 0
-        assert r["min_damping"][j] == pytest.approx(_per_design(ValveParameters().replace(d_r2=d), 90 / 60e3)[1],
-                                                    rel=1e-9)
 
 
 def test_axis_errors_name_the_culprit():
@@ -125,7 +116,7 @@ def test_axis_errors_name_the_culprit():
 def test_contrast_map_over_volumes():
     m = linear_stability_map(x=("V_A", V_A), y=("flow", [90 / 60e3]), model="contrast", executor="serial")
     for j, va in enumerate(V_A):
-        pl = poles(ValveParameters().replace(V_A=va), 90 / 60e3, "contrast")
+        pl = poles(ValveParameters().replace(V_A=va), flow=90 / 60e3, model="contrast")
         assert m.max_real_part[0, j] == pytest.approx(pl.real.max(), rel=1e-9)
 
 
@@ -174,10 +165,10 @@ def test_nonlinear_map_shows_sustained_oscillation_where_linear_is_unstable(nl_m
 def test_nonlinear_map_equals_direct_simulation(nl_map):
     """Each point is a plain simulate_batch run of that design alone (independent of its neighbours)."""
     from reliefvalve_lti.simulation import simulate_batch
-    from reliefvalve_lti.design import simulation_end_time
+    from reliefvalve_lti.batch import simulation_end_time
     for i, j in ((0, 1), (1, 2)):
         p = ValveParameters().replace(d_r2=nl_map.x_values[j], V_A=nl_map.y_values[i])
-        te = simulation_end_time(p, rv.RATED_FLOW)
+        te = simulation_end_time(p, flow=rv.RATED_FLOW)
         res = simulate_batch([p], flow=rv.RATED_FLOW, t_step=0.05, t_end=te)
         assert nl_map.ripple[i, j] == pytest.approx(res.metrics["ripple"][0], rel=1e-12, abs=1e-6)
         assert nl_map.reach_time[i, j] == pytest.approx(res.metrics["reach_time"][0], rel=1e-12)
@@ -191,31 +182,14 @@ def test_nonlinear_plot_and_side_by_side(nl_map, tmp_path):
     np.testing.assert_allclose(shown, np.maximum(nl_map.ripple, 1e3) / 1e6)
     assert "MPa" in drawn[1]["colorbar"].ax.get_ylabel()
     out = save_stability_maps(lin, nl_map, tmp_path / "maps.png")
-    assert (tmp_path / "maps.png").stat().st_size > 10_000 and out.endswith("maps.png")
+    img = mpimg.imread(tmp_path / "maps.png")
+    assert img.shape[:2] == (528, 1320) and out.endswith("maps.png")     # two panels, 12 x 4.8 in at 110 dpi
+    assert float(img[..., :3].std()) > 0.05
     d = nl_map.to_dict()
-    assert d["units"]["ripple"] == "Pa" and len(d["ripple"]) == 2
+    assert d["units"]["ripple"] == "Pa" and d["units"]["x"] == "m" and d["units"]["y"] == "m**3"
+    np.testing.assert_array_equal(np.array(d["ripple"], dtype=float), nl_map.ripple)
     assert nl_map.to_csv().splitlines()[0].startswith("d_r2,V_A,ripple")
     import matplotlib.pyplot as plt
     plt.close("all")
 
 
-def test_static_fields_are_exactly_those_that_move_the_operating_point():
-    """The map solves the operating point once per distinct static design: every field outside
-    STATIC_FIELDS must leave Eqs. (1)-(7) unchanged, every field inside must change them."""
-    from reliefvalve_lti.parameters import PARAMETER_NAMES
-    from reliefvalve_lti.stability_map import STATIC_FIELDS
-    base = ValveParameters()
-    op0 = rv.operating_point(base)
-    for name in PARAMETER_NAMES:
-        v = getattr(base, name)
-        changed = rv.operating_point(base.replace(allow_implausible=True, **{name: v * (0.97 if "C_" in name else 1.1)}))
-        moved = abs(changed.p_s - op0.p_s) > 0 or abs(changed.x - op0.x) > 0 or abs(changed.y - op0.y) > 0
-        assert moved == (name in STATIC_FIELDS), name
-
-
-def test_shared_operating_points_equal_individual_solutions():
-    b = ValveParameters.batch(d_r2=np.repeat(D_R2, 3), k_2=np.tile([38e3, 40e3, 42e3], len(D_R2)))
-    r = evaluate_linear(b, 90 / 60e3)
-    for i in range(len(D_R2) * 3):
-        p = b[i]
-        assert r["min_damping"][i] == pytest.approx(_per_design(p, 90 / 60e3)[1], rel=1e-9)

@@ -55,7 +55,7 @@ def test_probability_of_stability_matches_direct_evaluation(study):
         direct = []
         for i in range(study.n_samples):
             p = b[i].replace(d_r2=d, allow_implausible=True)
-            direct.append(all(poles(p, q).real.max() < 0 for q in study.flows))
+            direct.append(all(poles(p, flow=q).real.max() < 0 for q in study.flows))
         assert study.stable[k].tolist() == direct
     p, lo, hi = study.probability_stable()
     assert p[0] < 0.5 < p[2]                  # 0.2 mm mostly unstable, 0.8 mm stable
@@ -66,7 +66,7 @@ def test_worst_case_over_flows(study):
     b = apply_factors(ValveParameters(), study.names, study.factors[:3])
     for i in range(3):
         p = b[i].replace(d_r2=CANDS[2], allow_implausible=True)
-        z = min(float(np.min(-pl.real / np.abs(pl))) for pl in (poles(p, q) for q in study.flows))
+        z = min(float(np.min(-pl.real / np.abs(pl))) for pl in (poles(p, flow=q) for q in study.flows))
         assert study.metrics["min_damping"][2, i] == pytest.approx(z, rel=1e-9)
 
 
@@ -84,10 +84,19 @@ def test_sensitivity_ranks_the_dominant_factor_first():
 
 
 def test_default_study_names_and_ranking(study):
+    """Each rho is the Spearman rank correlation of the factor's samples with zeta_min at the
+    candidate (recomputed with scipy); at 0.8 mm the pilot damping factor f_2 leads (regression
+    values of this seeded study)."""
+    from scipy.stats import spearmanr
     assert study.names == list(DEFAULT_DISTRIBUTIONS)
     ranking = study.sensitivity(d_r2=0.8e-3)
-    assert {n for n, _ in ranking} == set(DEFAULT_DISTRIBUTIONS)
-    assert abs(ranking[0][1]) >= abs(ranking[-1][1])
+    rho = dict(ranking)
+    assert set(rho) == set(DEFAULT_DISTRIBUTIONS)
+    y = study.metrics["min_damping"][2]
+    for i, name in enumerate(study.names):
+        assert rho[name] == pytest.approx(spearmanr(study.factors[:, i], y).statistic, abs=1e-12), name
+    assert [n for n, _ in ranking[:3]] == ["f_2", "f_1", "V_B"]
+    assert rho["f_2"] == pytest.approx(0.8365, abs=1e-4) and rho["V_B"] == pytest.approx(-0.3279, abs=1e-4)
 
 
 def test_errors_name_the_culprit():
@@ -107,8 +116,14 @@ def test_nonlinear_distributions_and_exports(tmp_path):
     assert np.all(s.metrics["reach_time"] > 0.01)
     d = s.to_dict()
     assert d["n_samples"] == 6 and d["units"]["ripple"] == "Pa"
+    np.testing.assert_array_equal(np.array(d["metrics"]["ripple"], dtype=float), s.metrics["ripple"])
     text = s.to_csv(tmp_path / "u.csv")
-    assert len(text.splitlines()) == 1 + 6 and "factor_f_2" in text.splitlines()[0]
+    lines = text.splitlines()
+    header = lines[0].split(",")
+    assert len(lines) == 1 + 6 and "factor_f_2" in header
+    rows = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]])
+    np.testing.assert_allclose(rows[:, header.index("factor_f_2")], s.factors[:, s.names.index("f_2")], rtol=1e-12)
+    np.testing.assert_allclose(rows[:, header.index("reach_time")], s.metrics["reach_time"][0], rtol=1e-12)
     axes, drawn = s.plot()
     p, _, _ = s.probability_stable()
     np.testing.assert_allclose(drawn["probability"].lines[0].get_ydata(), p)

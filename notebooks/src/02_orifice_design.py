@@ -10,29 +10,29 @@
 import numpy as np
 
 import reliefvalve_lti as rv
+from reliefvalve_lti.units import from_lpm
 
 p = rv.ValveParameters()      # the paper's valve (Table 3); use rv.ValveParameters.from_toml(...) for yours
-LPM = 1 / 60e3
 
 # %% [markdown]
 # ## Trade-off over d_r2 (linear: damping, bandwidth, immunity)
 
 # %%
-trade = rv.orifice_tradeoff(p, d_r2=np.linspace(0.2e-3, 2.0e-3, 19), flows=np.array([30, 60, 90, 120]) * LPM)
+trade = rv.orifice_tradeoff(p, d_r2=np.linspace(0.2e-3, 2.0e-3, 19), flows=from_lpm(np.array([30, 60, 90, 120])))
 trade.plot();
 
 # %% [markdown]
 # ## Recommendation: the largest d_r2 that keeps a minimum damping ratio over 30-120 L/min
 
 # %%
-rec = rv.recommend(p, min_damping=0.10, flow_range=(30 * LPM, 120 * LPM))
+rec = rv.recommend(p, min_damping=0.10, flow_range=(from_lpm(30), from_lpm(120)))
 print(rec.summary())
 
 # %% [markdown]
 # ## Where does R2 matter? A linear stability map over d_r2 and flow
 
 # %%
-m = rv.linear_stability_map(p, x=("d_r2", np.geomspace(0.15e-3, 2e-3, 40)), y=("flow", np.linspace(10, 150, 30) * LPM))
+m = rv.linear_stability_map(p, x=("d_r2", np.geomspace(0.15e-3, 2e-3, 40)), y=("flow", from_lpm(np.linspace(10, 150, 30))))
 m.plot();
 print("unstable fraction of the map:", float(np.mean(m.max_real_part > 0)))
 

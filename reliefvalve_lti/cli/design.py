@@ -18,55 +18,29 @@ import numpy as np
 
 from .common import resolve, emit_json, emit_table, CLIError, parse_range
 from ..parameters import parameter_info, resolve_name
-from ..units import to_si
+from ..study import AXIS_FLOW, axis_unit, check_axis_values, default_flow_range
+from ..units import to_si, to_lpm, to_mm, to_mpa
 
-L_PER_MIN = 60e3
 _NUM = re.compile(r"^\s*[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?\s*$")
 
 
 # -- option parsing --------------------------------------------------------------------------
-def _unit_of(name):
-    return "m**3/s" if name == "flow" else parameter_info(name)["unit"]
-
-
-def _check_plausible(option, name, values, allow):
-    if name == "flow":
-        if np.any(values <= 0):
-            raise CLIError(f"{option}: flows must be positive, got {float(values.min()):g} m^3/s")
-        if np.any(values > 1.0):
-            raise CLIError(f"{option}: flow {float(values.max()):g} m^3/s is implausibly large; a value without "
-                           f"a unit is m^3/s: write e.g. 10:120L/min")
-        return
-    info = parameter_info(name)
-    lo, hi = info["plausible"]
-    if np.any(values <= 0):
-        raise CLIError(f"{option}: {name} must be positive, got {float(values.min()):g} {info['unit']}")
-    if not allow and info["kind"] == "positive" and (np.any(values < lo) or np.any(values > hi)):
-        bad = float(values[(values < lo) | (values > hi)][0])
-        tu = info["table_unit"]
-        hint = f"; a value without a unit is SI ({info['unit']}): did you mean {tu}?" if tu and tu != info["unit"] else ""
-        raise CLIError(f"{option}: {name} = {bad:g} {info['unit']} is implausible (expected {lo:g} to {hi:g} "
-                       f"{info['unit']}){hint}")
-    if info["kind"] == "coefficient" and np.any(values > 1):
-        raise CLIError(f"{option}: {name} must lie in (0, 1]")
-
-
 def parse_axis(option: str, text: str, allow_implausible: bool = False):
     """``NAME=A:B:N[:log]`` -> ``(name, SI values)``; errors name the option."""
     if text is None or "=" not in text:
         raise CLIError(f"{option}: {text!r} is not NAME=A:B:N (e.g. d_r2=0.3mm:2mm:100 or flow=10:120L/min:100)")
     name, rng = (s.strip() for s in text.split("=", 1))
-    if name != "flow":
+    if name != AXIS_FLOW:
         name = resolve_name(name, option)
     log = False
     if rng.lower().endswith(":log"):
         rng, log = rng[:-4], True
-    vals = parse_range(f"{option} {name}", rng, _unit_of(name))
+    vals = parse_range(f"{option} {name}", rng, axis_unit(name))
     if log:
         if vals[0] <= 0 or vals[-1] <= 0:
             raise CLIError(f"{option}: a :log range needs positive ends")
         vals = np.geomspace(vals[0], vals[-1], vals.size)
-    _check_plausible(option, name, vals, allow_implausible)
+    check_axis_values(name, vals, option=option, allow_implausible=allow_implausible)
     return name, vals
 
 
@@ -79,10 +53,10 @@ def parse_pair(option: str, text: str, name: str):
     if _NUM.match(a) and not _NUM.match(b):
         unit = re.sub(r"^\s*[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?", "", b).strip()
         a = f"{a} {unit}"
-    lo, hi = to_si(option, a, _unit_of(name)), to_si(option, b, _unit_of(name))
+    lo, hi = to_si(option, a, axis_unit(name)), to_si(option, b, axis_unit(name))
     if not (math.isfinite(lo) and math.isfinite(hi)) or lo <= 0 or hi < lo:
         raise CLIError(f"{option}: {text!r} must give positive ends with A <= B")
-    _check_plausible(option, name, np.array([lo, hi]), False)
+    check_axis_values(name, np.array([lo, hi]), option=option)
     return lo, hi
 
 
@@ -93,8 +67,8 @@ def parse_list(option: str, text: str, name: str, allow_implausible: bool = Fals
     items = [s.strip() for s in text.split(",") if s.strip()]
     if not items:
         raise CLIError(f"{option}: no values in {text!r}")
-    vals = np.array([to_si(option, s, _unit_of(name)) for s in items])
-    _check_plausible(option, name, vals, allow_implausible)
+    vals = np.array([to_si(option, s, axis_unit(name)) for s in items])
+    check_axis_values(name, vals, option=option, allow_implausible=allow_implausible)
     return vals
 
 
@@ -134,7 +108,6 @@ def _executor_kwargs(args):
 
 
 def _flows(args, params, flow, explicit_flow):
-    from ..design import default_flow_range
     n = _positive_int("--flows", args.flows, 1, 10_000)
     if args.flow_range:
         lo, hi = parse_pair("--flow-range", args.flow_range, "flow")
@@ -229,14 +202,14 @@ def _fmt(v, scale=1.0, digits=4):
 
 
 def cmd_sweep(args):
-    from ..design import parameter_sweep
+    from ..sweep import parameter_sweep
     params, flow = resolve(args)
     name, values = parse_axis("--param", args.param, args.allow_implausible)
     if name == "flow":
         raise CLIError("--param: sweep a parameter; flows are set with --flow-range and --flows")
     flows = _flows(args, params, flow, args.flow is not None)
     with _executor(args) as kw:
-        res = parameter_sweep(params, name, values, flows, args.model, nonlinear=args.nonlinear,
+        res = parameter_sweep(params, name=name, values=values, flows=flows, model=args.model, nonlinear=args.nonlinear,
                               results_file=args.results, progress=False if args.quiet else None, **kw)
     if args.csv:
         res.to_csv(args.csv)
@@ -260,7 +233,7 @@ def cmd_sweep(args):
         shown = format_quantity(v, info["unit"], du, digits=4).split(" ")[0]
         rows.append([shown] + [_fmt(worst[c][i], scale.get(c, 1.0)) for c in cols])
     emit_table(rows, headers, title=f"Sweep of {name}, {args.model} valve; worst case over {res.flows.size} flows, "
-                                    f"{res.flows.min() * L_PER_MIN:.4g}-{res.flows.max() * L_PER_MIN:.4g} L/min")
+                                    f"{to_lpm(res.flows.min()):.4g}-{to_lpm(res.flows.max()):.4g} L/min")
     return 0
 
 
@@ -315,7 +288,7 @@ def cmd_uncertainty(args):
     cands = parse_list("--d-r2", args.d_r2, "d_r2", args.allow_implausible)
     flows = _flows(args, params, flow, True)
     with _executor(args) as kw:
-        res = uncertainty_study(params, cands, n, seed, flows=flows, nonlinear=args.nonlinear,
+        res = uncertainty_study(params, d_r2=cands, samples=n, seed=seed, flows=flows, nonlinear=args.nonlinear,
                                 results_file=args.results, progress=False if args.quiet else None, **kw)
     if args.csv:
         res.to_csv(args.csv)
@@ -326,7 +299,7 @@ def cmd_uncertainty(args):
     q = res.quantiles("min_damping")
     rows = []
     for i, d in enumerate(res.d_r2):
-        row = [f"{d * 1e3:.4g}", f"{p[i]:.3f}", f"{lo[i]:.3f}-{hi[i]:.3f}", _fmt(q[i, 0]), _fmt(q[i, 1]), _fmt(q[i, 2])]
+        row = [f"{to_mm(d):.4g}", f"{p[i]:.3f}", f"{lo[i]:.3f}-{hi[i]:.3f}", _fmt(q[i, 0]), _fmt(q[i, 1]), _fmt(q[i, 2])]
         if "ripple" in res.metrics:
             rq = res.quantiles("ripple")[i]
             tq = res.quantiles("reach_time")[i]
@@ -335,17 +308,17 @@ def cmd_uncertainty(args):
     headers = ["d_r2 [mm]", "P(stable)", "95 % interval", "zeta_min 5 %", "median", "95 %"]
     if "ripple" in res.metrics:
         headers += ["ripple median [MPa]", "ripple 95 %", "reach median [ms]", "reach 95 %"]
-    fl = f"{res.flows.min() * L_PER_MIN:.4g}" + (f"-{res.flows.max() * L_PER_MIN:.4g}" if res.flows.size > 1 else "")
+    fl = f"{to_lpm(res.flows.min()):.4g}" + (f"-{to_lpm(res.flows.max()):.4g}" if res.flows.size > 1 else "")
     emit_table(rows, headers, title=f"Uncertainty: {res.n_samples} Latin-hypercube samples, seed {res.seed}, "
                                     f"flow {fl} L/min")
     print()
     emit_table([[nm, f"{rho:+.3f}"] for nm, rho in res.sensitivity()], ["factor", "Spearman rho with zeta_min"],
-               title=f"Sensitivity ranking at d_r2 = {res.sensitivity_d_r2() * 1e3:.4g} mm")
+               title=f"Sensitivity ranking at d_r2 = {to_mm(res.sensitivity_d_r2()):.4g} mm")
     return 0
 
 
 def cmd_recommend(args):
-    from ..design import recommend, default_flow_range
+    from ..recommend import recommend
     params, _flow = resolve(args)
     if args.min_damping is None and args.max_ripple is None:
         raise CLIError("recommend: give --min-damping Z and/or --max-ripple R")
@@ -377,15 +350,16 @@ def cmd_recommend(args):
     print(rec.summary())
     rows = []
     if rec.feasible:
-        rows.append(["recommended d_r2", f"{rec.d_r2 * 1e3:.5g} mm"])
+        rows.append(["recommended d_r2", f"{to_mm(rec.d_r2):.5g} mm"])
         for k, v in rec.margin.items():
-            rows.append([f"margin ({k})", _fmt(v) if k == "min_damping" else f"{v / 1e6:.4g} MPa"])
+            rows.append([f"margin ({k})", _fmt(v) if k == "min_damping" else f"{to_mpa(v):.4g} MPa"])
         for k, v in rec.achieved.items():
-            rows.append([f"achieved {k}", f"{v * L_PER_MIN:.4g} L/min" if k.startswith("worst_flow") else
-                         (_fmt(v) if k == "min_damping" else f"{v / 1e6:.4g} MPa")])
+            rows.append([f"achieved {k}", f"{to_lpm(v):.4g} L/min" if k.startswith("worst_flow") else
+                         (_fmt(v) if k == "min_damping" else f"{to_mpa(v):.4g} MPa")])
         if rec.d_r2_above is not None:
-            rows.append(["fails just above, at", f"{rec.d_r2_above * 1e3:.5g} mm"])
-        rows.append(["feasible intervals", ", ".join(f"{a * 1e3:.4g}-{b * 1e3:.4g} mm" for a, b in rec.feasible_intervals)])
+            rows.append(["fails just above, at", f"{to_mm(rec.d_r2_above):.5g} mm"])
+        rows.append(["feasible intervals", ", ".join(f"{to_mm(a):.4g}-{to_mm(b):.4g} mm"
+                                                     for a, b in rec.feasible_intervals)])
         rows.append(["re-checked per design", "yes" if rec.verified else "NO"])
     if rows:
         emit_table(rows, ["quantity", "value"])

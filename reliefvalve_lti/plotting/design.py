@@ -1,9 +1,12 @@
 """Plots of the design exploration: stability maps, the orifice trade-off, the
 recommendation and the uncertainty study.
 
-Each function takes ``ax=None`` (or ``axes=None`` for multi-panel figures), draws
+Each function takes ``ax=None`` (a sequence of axes for multi-panel figures), draws
 and returns what it drew; none calls ``show()``.  Axis values are converted from SI
 to display units (``mm``, ``mL``, ``L/min``, ``MPa``) with pint, here at the edge.
+The SI unit of every axis comes from the result object drawn (``x_unit``/``y_unit`` of
+a map, ``unit`` of a sweep) or, for a parameter, from :mod:`reliefvalve_lti.parameters`;
+this module imports no analysis module.
 """
 from __future__ import annotations
 
@@ -13,7 +16,8 @@ from matplotlib.colors import TwoSlopeNorm, LogNorm
 from matplotlib.patches import Patch
 
 from ._util import axes as _axes
-from ..units import ureg
+from ..parameters import parameter_info
+from ..units import ureg, to_lpm, to_mm
 
 __all__ = ["plot_linear_map", "plot_nonlinear_map", "plot_stability_maps", "plot_tradeoff", "save_stability_maps",
            "plot_recommendation", "plot_uncertainty", "display"]
@@ -23,10 +27,12 @@ _DISPLAY = {"m": "mm", "m**3": "mL", "m**3/s": "L/min", "Pa": "MPa", "s": "ms", 
 _PRETTY = {"mm**2": "mm$^2$", "m**3/s": "m$^3$/s"}
 
 
-def display(name: str, values):
-    """``(values in display units, axis label)`` for a parameter or ``flow``."""
-    from ..stability_map import axis_unit
-    unit = axis_unit(name)
+def display(name: str, values, unit: str | None = None):
+    """``(values in display units, axis label)`` for a parameter or ``flow``.
+
+    ``unit`` is the SI unit of ``values`` (default: the parameter's unit; give it for the flow)."""
+    if unit is None:
+        unit = parameter_info(name)["unit"]
     du = _DISPLAY.get(unit, unit)
     reg = ureg()
     try:
@@ -68,8 +74,8 @@ def _edges(v, log):
 
 
 def _map_axes(ax, m):
-    xv, xl = display(m.x_name, m.x_values)
-    yv, yl = display(m.y_name, m.y_values)
+    xv, xl = display(m.x_name, m.x_values, m.x_unit)
+    yv, yl = display(m.y_name, m.y_values, m.y_unit)
     xlog, ylog = _geometric(m.x_values), _geometric(m.y_values)
     ax.set_xlabel(xl)
     ax.set_ylabel(yl)
@@ -165,10 +171,12 @@ def plot_nonlinear_map(m, ax=None, colorbar: bool = True, floor: float = 1e3):
     return {"mesh": mesh, "colorbar": cb}
 
 
-def plot_stability_maps(linear, nonlinear=None, axes=None, overlay_boundary: bool = True):
+def plot_stability_maps(linear, nonlinear=None, ax=None, overlay_boundary: bool = True):
     """Linear (smallest damping) and nonlinear (ripple) maps side by side; the linear
-    stability boundary is overlaid on the nonlinear map.  Returns ``(axes, drawn)``."""
+    stability boundary is overlaid on the nonlinear map.  ``ax``: one or two axes.
+    Returns ``(axes, drawn)``."""
     n = 1 if nonlinear is None else 2
+    axes = ax
     if axes is None:
         fig, axes = plt.subplots(1, n, figsize=(6.0 * n, 4.8), layout="constrained", squeeze=False)
         axes = axes[0]
@@ -178,31 +186,31 @@ def plot_stability_maps(linear, nonlinear=None, axes=None, overlay_boundary: boo
         if overlay_boundary:
             mr = np.asarray(linear.max_real_part, dtype=float)
             if np.nanmin(mr) < 0 < np.nanmax(mr):
-                xv, _ = display(linear.x_name, linear.x_values)
-                yv, _ = display(linear.y_name, linear.y_values)
+                xv, _ = display(linear.x_name, linear.x_values, linear.x_unit)
+                yv, _ = display(linear.y_name, linear.y_values, linear.y_unit)
                 axes[1].contour(xv, yv, mr, levels=[0.0], colors="c", linewidths=1.4, linestyles="--")
                 axes[1].legend(handles=[plt.Line2D([], [], color="c", ls="--", label="linear stability boundary")],
                                loc="lower right", fontsize=7)
     return axes, drawn
 
 
-def plot_tradeoff(sweep, axes=None, recommendation=None, rated_flow: float | None = 90e-3 / 60,
+def plot_tradeoff(sweep, ax=None, recommendation=None, rated_flow: float | None = 90e-3 / 60,
                   recommendation_label: str | None = None):
     """The orifice trade-off against the swept parameter: stability, rapidity, immunity
     and (with the simulator) ripple; worst case over the sampled flows (solid) and at the
-    rated flow (dashed).
+    rated flow ``rated_flow`` [m^3/s] (dashed).  ``ax``: four axes or None.
 
     Returns ``(axes, lines)`` with ``lines`` a dict ``{metric or metric@rated: Line2D}``."""
-    from ..design import IMMUNITY_BAND
     has_nl = "reach_time" in sweep.metrics
+    axes = ax
     if axes is None:
         fig, axes = plt.subplots(2, 2, figsize=(11.0, 7.6), layout="constrained", sharex=True)
         axes = axes.ravel()
-    xv, xl = display(sweep.name, sweep.values)
+    xv, xl = display(sweep.name, sweep.values, sweep.unit)
     lines = {}
-    fr = f"{sweep.flows.min() * 60e3:.3g}-{sweep.flows.max() * 60e3:.3g} L/min"
+    fr = f"{to_lpm(sweep.flows.min()):.3g}-{to_lpm(sweep.flows.max()):.3g} L/min"
     rated = (rated_flow is not None and sweep.flows.min() <= rated_flow <= sweep.flows.max())
-    rl = f"{rated_flow * 60e3:.3g} L/min" if rated_flow else ""
+    rl = f"{to_lpm(rated_flow):.3g} L/min" if rated_flow else ""
 
     def both(ax, key, label, scale=1.0, color=None, rated_only=False):
         if not rated_only:
@@ -252,7 +260,7 @@ def plot_tradeoff(sweep, axes=None, recommendation=None, rated_flow: float | Non
     legend(ax, *extra)
 
     ax = axes[2]
-    both(ax, "flow_immunity", "attenuation of T over %.0e-%.0e rad/s" % IMMUNITY_BAND, color="C3")
+    both(ax, "flow_immunity", "attenuation of T over %.0e-%.0e rad/s" % tuple(sweep.flow_immunity_band), color="C3")
     both(ax, "immunity", "immunity of $p_s/Q$ (margins.immunity)", color="C8")
     ax.set_ylabel("high-frequency attenuation [dB]")
     ax.set_title("immunity (larger is better)", fontsize=10)
@@ -297,27 +305,29 @@ def plot_recommendation(rec, ax=None):
                                 label=f"required $\\zeta_{{min}}$ = {rec.requirement['min_damping']:.3g}"))
         ax.set_ylabel("smallest damping ratio [-]")
     for lo, hi in rec.feasible_intervals:
-        ax.axvspan(lo * 1e3, hi * 1e3, color="C2", alpha=0.12)
+        ax.axvspan(to_mm(lo), to_mm(hi), color="C2", alpha=0.12)
     if rec.d_r2 is not None:
-        drawn.append(ax.axvline(rec.d_r2 * 1e3, color="C2", lw=1.5, label=f"recommended d_r2 = {rec.d_r2 * 1e3:.4g} mm"))
+        drawn.append(ax.axvline(to_mm(rec.d_r2), color="C2", lw=1.5,
+                                label=f"recommended d_r2 = {to_mm(rec.d_r2):.4g} mm"))
     ax.set_xlabel("orifice diameter $d_{r2}$ [mm]")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
     return drawn
 
 
-def plot_uncertainty(res, axes=None, damping_threshold: float | None = 0.1, ripple_floor: float = 1.0):
+def plot_uncertainty(res, ax=None, damping_threshold: float | None = 0.1, ripple_floor: float = 1.0):
     """Uncertainty study: probability of stability (and of meeting a damping threshold)
     per candidate d_r2, distributions of the smallest damping ratio, of the reach time and
     of the ripple (with the simulator), and the sensitivity rankings.
 
-    ``ripple_floor`` [Pa]: ripples below it are drawn at the floor (log axis).
-    Returns ``(axes, drawn)``."""
+    ``ripple_floor`` [Pa]: ripples below it are drawn at the floor (log axis); ``ax``: a
+    sequence of axes (four, six with the simulator) or None.  Returns ``(axes, drawn)``."""
     has_nl = "ripple" in res.metrics
+    axes = ax
     if axes is None:
         fig, axes = plt.subplots(2, 3 if has_nl else 2, figsize=(13.5 if has_nl else 9.5, 7.6), layout="constrained")
         axes = axes.ravel()
-    d_mm = res.d_r2 * 1e3
+    d_mm = to_mm(res.d_r2)
     pos = np.arange(len(d_mm))
     ticks = [f"{v:.3g}" for v in d_mm]
     drawn = {}
@@ -369,7 +379,7 @@ def plot_uncertainty(res, axes=None, damping_threshold: float | None = 0.1, ripp
         ax.axvline(0, color="k", lw=0.8)
         ax.set_xlim(-1, 1)
         ax.set_xlabel(f"Spearman rank correlation with {label} [-]")
-        ax.set_title(f"sensitivity of {label} at d_r2 = {res.sensitivity_d_r2() * 1e3:.3g} mm", fontsize=10)
+        ax.set_title(f"sensitivity of {label} at d_r2 = {to_mm(res.sensitivity_d_r2()):.3g} mm", fontsize=10)
         return bars
 
     drawn["sensitivity"] = sens(axes[k], "min_damping", "$\\zeta_{min}$")

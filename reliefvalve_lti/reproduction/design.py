@@ -11,10 +11,14 @@ from __future__ import annotations
 import numpy as np
 
 from . import Section, Verdict
-from ..design import orifice_tradeoff, recommend, default_flow_range
-from ..stability_map import linear_stability_map, nonlinear_stability_map, evaluate_linear
+from ..batch import FLOW_IMMUNITY_BAND, evaluate_linear
+from ..recommend import recommend
 from ..simulation import charging_time_bound
+from ..stability_map import linear_stability_map, nonlinear_stability_map
+from ..study import default_flow_range
+from ..sweep import orifice_tradeoff
 from ..uncertainty import uncertainty_study, DEFAULT_DISTRIBUTIONS
+from ..units import to_lpm, to_mm
 
 REQUIRED_DAMPING = 0.10
 """Damping requirement of the report's recommendation [-] (a common design target for a
@@ -51,7 +55,12 @@ set pressure; decayed transients leave ~1e-8 Pa of numerical noise)."""
 
 
 def _mm(v):
-    return f"{v * 1e3:.3g} mm"
+    return f"{to_mm(v):.3g} mm"
+
+
+def _band(band):
+    """A frequency band [rad/s] as text, e.g. ``2e3-2e5``."""
+    return "-".join(f"{w:.0e}".replace("e+0", "e").replace("e+", "e") for w in band)
 
 
 def _ripple(v):
@@ -64,7 +73,7 @@ def build(ctx) -> Section:
     body, verdicts, readme = [], [], []
     q_lo, q_hi = default_flow_range(p)
     flows = np.linspace(q_lo, q_hi, GRID["flows"])
-    fr = f"{q_lo * 60e3:.3g}-{q_hi * 60e3:.3g} L/min"
+    fr = f"{to_lpm(q_lo):.3g}-{to_lpm(q_hi):.3g} L/min"
     rated = ctx.flow
 
     # -- recommendation for the paper's valve ---------------------------------------------
@@ -80,7 +89,7 @@ def build(ctx) -> Section:
 
     # -- trade-off --------------------------------------------------------------------------
     d_grid = np.linspace(0.2e-3, 2.0e-3, GRID["tradeoff_d_r2"])
-    tr = orifice_tradeoff(p, d_grid, flows, nonlinear=True, progress=False if ctx.quiet else None)
+    tr = orifice_tradeoff(p, d_r2=d_grid, flows=flows, nonlinear=True, progress=False if ctx.quiet else None)
     ctx.cache["design_tradeoff"] = tr
     z_w = tr.worst("min_damping")
     k_best = int(np.nanargmax(z_w))
@@ -89,7 +98,7 @@ def build(ctx) -> Section:
     from ..plotting.design import plot_tradeoff
     axes, _ = plot_tradeoff(tr, recommendation=rec_tight, rated_flow=tr.flows[i_rated],
                             recommendation_label=f"largest d_r2 with\n$\\zeta_{{min}}$ >= {TIGHT_DAMPING}:\n"
-                                                 f"{rec_tight.d_r2 * 1e3:.3g} mm" if rec_tight.feasible else None)
+                                                 f"{to_mm(rec_tight.d_r2):.3g} mm" if rec_tight.feasible else None)
     fig = axes[0].figure
     fig.suptitle(f"Orifice trade-off, Table 3 valve, {tr.flows.size} flows over {fr}", fontsize=11)
     ctx.save_figure(fig, "tradeoff_dr2.png")
@@ -99,12 +108,12 @@ def build(ctx) -> Section:
     reach = tr.at_flow("reach_time", tr.flows[i_rated])
     ripple_w = tr.worst("ripple")
     unstable_d = tr.values[tr.worst("max_real_part") >= 0]
-    contrast = evaluate_linear(p, tr.flows, "contrast")
+    contrast = evaluate_linear(p, flow=tr.flows, model="contrast")
     z_contrast = float(np.nanmin(contrast["min_damping"]))
     k_sat = int(np.argmax(bw_T >= 0.99 * np.nanmax(bw_T)))
     quiet = ripple_w < RIPPLE_OSCILLATING
     k_quiet = next((k for k in range(quiet.size) if quiet[k:].all()), None)
-    charge = float(charging_time_bound(p, tr.flows[i_rated]))
+    charge = float(charging_time_bound(p, flow=tr.flows[i_rated]))
     k_imm = int(np.nanargmax(imm_T))
     body += ["Beyond the paper: the design rule of Sec. 6 (\"R2 small enough for stability, as large as possible "
              "for speed\") evaluated for the Table 3 valve over its operating range "
@@ -112,7 +121,7 @@ def build(ctx) -> Section:
              f"![orifice trade-off](tradeoff_dr2.png)", "",
              "| d_r2 | worst zeta_min | worst max Re p [rad/s] | worst bandwidth of T [rad/s] | "
              "worst attenuation of T [dB] | reach time at "
-             f"{tr.flows[i_rated] * 60e3:.3g} L/min [ms] | worst ripple [MPa] |", "|---|---|---|---|---|---|---|"]
+             f"{to_lpm(tr.flows[i_rated]):.3g} L/min [ms] | worst ripple [MPa] |", "|---|---|---|---|---|---|---|"]
     shown = (0.2e-3, 0.3e-3, 0.4e-3, 0.55e-3, 0.6e-3, p.d_r2, 1.2e-3, 1.6e-3, 2.0e-3)
     for k in sorted({int(np.argmin(np.abs(tr.values - v))) for v in shown}):
         body.append(f"| {_mm(tr.values[k])} | {z_w[k]:.4f} | {tr.worst('max_real_part')[k]:.4g} | {bw_T[k]:.4g} | "
@@ -129,11 +138,11 @@ def build(ctx) -> Section:
              f"* **Rapidity.** The bandwidth of T (the valve taking over a flow change) grows from {bw_T[0]:.4g} "
              f"rad/s at {_mm(tr.values[0])} to {bw_T[-1]:.4g} rad/s and is within 1 % of its largest value from "
              f"{_mm(tr.values[k_sat])} on: R2 slows the valve only when it is small (the paper: R2 reduces the "
-             f"response speed). The nonlinear reach time of the 0 -> {tr.flows[i_rated] * 60e3:.3g} L/min step "
+             f"response speed). The nonlinear reach time of the 0 -> {to_lpm(tr.flows[i_rated]):.3g} L/min step "
              f"stays between {np.nanmin(reach) * 1e3:.4g} and {np.nanmax(reach) * 1e3:.4g} ms for every d_r2: it is "
              f"set by charging chamber A (V_A = {p.V_A * 1e6:.4g} mL; the charging-time bound "
              f"V_A p_s / (E Q) is {charge * 1e3:.3g} ms), not by the orifice.",
-             f"* **Immunity.** The attenuation of T over 2e3-2e5 rad/s falls from {imm_T[k_imm]:.3g} dB at "
+             f"* **Immunity.** The attenuation of T over {_band(FLOW_IMMUNITY_BAND)} rad/s falls from {imm_T[k_imm]:.3g} dB at "
              f"{_mm(tr.values[k_imm])} to {imm_T[-1]:.3g} dB at {_mm(tr.values[-1])}: the smaller the orifice, the fewer "
              "high-frequency flow disturbances move the poppets (the paper's immunity trend). The frequency-domain "
              f"part's immunity of p_s/Q is {np.nanmin(tr.worst('immunity')):.4g}-{np.nanmax(tr.worst('immunity')):.4g} "
@@ -168,9 +177,9 @@ def build(ctx) -> Section:
         f"Table 3: worst zeta_min {z_w[0]:.3f} at 0.2 mm, best {z_w[k_best]:.4f} at {_mm(tr.values[k_best])}",
         "differs",
         f"with V_A = {p.V_A * 1e6:.4g} mL a small orifice destabilises (linearly stable over {fr} only for d_r2 in "
-        + ", ".join(f"{a * 1e3:.3g}-{b * 1e3:.3g} mm" for a, b in rec_stab.feasible_intervals) + "); "
+        + ", ".join(f"{to_mm(a):.3g}-{to_mm(b):.3g} mm" for a, b in rec_stab.feasible_intervals) + "); "
         f"the rule holds only with a small chamber A: at V_A = {SMALL_VA * 1e6:.3g} mL stable only for d_r2 in "
-        + ", ".join(f"{a * 1e3:.3g}-{b * 1e3:.3g} mm" for a, b in rec_small0.feasible_intervals)))
+        + ", ".join(f"{to_mm(a):.3g}-{to_mm(b):.3g} mm" for a, b in rec_small0.feasible_intervals)))
 
     # -- stability maps d_r2 x V_A ------------------------------------------------------------
     d_map = np.linspace(0.2e-3, 2.0e-3, GRID["map_linear"])
@@ -182,7 +191,7 @@ def build(ctx) -> Section:
     ctx.cache["design_maps"] = (lm, nm)
     from ..plotting.design import plot_stability_maps
     axes, _ = plot_stability_maps(lm, nm)
-    axes[0].figure.suptitle(f"Stability over d_r2 x V_A at {rated * 60e3:.3g} L/min (Table 3 otherwise)", fontsize=11)
+    axes[0].figure.suptitle(f"Stability over d_r2 x V_A at {to_lpm(rated):.3g} L/min (Table 3 otherwise)", fontsize=11)
     ctx.save_figure(axes[0].figure, "stability_map_dr2_VA.png")
     lin_at_nl = linear_stability_map(p, x=("d_r2", nm.x_values), y=("V_A", nm.y_values), flow=rated)
     agree = np.mean(lin_at_nl.stable == (nm.ripple < RIPPLE_OSCILLATING))
@@ -193,8 +202,8 @@ def build(ctx) -> Section:
     body += ["### Where the orifice matters: stability map d_r2 x V_A", "",
              "![stability map](stability_map_dr2_VA.png)", "",
              f"Linear view {len(va_map)} x {len(d_map)} points, nonlinear view {len(nm.y_values)} x {len(nm.x_values)} "
-             f"step simulations (0 -> {rated * 60e3:.3g} L/min, long enough for chamber A to charge), at "
-             f"{rated * 60e3:.3g} L/min.", ""]
+             f"step simulations (0 -> {to_lpm(rated):.3g} L/min, long enough for chamber A to charge), at "
+             f"{to_lpm(rated):.3g} L/min.", ""]
     line = f"* {100 * lm.stable_fraction:.1f} % of the map is linearly stable. "
     if va_c.size:
         line += f"The contrast valve (no R2) is linearly unstable for V_A up to {va_c.max() * 1e6:.3g} mL"
@@ -212,14 +221,14 @@ def build(ctx) -> Section:
              f"where it is stable); the largest ripple is {_ripple(np.nanmax(nm.ripple))} MPa.", ""]
 
     # -- uncertainty ------------------------------------------------------------------------------
-    un = uncertainty_study(p, UNCERTAINTY_CANDIDATES, UNCERTAINTY_SAMPLES, UNCERTAINTY_SEED,
+    un = uncertainty_study(p, d_r2=UNCERTAINTY_CANDIDATES, samples=UNCERTAINTY_SAMPLES, seed=UNCERTAINTY_SEED,
                            flows=np.array([q_lo, rated, q_hi]), nonlinear=True, sim_flow=rated,
                            progress=False if ctx.quiet else None)
     ctx.cache["design_uncertainty"] = un
     axes, _ = un.plot(damping_threshold=REQUIRED_DAMPING)
     axes[0].figure.suptitle(f"Uncertainty: {un.n_samples} Latin-hypercube samples of {len(un.names)} coefficients "
-                            f"(seed {un.seed}); worst case over {q_lo * 60e3:.3g}, {rated * 60e3:.3g}, "
-                            f"{q_hi * 60e3:.3g} L/min", fontsize=10)
+                            f"(seed {un.seed}); worst case over {to_lpm(q_lo):.3g}, {to_lpm(rated):.3g}, "
+                            f"{to_lpm(q_hi):.3g} L/min", fontsize=10)
     ctx.save_figure(axes[0].figure, "uncertainty_dr2.png")
     pst, plo, phi = un.probability_stable()
     preq = un.probability("min_damping", REQUIRED_DAMPING)

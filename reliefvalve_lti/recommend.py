@@ -1,0 +1,332 @@
+"""The recommended orifice: the largest ``d_r2`` that meets a stated requirement over a flow range.
+
+The paper's rule (Sec. 6): R2 small enough for stability, as large as possible for
+speed.  :func:`recommend` scans the worst case over the flows of the smallest damping
+ratio (:func:`reliefvalve_lti.batch.evaluate_linear`) and/or of the step-response ripple
+(:func:`reliefvalve_lti.batch.nonlinear_metrics`) over a range of diameters, refines
+every edge by bisection and re-checks the answer by direct per-design evaluation.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .batch import evaluate_linear, nonlinear_metrics
+from .errors import ReliefValveError, OperatingPointError
+from .export import write_csv
+from .parameters import ParameterBatch, resolve_params
+from .steady_state import cracking_pressures
+from .study import D_R2_RANGE, default_flow_range
+from .units import to_lpm, to_mm, to_mpa
+
+__all__ = ["recommend", "Recommendation"]
+
+
+@dataclass
+class Recommendation:
+    """The largest ``d_r2`` that meets a stated requirement over a stated flow range.
+
+    Attributes
+    ----------
+    d_r2 : float or None
+        Recommended orifice diameter [m]; None if no diameter in the searched range
+        meets the requirement.
+    requirement : dict
+        ``{"min_damping": Z}`` [-] and/or ``{"max_ripple": R}`` [Pa].
+    flow_range : (float, float)
+        Flow range [m^3/s]; the requirement is checked at ``flows``.
+    flows : ndarray
+        The sampled flows [m^3/s] (``n_flows`` evenly spaced, ends included).
+    d_r2_range : (float, float)
+        Searched range [m].
+    margin : dict
+        By how much the recommendation meets each requirement, in the requirement's
+        unit: ``achieved worst-case damping - Z`` and ``R - achieved worst-case ripple``.
+    achieved : dict
+        Worst case over the flows at ``d_r2`` of each required metric, and ``worst_flow``.
+    above : dict
+        The same at ``d_r2_above``, the nearest diameter above found to fail (None when
+        the requirement still holds at the top of the range).
+    d_r2_above : float or None
+        [m]; ``d_r2_above - d_r2 <= tol``.
+    limited_by : str
+        ``"requirement"`` (the requirement fails just above) or ``"search range"`` (it
+        holds up to the top of the searched range) or ``"infeasible"``.
+    feasible_intervals : list of (float, float)
+        Every interval of ``d_r2`` in the searched range that meets the requirement
+        (edges refined by bisection) [m].
+    grid : dict
+        The coarse scan: ``d_r2`` [m] and the worst case of each required metric.
+    verified : bool
+        The requirement was re-checked by direct, per-design evaluation (one
+        :func:`reliefvalve_lti.linear_model.poles` call per flow) at ``d_r2`` (holds) and
+        at ``d_r2_above`` (fails).
+    tol : float
+        Bisection tolerance on ``d_r2`` reached [m].
+    """
+
+    d_r2: float | None
+    requirement: dict
+    flow_range: tuple
+    flows: np.ndarray
+    d_r2_range: tuple
+    margin: dict
+    achieved: dict
+    above: dict | None
+    d_r2_above: float | None
+    limited_by: str
+    feasible_intervals: list
+    grid: dict
+    verified: bool
+    tol: float = 1e-6
+
+    @property
+    def feasible(self) -> bool:
+        return self.d_r2 is not None
+
+    @property
+    def units(self) -> dict:
+        """SI units of the attributes (``d_r2`` [m], ``flow_range`` [m^3/s], requirements)."""
+        return {"d_r2": "m", "flow_range": "m^3/s", "min_damping": "1", "max_ripple": "Pa"}
+
+    def plot(self, ax=None, **kw):
+        """Worst-case damping against d_r2 with the requirement and the recommendation marked;
+        returns the artists drawn."""
+        from .plotting.design import plot_recommendation
+        return plot_recommendation(self, ax=ax, **kw)
+
+    def to_dict(self) -> dict:
+        return {"d_r2": self.d_r2, "feasible": self.feasible, "requirement": dict(self.requirement),
+                "flow_range": list(self.flow_range), "flows": np.asarray(self.flows).tolist(),
+                "d_r2_range": list(self.d_r2_range), "margin": dict(self.margin), "achieved": dict(self.achieved),
+                "above": self.above, "d_r2_above": self.d_r2_above, "limited_by": self.limited_by,
+                "feasible_intervals": [list(i) for i in self.feasible_intervals],
+                "grid": {k: np.asarray(v).tolist() for k, v in self.grid.items()},
+                "verified": self.verified, "tol": self.tol, "units": self.units}
+
+    def to_csv(self, path=None) -> str:
+        """The coarse scan as CSV: ``d_r2`` [m] and the worst case of each required metric (SI)."""
+        return write_csv(path, {k: np.asarray(v) for k, v in self.grid.items()})
+
+    def summary(self) -> str:
+        """One line: the recommendation and its margin (SI values shown in mm, L/min, MPa)."""
+        req = ", ".join(f"min damping >= {v:.4g}" if k == "min_damping" else f"ripple <= {to_mpa(v):.4g} MPa"
+                        for k, v in self.requirement.items())
+        fr = f"{to_lpm(self.flow_range[0]):.4g}-{to_lpm(self.flow_range[1]):.4g} L/min"
+        if not self.feasible:
+            best = self.grid.get("min_damping")
+            extra = (f"; the best worst-case damping found is {np.nanmax(best):.4g}" if best is not None else "")
+            return (f"no d_r2 in {to_mm(self.d_r2_range[0]):.4g}-{to_mm(self.d_r2_range[1]):.4g} mm meets {req} "
+                    f"over {fr}{extra}")
+        parts = []
+        for k, m in self.margin.items():
+            parts.append(f"damping margin {m:+.4g}" if k == "min_damping" else f"ripple margin {to_mpa(m):+.4g} MPa")
+        lim = ("the requirement fails just above, at "
+               f"{to_mm(self.d_r2_above):.5g} mm" if self.limited_by == "requirement"
+               else "the requirement holds up to the top of the searched range")
+        return (f"d_r2 = {to_mm(self.d_r2):.5g} mm meets {req} over {fr} ({', '.join(parts)}); {lim}")
+
+
+def _worst_linear(params, d, flows, model="original"):
+    """Worst-case (over flows) min damping for each diameter in ``d`` (1-D) [-]."""
+    D, F = np.meshgrid(d, flows, indexing="ij")
+    res = evaluate_linear(ParameterBatch.from_base(params, d_r2=D), flow=F, model=model)
+    z = res["min_damping"]
+    if not res["main_open"].all():
+        bad = F[~res["main_open"]].min()
+        raise OperatingPointError(
+            f"flow range: at {to_lpm(bad):.4g} L/min the main poppet is seated; the damping requirement needs "
+            f"the main stage open (this valve opens its main stage at {to_lpm(cracking_pressures(params).main_flow):.4g} "
+            f"L/min)")
+    k = np.argmin(z, axis=1)
+    return z.min(axis=1), flows[k]
+
+
+def _worst_ripple(params, d, flows, model, sim_options):
+    D, F = np.meshgrid(d, flows, indexing="ij")
+    res = nonlinear_metrics(ParameterBatch.from_base(params, d_r2=D), flow=F, model=model, **sim_options)
+    r = np.asarray(res["ripple"])
+    k = np.argmax(r, axis=1)
+    return r.max(axis=1), flows[k]
+
+
+def recommend(params=None, *, min_damping: float | None = None, max_ripple: float | None = None,
+              flow_range=None, n_flows: int = 12, d_r2_range=D_R2_RANGE, n_grid: int = 37, tol: float = 1e-6,
+              ripple_flows: int = 3, ripple_tol: float = 1e-5, sim_options: dict | None = None) -> Recommendation:
+    """The largest orifice diameter ``d_r2`` that meets a requirement over a flow range.
+
+    The paper's rule (Sec. 6): R2 small enough for stability, as large as possible for
+    speed.  Requirements: the smallest damping ratio of the full coupled poles is at
+    least ``min_damping`` at every sampled flow, and/or the nonlinear step-response
+    ripple is at most ``max_ripple`` [Pa] at ``ripple_flows`` flows of the range.
+
+    Method: the worst case over the flows is scanned on ``n_grid`` diameters over
+    ``d_r2_range``; the largest diameter that meets the requirement and its failing
+    neighbour above bracket the answer, refined by bisection to ``tol`` (``ripple_tol``
+    with a ripple requirement).  Every feasible interval's edges are refined the same
+    way.  Feasible islands narrower than the scan step can be missed; increase
+    ``n_grid`` to look closer.  The result is re-checked by direct per-design
+    evaluation (``verified``).
+
+    Parameters
+    ----------
+    params : ValveParameters, optional
+        Default Table 3.
+    min_damping : float, optional
+        Required smallest damping ratio [-].
+    max_ripple : float, optional
+        Largest allowed ripple [Pa] (needs the nonlinear simulator).
+    flow_range : (float, float), optional
+        [m^3/s]; default :func:`default_flow_range`.
+    n_flows : int
+        Flows sampled evenly over the range, ends included.
+    d_r2_range : (float, float)
+        Searched diameters [m].
+    n_grid : int
+        Diameters of the coarse scan.
+    tol : float
+        Bisection tolerance on d_r2 [m].
+    ripple_flows : int
+        Flows of the range at which the ripple requirement is simulated (ends included).
+    ripple_tol : float
+        Bisection tolerance on d_r2 with a ripple requirement [m].
+    sim_options : dict, optional
+        Passed to the simulator.
+
+    Returns
+    -------
+    Recommendation
+
+    Examples
+    --------
+    >>> r = recommend(min_damping=0.1, flow_range=(10 / 60e3, 120 / 60e3))
+    >>> r.limited_by, round(to_mm(r.d_r2), 3)
+    ('search range', 2.0)
+    """
+    base = resolve_params(params)
+    if min_damping is None and max_ripple is None:
+        raise ReliefValveError("requirement: give min_damping and/or max_ripple")
+    req = {}
+    if min_damping is not None:
+        if not np.isfinite(min_damping) or not -1.0 <= min_damping <= 1.0:
+            raise ReliefValveError(f"min_damping: {min_damping!r} must be a damping ratio between -1 and 1")
+        req["min_damping"] = float(min_damping)
+    if max_ripple is not None:
+        if not np.isfinite(max_ripple) or max_ripple <= 0:
+            raise ReliefValveError(f"max_ripple: {max_ripple!r} Pa must be positive")
+        req["max_ripple"] = float(max_ripple)
+    if flow_range is None:
+        flow_range = default_flow_range(base)
+    try:
+        q_lo, q_hi = (float(v) for v in flow_range)
+    except (TypeError, ValueError):
+        raise ReliefValveError(f"flow range: expected (low, high) in m^3/s, got {flow_range!r}") from None
+    if not (0 < q_lo <= q_hi) or not np.isfinite(q_hi):
+        raise ReliefValveError(f"flow range: ({q_lo!r}, {q_hi!r}) m^3/s must satisfy 0 < low <= high")
+    d_lo, d_hi = (float(v) for v in d_r2_range)
+    if not (0 < d_lo < d_hi):
+        raise ReliefValveError(f"d_r2 range: ({d_lo!r}, {d_hi!r}) m must satisfy 0 < low < high")
+    flows = np.linspace(q_lo, q_hi, max(int(n_flows), 1)) if q_hi > q_lo else np.array([q_lo])
+    sim_options = dict(sim_options or {})
+    rflows = np.linspace(q_lo, q_hi, max(int(ripple_flows), 1)) if q_hi > q_lo else np.array([q_lo])
+
+    def evaluate(d):
+        d = np.atleast_1d(np.asarray(d, dtype=float))
+        out, slack = {}, []
+        if "min_damping" in req:
+            z, wf = _worst_linear(base, d, flows)
+            out["min_damping"], out["worst_flow_damping"] = z, wf
+            slack.append(z - req["min_damping"])
+        if "max_ripple" in req:
+            r, wf = _worst_ripple(base, d, rflows, "original", sim_options)
+            out["ripple"], out["worst_flow_ripple"] = r, wf
+            slack.append((req["max_ripple"] - r) / req["max_ripple"])
+        return out, np.min(slack, axis=0)
+
+    grid = np.linspace(d_lo, d_hi, int(n_grid))
+    g_out, g_slack = evaluate(grid)
+    ok = g_slack >= 0
+    step_tol = ripple_tol if "max_ripple" in req else tol
+
+    def refine(a, b):
+        """Edge between a (meets) and b (fails), returns (meets, fails)."""
+        while abs(b - a) > step_tol:
+            m = 0.5 * (a + b)
+            if evaluate(m)[1][0] >= 0:
+                a = m
+            else:
+                b = m
+        return a, b
+
+    intervals = []
+    i = 0
+    while i < grid.size:
+        if ok[i]:
+            j = i
+            while j + 1 < grid.size and ok[j + 1]:
+                j += 1
+            lo = grid[i] if i == 0 else refine(grid[i], grid[i - 1])[0]
+            hi = grid[j] if j == grid.size - 1 else refine(grid[j], grid[j + 1])[0]
+            intervals.append((float(lo), float(hi)))
+            i = j + 1
+        else:
+            i += 1
+    grid_out = {"d_r2": grid, **{k: v for k, v in g_out.items() if not k.startswith("worst_flow")}}
+    if not intervals:
+        return Recommendation(d_r2=None, requirement=req, flow_range=(q_lo, q_hi), flows=flows,
+                              d_r2_range=(d_lo, d_hi), margin={}, achieved={}, above=None, d_r2_above=None,
+                              limited_by="infeasible", feasible_intervals=[], grid=grid_out, verified=False,
+                              tol=step_tol)
+    j = int(np.nonzero(ok)[0][-1])
+    if j == grid.size - 1:
+        d_rec, d_above, limited = float(grid[-1]), None, "search range"
+    else:
+        d_rec, d_above = refine(grid[j], grid[j + 1])
+        d_rec, d_above, limited = float(d_rec), float(d_above), "requirement"
+    rec_out, _ = evaluate(d_rec)
+    achieved = {k: float(v[0]) for k, v in rec_out.items()}
+    margin = {}
+    if "min_damping" in req:
+        margin["min_damping"] = achieved["min_damping"] - req["min_damping"]
+    if "max_ripple" in req:
+        margin["max_ripple"] = req["max_ripple"] - achieved["ripple"]
+    above = None
+    if d_above is not None:
+        ab, _ = evaluate(d_above)
+        above = {k: float(v[0]) for k, v in ab.items()}
+    verified = _verify(base, d_rec, d_above, flows, req, achieved, above)
+    return Recommendation(d_r2=d_rec, requirement=req, flow_range=(q_lo, q_hi), flows=flows,
+                          d_r2_range=(d_lo, d_hi), margin=margin, achieved=achieved, above=above,
+                          d_r2_above=d_above, limited_by=limited, feasible_intervals=intervals, grid=grid_out,
+                          verified=verified, tol=step_tol)
+
+
+def _direct_min_damping(params, d, flows):
+    """Worst-case damping by the core's per-design route (one ``poles()`` call per flow)."""
+    from .linear_model import poles
+    p = params.replace(d_r2=d, allow_implausible=True)
+    z = []
+    for q in flows:
+        pl = poles(p, flow=float(q))
+        z.append(float(np.min(-pl.real / np.abs(pl))))
+    return min(z)
+
+
+def _verify(params, d_rec, d_above, flows, req, achieved, above) -> bool:
+    """Re-check the damping requirement per design; the ripple figure is re-used (it is a
+    direct evaluation already)."""
+    ok = True
+    if "min_damping" in req:
+        z = _direct_min_damping(params, d_rec, flows)
+        ok &= z >= req["min_damping"] and abs(z - achieved["min_damping"]) <= 1e-9
+        if d_above is not None and above is not None and "min_damping" in above:
+            za = _direct_min_damping(params, d_above, flows)
+            # above fails on the combined requirement; with damping alone it must fail on damping
+            if "max_ripple" not in req:
+                ok &= za < req["min_damping"]
+    if "max_ripple" in req:
+        ok &= achieved["ripple"] <= req["max_ripple"]
+        if above is not None and "min_damping" not in req:
+            ok &= above["ripple"] > req["max_ripple"]
+    return bool(ok)
