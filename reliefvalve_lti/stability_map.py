@@ -41,7 +41,7 @@ from .units import from_lpm  # noqa: F401  (used by the docstring example)
 __all__ = ["linear_stability_map", "LinearStabilityMap", "nonlinear_stability_map", "NonlinearStabilityMap"]
 
 
-def _axes(params, x, y, model):
+def _axes(x, y, model):
     """Validated axes ``(xa, ya)`` of a map; the contrast valve has no R2 to put on an axis."""
     xa = axis_spec(default_axis(x), "x")
     ya = axis_spec(default_axis(y), "y")
@@ -186,7 +186,7 @@ def linear_stability_map(params=None, *, x=("d_r2", None), y=(AXIS_FLOW, None), 
     check_model(model)
     base = resolve_params(params)
     flow = resolve_flow(base, flow)
-    xa, ya = _axes(base, x, y, model)
+    xa, ya = _axes(x, y, model)
     fields, flows, shape = grid_points(base, [ya, xa], flow=flow)
     study = study_description("linear_stability_map", base, [ya, xa], flow=flow, model=model)
     res = run_points(base, fields=fields, flows=flows, task="linear", model=model, executor=executor, client=client,
@@ -313,7 +313,7 @@ def nonlinear_stability_map(params=None, *, x=("d_r2", None), y=(AXIS_FLOW, None
     check_model(model)
     base = resolve_params(params)
     flow = resolve_flow(base, flow)
-    xa, ya = _axes(base, x, y, model)
+    xa, ya = _axes(x, y, model)
     fields, flows, shape = grid_points(base, [ya, xa], flow=flow)
     options = {"t_end": t_end, "sim_options": dict(sim_options or {})}
     study = study_description("nonlinear_stability_map", base, [ya, xa], flow=flow, model=model)
