@@ -32,7 +32,7 @@ def main(argv=None):
     # check it directly: worst-case damping over the flow range at d_r2 and 5 % above it
     for d in (rec.d_r2, 1.05 * rec.d_r2):
         batch = rv.ValveParameters.batch(params, d_r2=np.full(flows.shape, d))
-        worst = float(np.min(rv.min_damping(batch, flows)))
+        worst = float(np.min(rv.min_damping(batch, flow=flows)))
         print(f"d_r2 = {d * 1e3:.3f} mm: least damping ratio over 30-120 L/min = {worst:.4f} "
               f"({'meets' if worst >= zeta_min else 'misses'} {zeta_min})")
     return 0

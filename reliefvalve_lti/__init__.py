@@ -24,9 +24,11 @@ from .block_diagram import block_diagram, BlockDiagram
 from .loops import (loop_transfer_functions, loop_coefficients, approximate_loops, approximation_errors,
                     assumption_checks, bode_data, LOOP_NAMES)
 from .margins import (all_margins, stability_analysis, loop_analysis, coupled_analysis, StabilityAnalysis,
-                      transmission_zeros, pole_modes, bandwidth, immunity, min_damping, qualities, IMMUNITY_BAND)
+                      transmission_zeros, pole_modes, bandwidth, immunity, min_damping, qualities, NOISE_BAND,
+                      closed_loop_metrics, ClosedLoopMetrics)
 from .locus import parameter_locus, ParameterLocus
-from .normalisation import normalisation_roots, classify, condition_thresholds, dr2_ranges, normalisation_curves
+from .normalisation import (normalisation_roots, classify, condition_thresholds, dr2_ranges, dr2_for_ratio,
+                            normalisation_curves)
 from .stability_map import linear_stability_map, LinearStabilityMap, nonlinear_stability_map, NonlinearStabilityMap
 from .design import parameter_sweep, orifice_tradeoff, SweepResult, recommend, Recommendation
 from .uncertainty import uncertainty_study, UncertaintyResult

@@ -55,8 +55,8 @@ import numpy as np
 from .coefficients import coefficients
 from .errors import ReliefValveError
 from .linear_model import check_model
-from .parameters import ValveParameters
-from .steady_state import operating_point, OperatingPoint, RATED_FLOW
+from .parameters import resolve_params
+from .steady_state import operating_point, OperatingPoint, resolve_flow
 
 __all__ = ["Block", "BlockDiagram", "block_diagram", "CIRCUITS"]
 
@@ -171,8 +171,8 @@ class BlockDiagram:
             The loop gain ``L = -(returned signal)/(injected signal)`` [-].
         """
         import control
-        from .loops import check_loop_name
-        check_loop_name(name)
+        if name not in _LOOPS:   # the names of loops.LOOP_NAMES (not imported: loops sits above this module)
+            raise ReliefValveError(f"loop: {name!r} is not one of {', '.join(_LOOPS)}")
         if not name.endswith(self.model):
             raise ReliefValveError(f"loop: {name!r} does not belong to the {self.model} valve's diagram")
         sig, at, keep = _LOOPS[name]
@@ -227,7 +227,7 @@ def _junction(name, gains: dict, out):
                       np.array([list(gains.values())], dtype=float), inputs=list(gains), outputs=[out], name=name)
 
 
-def block_diagram(params=None, flow=RATED_FLOW, model: str = "original",
+def block_diagram(params=None, *, flow=None, model: str = "original",
                   op: OperatingPoint | None = None) -> BlockDiagram:
     """Build the block diagram of Fig. 5 (original) or Fig. 6 (contrast).
 
@@ -235,8 +235,9 @@ def block_diagram(params=None, flow=RATED_FLOW, model: str = "original",
     ----------
     params : ValveParameters, optional
         Default Table 3.
-    flow : float
-        Flow ``Q_p - Q_L`` [m^3/s], default 90 L/min.
+    flow : float, optional
+        Flow ``Q_p - Q_L`` [m^3/s], default the operating flow
+        (:func:`~reliefvalve_lti.steady_state.resolve_flow`).
     model : {"original", "contrast"}
     op : OperatingPoint, optional
         Precomputed operating point.
@@ -256,9 +257,9 @@ def block_diagram(params=None, flow=RATED_FLOW, model: str = "original",
     """
     import control
     check_model(model)
-    p = ValveParameters() if params is None else params
+    p = resolve_params(params)
     if op is None:
-        op = operating_point(p, flow)
+        op = operating_point(p, flow=resolve_flow(p, flow))
     op.require_main_open("the block diagram")
     c = coefficients(p, op=op)
     v = {k: float(np.asarray(val)) for k, val in c.items()}

@@ -61,7 +61,7 @@ __all__ = ["frequency_metrics", "loop_margins", "pressure_loop_response", "evalu
 IMMUNITY_BAND = (2.0e3, 2.0e5)
 """Band of ``flow_immunity`` [rad/s]: above the pressure-loop bandwidth (a few hundred
 rad/s at Table 3), containing both poppet resonances (about 5.5e3 and 1.7e4 rad/s at
-Table 3).  (``immunity`` uses :data:`reliefvalve_lti.margins.IMMUNITY_BAND`.)"""
+Table 3).  (``immunity`` uses :data:`reliefvalve_lti.margins.NOISE_BAND`.)"""
 
 DEFAULT_OMEGA = np.logspace(0.0, 7.0, 701)
 """Frequency grid of the vectorised frequency-domain metrics [rad/s] (100 points per

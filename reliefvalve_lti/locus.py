@@ -20,10 +20,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from . import lti
 from .errors import ReliefValveError
-from .linear_model import check_model, state_matrices, STATE_NAMES
-from .parameters import ValveParameters, ParameterBatch, resolve_name, parameter_info
-from .steady_state import operating_point, RATED_FLOW
+from .linear_model import check_model, state_matrices
+from .parameters import ValveParameters, resolve_name, parameter_info, resolve_params
+from .steady_state import operating_point, resolve_flow
 
 __all__ = ["ParameterLocus", "parameter_locus", "track_branches"]
 
@@ -90,8 +91,8 @@ class ParameterLocus:
 
     @property
     def min_damping(self) -> np.ndarray:
-        """Smallest damping ratio at each value [-]."""
-        return np.min(-self.poles.real / np.abs(self.poles), axis=1)
+        """Smallest damping ratio at each value [-] (:func:`reliefvalve_lti.lti.damping_ratio`)."""
+        return np.min(lti.damping_ratio(self.poles), axis=1)
 
     @property
     def branches(self) -> list:
@@ -112,12 +113,7 @@ class ParameterLocus:
         for i in np.nonzero(np.sign(mr[:-1]) != np.sign(mr[1:]))[0]:
             a, b = float(self.values[i]), float(self.values[i + 1])
             sa = np.sign(mr[i])
-            for _ in range(iterations):
-                m = 0.5 * (a + b)
-                if np.sign(_max_real(self, m)) == sa:
-                    a = m
-                else:
-                    b = m
+            a, b = lti.bisect(lambda m: np.sign(_max_real(self, m)) != sa, a, b, n=iterations, at_lo=False)
             v = 0.5 * (a + b)
             pl = _poles_at(self, v)
             w = float(abs(pl[np.argmax(pl.real)].imag))
@@ -135,8 +131,9 @@ class ParameterLocus:
                 "max_real_part": self.max_real_part.tolist(), "min_damping": self.min_damping.tolist(),
                 "stability_boundaries": self.stability_boundaries()}
 
-    def to_csv(self, path):
-        """Write one row per value: the value, then Re and Im of each branch."""
+    def to_csv(self, path=None) -> str:
+        """One row per value: the value, then Re and Im of each branch, as CSV text (written
+        atomically to ``path`` when given)."""
         from .export import write_csv
         cols = {f"{self.name} [{self.unit}]": self.values}
         for j, b in enumerate(self.branches):
@@ -154,7 +151,7 @@ def _sweep_inputs(name, values, params, flow):
 
 def _raw_poles(name, values, params, flow, model):
     p, q = _sweep_inputs(name, values, params, flow)
-    op = operating_point(p, q, warn=False)
+    op = operating_point(p, flow=q, warn=False)
     op.require_main_open(f"the {name} locus")
     return np.linalg.eigvals(state_matrices(p, model=model, op=op).A)
 
@@ -168,21 +165,21 @@ def _max_real(locus, value):
     return float(np.max(_poles_at(locus, value).real))
 
 
-def parameter_locus(name: str = "d_r2", values=None, params=None, flow=RATED_FLOW,
+def parameter_locus(params=None, *, name: str = "d_r2", values=None, flow=None,
                     model: str = "original") -> ParameterLocus:
     """Poles of the full coupled model as one parameter varies, each point at its own operating point.
 
     Parameters
     ----------
+    params : ValveParameters, optional
+        Base parameter set, default Table 3.
     name : str
         A :class:`ValveParameters` field (e.g. ``"d_r2"``, ``"V_B"``) or ``"flow"``.
     values : array_like
         The values swept, SI units ([m] for ``d_r2``, [m^3/s] for the flow);
         default for ``d_r2``: 400 points from 0.1 to 2.0 mm.
-    params : ValveParameters, optional
-        Base parameter set, default Table 3.
-    flow : float
-        Flow [m^3/s] (ignored when ``name == "flow"``).
+    flow : float, optional
+        Flow [m^3/s] (ignored when ``name == "flow"``), default the operating flow.
     model : {"original", "contrast"}
 
     Returns
@@ -199,12 +196,12 @@ def parameter_locus(name: str = "d_r2", values=None, params=None, flow=RATED_FLO
     Examples
     --------
     >>> import numpy as np
-    >>> loc = parameter_locus("d_r2", np.linspace(0.2e-3, 2e-3, 50))
+    >>> loc = parameter_locus(name="d_r2", values=np.linspace(0.2e-3, 2e-3, 50))
     >>> loc.poles.shape
     (50, 7)
     """
     check_model(model)
-    p = ValveParameters() if params is None else params
+    p = resolve_params(params)
     if name != "flow":
         name = resolve_name(name)
         unit = parameter_info(name)["unit"].replace("**", "^")
@@ -219,6 +216,8 @@ def parameter_locus(name: str = "d_r2", values=None, params=None, flow=RATED_FLO
     values = np.asarray(values, dtype=float).ravel()
     if values.size < 2:
         raise ReliefValveError(f"values: a locus needs at least 2 values of {name!r}, got {values.size}")
+    if name != "flow":
+        flow = resolve_flow(p, flow)
     pl = _raw_poles(name, values, p, flow, model)
     return ParameterLocus(name, values, unit, track_branches(pl), model, p,
                           values if name == "flow" else flow)

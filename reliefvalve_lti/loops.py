@@ -48,11 +48,11 @@ from dataclasses import dataclass, field, asdict
 
 import numpy as np
 
-from . import symbolic
+from . import lti, symbolic
 from .coefficients import coefficients
 from .errors import ReliefValveError
-from .parameters import ValveParameters
-from .steady_state import operating_point, OperatingPoint, RATED_FLOW
+from .parameters import resolve_params
+from .steady_state import operating_point, OperatingPoint, resolve_flow
 
 __all__ = ["LOOP_NAMES", "LOOP_EQUATIONS", "APPROXIMATIONS", "loop_coefficients", "loop_transfer_functions",
            "approximate_loops", "approximation_errors", "ApproximationError", "assumption_checks",
@@ -85,9 +85,9 @@ def check_loop_name(name: str) -> str:
 
 
 def _op(params, flow, op):
-    p = ValveParameters() if params is None else params
+    p = resolve_params(params)
     if op is None:
-        op = operating_point(p, flow)
+        op = operating_point(p, flow=resolve_flow(p, flow))
     op.require_main_open("the loop analysis")
     return p, op
 
@@ -103,15 +103,16 @@ def _loop_exprs():
     return tuple(exprs), index
 
 
-def loop_coefficients(params=None, flow=RATED_FLOW, op: OperatingPoint | None = None) -> dict:
+def loop_coefficients(params=None, *, flow=None, op: OperatingPoint | None = None) -> dict:
     """Numerator and denominator coefficients of the exact loops, vectorised.
 
     Parameters
     ----------
     params : ValveParameters or ParameterBatch, optional
         Default Table 3.
-    flow : float or array_like
-        Flow ``Q_p - Q_L`` [m^3/s], default 90 L/min.
+    flow : float or array_like, optional
+        Flow ``Q_p - Q_L`` [m^3/s], default the operating flow
+        (:func:`~reliefvalve_lti.steady_state.resolve_flow`).
     op : OperatingPoint, optional
         Precomputed operating point (``flow`` is then ignored).
 
@@ -136,15 +137,15 @@ def loop_coefficients(params=None, flow=RATED_FLOW, op: OperatingPoint | None = 
     return out
 
 
-def loop_transfer_functions(params=None, flow=RATED_FLOW, op: OperatingPoint | None = None) -> dict:
+def loop_transfer_functions(params=None, *, flow=None, op: OperatingPoint | None = None) -> dict:
     """The exact loops Eqs. (28), (31), (32), (34) as ``control.TransferFunction``.
 
     Parameters
     ----------
     params : ValveParameters, optional
         One parameter set, default Table 3.
-    flow : float
-        Flow [m^3/s], default 90 L/min.
+    flow : float, optional
+        Flow [m^3/s], default the operating flow.
     op : OperatingPoint, optional
         Precomputed operating point.
 
@@ -161,7 +162,7 @@ def loop_transfer_functions(params=None, flow=RATED_FLOW, op: OperatingPoint | N
     21.18
     """
     import control
-    coeffs = loop_coefficients(params, flow, op)
+    coeffs = loop_coefficients(params, flow=flow, op=op)
     out = {}
     for name, (num, den) in coeffs.items():
         if num.ndim != 1:
@@ -205,8 +206,17 @@ def _approx_polys(p, op, c) -> dict:
     return out
 
 
-def approximate_loops(params=None, flow=RATED_FLOW, op: OperatingPoint | None = None) -> dict:
+def approximate_loops(params=None, *, flow=None, op: OperatingPoint | None = None) -> dict:
     """The paper's approximate loop forms as ``control.TransferFunction``.
+
+    Parameters
+    ----------
+    params : ValveParameters, optional
+        One parameter set, default Table 3.
+    flow : float, optional
+        Flow [m^3/s], default the operating flow.
+    op : OperatingPoint, optional
+        Precomputed operating point.
 
     Returns
     -------
@@ -226,21 +236,6 @@ def approximate_loops(params=None, flow=RATED_FLOW, op: OperatingPoint | None = 
         lead = den[0]
         out[key] = control.tf(num / lead, den / lead, name=key, inputs="e", outputs="r")
     return out
-
-
-def _freqresp(sys, omega):
-    """Complex frequency response of a SISO system at ``omega`` [rad/s]."""
-    import control
-    if isinstance(sys, control.TransferFunction):
-        num, den = sys.num[0][0], sys.den[0][0]
-        s = 1j * np.asarray(omega, dtype=float)
-        return np.polyval(num, s) / np.polyval(den, s)
-    return np.asarray(sys(1j * np.asarray(omega, dtype=float))).reshape(-1)
-
-
-def _wrap_deg(a):
-    """Wrap angles [deg] into (-180, 180]."""
-    return 180.0 - np.mod(180.0 - np.asarray(a), 360.0)
 
 
 @dataclass(frozen=True)
@@ -281,7 +276,7 @@ class ApproximationError:
         return d
 
 
-def approximation_errors(params=None, flow=RATED_FLOW, band=DEFAULT_BAND, n: int = 3000,
+def approximation_errors(params=None, *, flow=None, band=DEFAULT_BAND, n: int = 3000,
                          op: OperatingPoint | None = None, keys=None, reference: str = "exact") -> dict:
     """Errors of the approximate forms against the exact loops.
 
@@ -289,8 +284,8 @@ def approximation_errors(params=None, flow=RATED_FLOW, band=DEFAULT_BAND, n: int
     ----------
     params : ValveParameters, optional
         Default Table 3.
-    flow : float
-        Flow [m^3/s], default 90 L/min.
+    flow : float, optional
+        Flow [m^3/s], default the operating flow.
     band : (float, float)
         Frequency band [rad/s], default :data:`DEFAULT_BAND`.
     n : int
@@ -325,9 +320,9 @@ def approximation_errors(params=None, flow=RATED_FLOW, band=DEFAULT_BAND, n: int
             ref_sys, loop = approx["eq35"], "eq35"
         else:
             ref_sys = exact[loop]
-        ge, ga = _freqresp(ref_sys, w), _freqresp(approx[key], w)
+        ge, ga = lti.frequency_response(ref_sys, w), lti.frequency_response(approx[key], w)
         db = np.abs(20 * np.log10(np.abs(ga) / np.abs(ge)))
-        deg = np.abs(_wrap_deg(np.degrees(np.angle(ga / ge))))
+        deg = np.abs(lti.wrap_phase_deg(np.degrees(np.angle(ga / ge))))
         i, j = int(np.argmax(db)), int(np.argmax(deg))
         out[key] = ApproximationError(key, text, loop, (lo, hi), float(db[i]), float(w[i]),
                                       float(deg[j]), float(w[j]))
@@ -373,7 +368,7 @@ class AssumptionCheck:
         return asdict(self)
 
 
-def assumption_checks(params=None, flow=RATED_FLOW, factor: float = 10.0,
+def assumption_checks(params=None, *, flow=None, factor: float = 10.0,
                       op: OperatingPoint | None = None) -> dict:
     """The text's assumptions as numbers at the operating point.
 
@@ -392,12 +387,23 @@ def assumption_checks(params=None, flow=RATED_FLOW, factor: float = 10.0,
                                                              s-coefficients of the denominator)
     ============  =========================================  ==========================================
 
+    Parameters
+    ----------
+    params : ValveParameters, optional
+        One parameter set, default Table 3.
+    flow : float, optional
+        Flow [m^3/s], default the operating flow.
+    factor : float
+        Ratio for ``>>`` [-].
+    op : OperatingPoint, optional
+        Precomputed operating point.
+
     Returns
     -------
     dict
         ``{key: AssumptionCheck}``.
     """
-    from .margins import all_margins
+    import control
     p, op = _op(params, flow, op)
     c = coefficients(p, op=op)
     f = lambda k: float(np.asarray(c[k]))  # noqa: E731
@@ -412,7 +418,8 @@ def assumption_checks(params=None, flow=RATED_FLOW, factor: float = 10.0,
         f"omega_4 = {f('omega_4'):.4g} rad/s, omega_7 = {f('omega_7'):.4g} rad/s")
     add("Kh1_Km1", "K_h1 >> K_m1", "Sec. 4.3.1, Eqs. (40)-(42)", "K_h1/K_m1", f("K_h1") / f("K_m1"))
     L = loop_transfer_functions(p, op=op)["pilot-original"]
-    wgc = all_margins(L).gain_crossovers
+    # every gain crossover (control.stability_margins, as reliefvalve_lti.margins.all_margins)
+    wgc = np.atleast_1d(np.asarray(control.stability_margins(L, returnall=True)[4], dtype=float))
     w_ref = float(np.max(wgc)) if len(wgc) else f("omega_2")
     lead = np.degrees(np.arctan(w_ref / f("omega_7")))
     add("w7_high", "omega_7 is high", "Secs. 4.2, 4.3.3", "omega_7/omega_gc(pilot-original)",
@@ -434,12 +441,14 @@ def assumption_checks(params=None, flow=RATED_FLOW, factor: float = 10.0,
 class BodeData:
     """Frequency responses of several SISO systems on one frequency grid.
 
+    Each response is a ``control.FrequencyResponseData`` (from
+    :func:`control.frequency_response`); the class adds the labels, the styles, the
+    continuously unwrapped phase, the plot and the CSV export.
+
     Attributes
     ----------
-    omega : ndarray
-        Frequencies [rad/s].
-    response : dict
-        ``{label: complex ndarray}``.
+    frd : dict
+        ``{label: control.FrequencyResponseData}`` (SISO), all on the grid :attr:`omega`.
     title : str
     units : str
         Unit of the magnitude (``"-"`` for loop gains).
@@ -447,11 +456,20 @@ class BodeData:
         Optional ``{label: matplotlib keyword dict}``.
     """
 
-    omega: np.ndarray
-    response: dict
+    frd: dict
     title: str = ""
     units: str = "-"
     styles: dict = field(default_factory=dict)
+
+    @property
+    def omega(self) -> np.ndarray:
+        """Frequencies [rad/s], increasing."""
+        return np.asarray(next(iter(self.frd.values())).omega, dtype=float)
+
+    @property
+    def response(self) -> dict:
+        """``{label: complex ndarray}`` ``G(j omega)`` [unit of G]."""
+        return {k: np.asarray(v.frdata[0, 0], dtype=complex) for k, v in self.frd.items()}
 
     @property
     def magnitude_db(self) -> dict:
@@ -464,11 +482,12 @@ class BodeData:
         out = {}
         for k, v in self.response.items():
             ph = np.degrees(np.unwrap(np.angle(v)))
-            out[k] = ph - 360.0 * np.round((ph[0] - _wrap_deg(ph[0])) / 360.0)
+            out[k] = ph - 360.0 * np.round((ph[0] - lti.wrap_phase_deg(ph[0])) / 360.0)
         return out
 
     def plot(self, ax=None, hz: bool = False, **kwargs):
-        """Bode plot (see :func:`reliefvalve_lti.plotting.frequency.plot_bode`)."""
+        """Bode plot (see :func:`reliefvalve_lti.plotting.frequency.plot_bode`); returns
+        ``{label: (magnitude line, phase line)}``."""
         from .plotting.frequency import plot_bode
         return plot_bode(self, ax=ax, hz=hz, **kwargs)
 
@@ -478,26 +497,48 @@ class BodeData:
                 "magnitude_db": {k: v.tolist() for k, v in mag.items()},
                 "phase_deg": {k: v.tolist() for k, v in ph.items()}}
 
-    def to_csv(self, path):
-        """Write ``omega`` and each label's magnitude [dB] and phase [deg] as CSV."""
+    def to_csv(self, path=None) -> str:
+        """``omega`` and each label's magnitude [dB] and phase [deg] as CSV text, written
+        atomically to ``path`` when given."""
         from .export import write_csv
         mag, ph = self.magnitude_db, self.phase_deg
         cols = {"omega_rad_s": self.omega}
-        for k in self.response:
+        for k in self.frd:
             cols[f"{k} magnitude_dB"] = mag[k]
             cols[f"{k} phase_deg"] = ph[k]
         return write_csv(path, cols)
 
 
-def bode_data(systems: dict, omega=None, title: str = "", units: str = "-", styles: dict | None = None) -> BodeData:
-    """Evaluate SISO systems on a frequency grid for a Bode plot.
+def bode_data(systems: dict, omega=None, *, title: str = "", units: str = "-", styles: dict | None = None) -> BodeData:
+    """Evaluate SISO systems on a frequency grid for a Bode plot (:func:`control.frequency_response`).
 
     Parameters
     ----------
     systems : dict
         ``{label: control.TransferFunction or StateSpace (SISO)}``.
     omega : array_like, optional
-        Frequencies [rad/s]; default 2000 points from 1 to 1e6 rad/s.
+        Increasing frequencies [rad/s]; default 2000 points from 1 to 1e6 rad/s.
+    title : str
+    units : str
+        Unit of the magnitude (``"-"`` for loop gains).
+    styles : dict, optional
+        ``{label: matplotlib keyword dict}``.
+
+    Examples
+    --------
+    >>> import control
+    >>> d = bode_data({"1/(s+1)": control.tf([1], [1, 1])}, [0.1, 1.0, 10.0])
+    >>> [round(float(v), 2) for v in d.magnitude_db["1/(s+1)"]]
+    [-0.04, -3.01, -20.04]
     """
-    w = np.logspace(0, 6, 2000) if omega is None else np.asarray(omega, dtype=float)
-    return BodeData(w, {k: _freqresp(s, w) for k, s in systems.items()}, title, units, dict(styles or {}))
+    import control
+    w = np.logspace(0, 6, 2000) if omega is None else np.asarray(omega, dtype=float).ravel()
+    if w.size == 0 or np.any(np.diff(w) <= 0) or not np.all(np.isfinite(w)):
+        raise ReliefValveError("omega: the frequencies of a Bode plot must be finite and increasing (rad/s)")
+    frd = {}
+    for k, sys in systems.items():
+        r = control.frequency_response(sys, w)
+        if r.frdata.shape[:2] != (1, 1):
+            raise ReliefValveError(f"systems: {k!r} is not SISO")
+        frd[k] = r
+    return BodeData(frd, title, units, dict(styles or {}))

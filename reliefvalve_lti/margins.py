@@ -19,16 +19,17 @@ response ``H`` (a loop closed on itself, ``H = L/(1 + L)``; or the coupled valve
 
 stability [-]
     The smallest damping ratio ``zeta_min = min(-Re p / |p|)`` over the closed-loop
-    poles ``p``.  Negative means unstable.  The gain and phase margins of the open
+    poles ``p`` (:func:`reliefvalve_lti.lti.damping_ratio`: 0 for a pole at the origin).  Negative means unstable.  The gain and phase margins of the open
     loop are reported beside it.
 rapidity [rad/s]
     The closed-loop bandwidth: the lowest frequency at which ``|H(j w)|`` falls to
     ``|H(0)|/sqrt(2)`` (half power, -3.01 dB; python-control's ``bandwidth`` uses
-    exactly -3 dB, 0.04 % lower in gain).
+    exactly -3 dB, 0.04 % lower in gain).  This is the toolkit's one bandwidth
+    definition (:data:`HALF_POWER`).
 immunity [dB]
     The rejection of high-frequency disturbances and noise:
     ``I = -20 log10( max_{w in band} |H(j w)| / |H(0)| )`` over the noise band
-    :data:`IMMUNITY_BAND` = 1e4 to 1e5 rad/s (1.6 to 16 kHz; above the valve's
+    :data:`NOISE_BAND` = 1e4 to 1e5 rad/s (1.6 to 16 kHz; above the valve's
     regulating band, below the fast chamber poles).  Larger is better: a lead
     element that lifts the high-frequency gain (the paper's "high-frequency first
     order differential element", the zero at ``omega_7``) lowers it.
@@ -38,8 +39,9 @@ Batch functions for design studies
 :func:`coupled_response`, :func:`bandwidth`, :func:`immunity`,
 :func:`resonant_peak`, :func:`min_damping` and :func:`qualities` accept a
 :class:`~reliefvalve_lti.parameters.ParameterBatch` and arrays of flows and are
-vectorised (modal decomposition of the batched state matrices); they are the
-building blocks of the design-exploration maps.
+vectorised (modal decomposition of the batched state matrices,
+:func:`reliefvalve_lti.lti.modal_form`); they are the building blocks of the
+design-exploration maps.
 """
 from __future__ import annotations
 
@@ -48,21 +50,22 @@ from dataclasses import dataclass, field, asdict
 import numpy as np
 from scipy import optimize
 
-from .errors import ReliefValveError
+from . import lti
 from .linear_model import MODELS, check_model, state_matrices, state_space, OUTPUT_NAMES
-from .loops import LOOP_NAMES, LOOP_EQUATIONS, loop_transfer_functions, _freqresp
-from .parameters import ValveParameters
-from .steady_state import operating_point, OperatingPoint, RATED_FLOW
+from .loops import LOOP_EQUATIONS, loop_transfer_functions
+from .parameters import resolve_params
+from .steady_state import operating_point, OperatingPoint, resolve_flow
 
-__all__ = ["IMMUNITY_BAND", "LoopMargins", "all_margins", "PoleMode", "pole_modes", "ResponseMetrics",
-           "response_metrics", "Qualities", "LoopAnalysis", "CoupledAnalysis", "StabilityAnalysis",
+__all__ = ["NOISE_BAND", "HALF_POWER", "LoopMargins", "all_margins", "PoleMode", "pole_modes", "ClosedLoopMetrics",
+           "closed_loop_metrics", "Qualities", "LoopAnalysis", "CoupledAnalysis", "StabilityAnalysis",
            "loop_analysis", "coupled_analysis", "stability_analysis", "coupled_response", "bandwidth",
            "immunity", "resonant_peak", "min_damping", "qualities", "transmission_zeros"]
 
-IMMUNITY_BAND = (1.0e4, 1.0e5)
-"""Noise band of the immunity measure [rad/s]."""
+NOISE_BAND = (1.0e4, 1.0e5)
+"""Noise band of the immunity measure of ``p_s/Q`` and of the closed loops [rad/s]."""
 
-_SQRT_HALF = 1.0 / np.sqrt(2.0)
+HALF_POWER = 1.0 / np.sqrt(2.0)
+"""The bandwidth threshold ``|H|/|H(0)| = 1/sqrt(2)`` (half power, -3.01 dB) [-]."""
 
 
 # -- margins: every crossing ----------------------------------------------------------------
@@ -169,23 +172,17 @@ def _default_range(sys):
     return float(mags.min()) / 1e3, float(mags.max()) * 1e3
 
 
-def all_margins(sys, omega_range=None, points_per_decade: int = 400) -> LoopMargins:
+def all_margins(sys) -> LoopMargins:
     """Every gain crossover, phase crossover and local stability margin of an open loop.
 
-    A dense logarithmic grid brackets each crossing, which is then refined with
-    Brent's method (``scipy.optimize.brentq``) on ``log|L| = 0`` and on the
-    continuously unwrapped phase ``arg L = -180 + 360 k``; local minima of
-    ``|1 + L|`` are refined with a bounded scalar minimisation.
+    A thin wrapper over ``control.stability_margins(sys, returnall=True)`` (python-control
+    finds the crossings as the real roots of polynomials in ``w``), with each kind of
+    crossing sorted by frequency and kept in a :class:`LoopMargins`.
 
     Parameters
     ----------
     sys : control.TransferFunction or control.StateSpace
-        SISO open loop, negative-feedback convention.
-    omega_range : (float, float), optional
-        Frequency range searched [rad/s]; default three decades beyond the smallest
-        and largest pole/zero magnitudes.
-    points_per_decade : int
-        Density of the bracketing grid.
+        SISO open loop, negative-feedback convention (``L`` dimensionless, ``s`` in rad/s).
 
     Returns
     -------
@@ -198,68 +195,11 @@ def all_margins(sys, omega_range=None, points_per_decade: int = 400) -> LoopMarg
     >>> round(float(m.gain_margins[0]), 4), round(float(m.phase_crossovers[0]), 4)
     (2.0, 1.7321)
     """
-    lo, hi = _default_range(sys) if omega_range is None else map(float, omega_range)
-    n = max(int(np.ceil(np.log10(hi / lo) * points_per_decade)), 50)
-    lw = np.linspace(np.log(lo), np.log(hi), n)
-    L = _freqresp(sys, np.exp(lw))
-    ev = lambda x: complex(_freqresp(sys, np.array([np.exp(x)]))[0])  # noqa: E731
-    # gain crossovers
-    logmag = np.log(np.abs(L))
-    wgc = []
-    for i in np.nonzero(np.sign(logmag[:-1]) * np.sign(logmag[1:]) <= 0)[0]:
-        if logmag[i] == 0 and i > 0 and np.sign(logmag[i - 1]) * np.sign(logmag[i + 1]) > 0:
-            continue
-        if logmag[i] == 0:
-            wgc.append(lw[i])
-            continue
-        if logmag[i + 1] == 0:
-            continue
-        wgc.append(optimize.brentq(lambda x: np.log(abs(ev(x))), lw[i], lw[i + 1], xtol=1e-14))
-    wgc = np.exp(np.array(sorted(set(wgc))))
-    # phase crossovers on the continuously unwrapped phase
-    ph = np.degrees(np.unwrap(np.angle(L)))
-    wpc = []
-    for i in range(n - 1):
-        a, b = ph[i], ph[i + 1]
-        lo_k = np.ceil((min(a, b) + 180.0) / 360.0)
-        hi_k = np.floor((max(a, b) + 180.0) / 360.0)
-        for k in np.arange(lo_k, hi_k + 1):
-            target = -180.0 + 360.0 * k
-            if target == b and i + 1 < n - 1:
-                continue  # counted in the next interval
-            ref = a
-
-            def g(x, ref=ref, target=target):
-                ang = np.degrees(np.angle(ev(x)))
-                ang += 360.0 * np.round((ref - ang) / 360.0)
-                return ang - target
-            ga, gb = g(lw[i]), g(lw[i + 1])
-            if ga == 0:
-                wpc.append(lw[i])
-            elif ga * gb < 0:
-                wpc.append(optimize.brentq(g, lw[i], lw[i + 1], xtol=1e-14))
-    wpc = np.exp(np.array(sorted(set(wpc))))
-    if wpc.size:
-        resp = _freqresp(sys, wpc)
-        keep = resp.real <= 0  # on the negative real axis (not +180 deg of a -1 gain at w = 0)
-        wpc, resp = wpc[keep], resp[keep]
-        with np.errstate(divide="ignore"):
-            gm = 1.0 / np.abs(resp)
-    else:
-        gm = np.array([])
-    pm = np.remainder(np.degrees(np.angle(_freqresp(sys, wgc))), 360.0) - 180.0 if wgc.size else np.array([])
-    # stability margins: local minima of |1 + L|, located on g = |1 + L|^2 - 1 = 2 Re L + |L|^2,
-    # which has no cancellation where |L| << 1 (rounding of |1 + L| ~ 1 would fake minima there)
-    d = 2.0 * L.real + np.abs(L) ** 2
-    wsm, sm = [], []
-    for i in range(1, n - 1):
-        if d[i] <= d[i - 1] and d[i] < d[i + 1]:
-            r = optimize.minimize_scalar(lambda x: abs(1.0 + ev(x)), bounds=(lw[i - 1], lw[i + 1]),
-                                         method="bounded", options={"xatol": 1e-12})
-            wsm.append(float(np.exp(r.x)))
-            sm.append(float(r.fun))
-    return LoopMargins(np.asarray(gm, float), np.asarray(wpc, float), np.asarray(pm, float),
-                       np.asarray(wgc, float), np.asarray(sm, float), np.asarray(wsm, float))
+    import control
+    gm, pm, sm, wpc, wgc, wms = (np.atleast_1d(np.asarray(v, dtype=float))
+                                 for v in control.stability_margins(sys, returnall=True))
+    i, j, k = np.argsort(wpc, kind="stable"), np.argsort(wgc, kind="stable"), np.argsort(wms, kind="stable")
+    return LoopMargins(gm[i], wpc[i], pm[j], wgc[j], sm[k], wms[k])
 
 
 # -- zeros ------------------------------------------------------------------------------------------
@@ -321,7 +261,8 @@ class PoleMode:
     omega_n : float
         Natural frequency ``|p|`` [rad/s].
     zeta : float
-        Damping ratio ``-Re p / |p|`` [-] (1 for a stable real pole, -1 unstable).
+        Damping ratio ``-Re p / |p|`` [-] (1 for a stable real pole, -1 unstable, 0 at the
+        origin; :func:`reliefvalve_lti.lti.damping_ratio`).
     omega_d : float
         Damped frequency ``Im p`` [rad/s] (0 for a real pole).
     kind : str
@@ -339,7 +280,7 @@ class PoleMode:
                 "omega_d": self.omega_d, "frequency_hz": self.omega_n / (2 * np.pi), "kind": self.kind}
 
 
-def pole_modes(poles, imag_tol: float = 1e-9) -> list:
+def pole_modes(poles, *, imag_tol: float = 1e-9) -> list:
     """Group poles into real poles and complex pairs, each with frequency and damping.
 
     Parameters
@@ -358,23 +299,23 @@ def pole_modes(poles, imag_tol: float = 1e-9) -> list:
     for p in np.asarray(poles, dtype=complex).ravel():
         wn = abs(p)
         if abs(p.imag) <= imag_tol * max(wn, 1e-300):
-            out.append(PoleMode(complex(p.real, 0.0), wn, float(-np.sign(p.real)) if wn else 0.0, 0.0, "real"))
+            pr = complex(p.real, 0.0)
+            out.append(PoleMode(pr, wn, float(lti.damping_ratio(pr)), 0.0, "real"))
         elif p.imag > 0:
-            out.append(PoleMode(complex(p), wn, float(-p.real / wn), float(p.imag), "pair"))
+            out.append(PoleMode(complex(p), wn, float(lti.damping_ratio(p)), float(p.imag), "pair"))
     return sorted(out, key=lambda m: m.omega_n)
 
 
 def _min_zeta(poles):
-    poles = np.asarray(poles, dtype=complex)
-    wn = np.abs(poles)
-    return float(np.min(np.where(wn > 0, -poles.real / np.where(wn > 0, wn, 1), 0.0)))
+    return float(np.min(lti.damping_ratio(poles)))
 
 
 # -- frequency-response metrics ---------------------------------------------------------------------
 
 @dataclass(frozen=True)
-class ResponseMetrics:
-    """Frequency-response metrics of a closed-loop response ``H``.
+class ClosedLoopMetrics:
+    """Frequency-response metrics of a closed-loop response ``H`` (not the step metrics
+    of :mod:`reliefvalve_lti.simulation`).
 
     Attributes
     ----------
@@ -385,7 +326,7 @@ class ResponseMetrics:
     resonant_frequency : float
         Where it occurs [rad/s] (0 when the maximum is at w -> 0).
     bandwidth : float
-        Lowest frequency with ``|H| = |H(0)|/sqrt(2)`` [rad/s] (inf if none).
+        Lowest frequency with ``|H| = |H(0)|/sqrt(2)`` (half power) [rad/s] (inf if none).
     immunity_db : float
         ``-20 log10(max_{band} |H|/|H(0)|)`` [dB], see the module docstring.
     immunity_band : tuple
@@ -405,7 +346,7 @@ class ResponseMetrics:
         return d
 
 
-def response_metrics(sys, band=IMMUNITY_BAND, omega_range=None, points_per_decade: int = 200) -> ResponseMetrics:
+def closed_loop_metrics(sys, *, band=NOISE_BAND, omega_range=None, points_per_decade: int = 200) -> ClosedLoopMetrics:
     """Resonant peak, bandwidth and immunity of a SISO closed-loop response.
 
     Parameters
@@ -415,15 +356,29 @@ def response_metrics(sys, band=IMMUNITY_BAND, omega_range=None, points_per_decad
     band : (float, float)
         Noise band of the immunity [rad/s].
     omega_range : (float, float), optional
-        Search range [rad/s]; default as :func:`all_margins`.
+        Search range [rad/s]; default three decades beyond the smallest and largest
+        pole/zero magnitudes (widened to hold ``band``).
+    points_per_decade : int
+        Density of the search grid.
+
+    Returns
+    -------
+    ClosedLoopMetrics
+
+    Examples
+    --------
+    >>> import control
+    >>> m = closed_loop_metrics(control.tf([100.0], [1.0, 100.0]))
+    >>> round(m.bandwidth, 6), m.resonant_peak_db
+    (100.0, 0.0)
     """
     lo, hi = _default_range(sys) if omega_range is None else map(float, omega_range)
     lo, hi = min(lo, band[0]), max(hi, band[1])
     n = max(int(np.ceil(np.log10(hi / lo) * points_per_decade)), 50)
     lw = np.linspace(np.log(lo), np.log(hi), n)
-    mag = np.abs(_freqresp(sys, np.exp(lw)))
-    h0 = float(abs(_freqresp(sys, np.array([0.0]))[0]))
-    ev = lambda x: float(abs(_freqresp(sys, np.array([np.exp(x)]))[0]))  # noqa: E731
+    mag = np.abs(lti.frequency_response(sys, np.exp(lw)))
+    h0 = float(abs(lti.frequency_response(sys, 0.0)[0]))
+    ev = lambda x: float(abs(lti.frequency_response(sys, np.exp(x))[0]))  # noqa: E731
     i = int(np.argmax(mag))
     if i == 0 or mag[i] <= h0:
         peak, wr = 0.0, 0.0
@@ -431,17 +386,17 @@ def response_metrics(sys, band=IMMUNITY_BAND, omega_range=None, points_per_decad
         r = optimize.minimize_scalar(lambda x: -ev(x), bounds=(lw[max(i - 1, 0)], lw[min(i + 1, n - 1)]),
                                      method="bounded", options={"xatol": 1e-12})
         peak, wr = float(20 * np.log10(-r.fun / h0)), float(np.exp(r.x))
-    below = np.nonzero(mag < h0 * _SQRT_HALF)[0]
+    below = np.nonzero(mag < h0 * HALF_POWER)[0]
     if below.size == 0:
         bw = np.inf
     elif below[0] == 0:
         bw = float(np.exp(lw[0]))
     else:
         j = below[0]
-        bw = float(np.exp(optimize.brentq(lambda x: ev(x) - h0 * _SQRT_HALF, lw[j - 1], lw[j], xtol=1e-13)))
+        bw = float(np.exp(optimize.brentq(lambda x: ev(x) - h0 * HALF_POWER, lw[j - 1], lw[j], xtol=1e-13)))
     wb = np.logspace(np.log10(band[0]), np.log10(band[1]), 101)
-    imm = float(-20 * np.log10(np.max(np.abs(_freqresp(sys, wb))) / h0))
-    return ResponseMetrics(h0, peak, wr, bw, imm, tuple(map(float, band)))
+    imm = float(-20 * np.log10(np.max(np.abs(lti.frequency_response(sys, wb))) / h0))
+    return ClosedLoopMetrics(h0, peak, wr, bw, imm, tuple(map(float, band)))
 
 
 @dataclass(frozen=True)
@@ -455,7 +410,7 @@ class Qualities:
     rapidity : float
         Closed-loop bandwidth [rad/s].
     immunity : float
-        High-frequency attenuation over :data:`IMMUNITY_BAND` [dB].
+        High-frequency attenuation over :data:`NOISE_BAND` [dB].
     """
 
     stability: float
@@ -485,7 +440,7 @@ class LoopAnalysis:
     closed_loop_stable : bool
     modes : list of PoleMode
         Closed-loop modes.
-    metrics : ResponseMetrics
+    metrics : ClosedLoopMetrics
         Of ``L/(1 + L)``.
     qualities : Qualities
     """
@@ -498,13 +453,13 @@ class LoopAnalysis:
     closed_loop_poles: np.ndarray
     closed_loop_stable: bool
     modes: list
-    metrics: ResponseMetrics
+    metrics: ClosedLoopMetrics
     qualities: Qualities
 
     @property
     def dc_gain(self) -> float:
         """Open-loop gain ``L(0)`` [-]."""
-        return float(np.real(_freqresp(self.loop, np.array([0.0]))[0]))
+        return float(np.real(lti.frequency_response(self.loop, 0.0)[0]))
 
     def to_dict(self) -> dict:
         num, den = self.loop.num[0][0], self.loop.den[0][0]
@@ -517,7 +472,7 @@ class LoopAnalysis:
                 "qualities": self.qualities.to_dict()}
 
 
-def loop_analysis(loop, name: str = "", equation: str = "", band=IMMUNITY_BAND) -> LoopAnalysis:
+def loop_analysis(loop, *, name: str = "", equation: str = "", band=NOISE_BAND) -> LoopAnalysis:
     """Margins, closed-loop poles, modes, metrics and qualities of one open loop.
 
     Parameters
@@ -536,7 +491,7 @@ def loop_analysis(loop, name: str = "", equation: str = "", band=IMMUNITY_BAND) 
     T = control.tf(num, cl_den)
     cl_poles = np.roots(cl_den)
     modes = pole_modes(cl_poles)
-    m = response_metrics(T, band=band)
+    m = closed_loop_metrics(T, band=band)
     q = Qualities(_min_zeta(cl_poles), m.bandwidth, m.immunity_db)
     return LoopAnalysis(name, equation, loop, all_margins(loop), np.roots(den), cl_poles,
                         bool(np.all(cl_poles.real < 0)), modes, m, q)
@@ -556,7 +511,7 @@ class CoupledAnalysis:
         Transmission zeros of ``p_s/Q`` [rad/s].
     stable : bool
     modes : list of PoleMode
-    metrics : ResponseMetrics
+    metrics : ClosedLoopMetrics
         Of ``p_s/Q`` [Pa/(m^3/s)].
     qualities : Qualities
     """
@@ -566,7 +521,7 @@ class CoupledAnalysis:
     zeros: np.ndarray
     stable: bool
     modes: list
-    metrics: ResponseMetrics
+    metrics: ClosedLoopMetrics
     qualities: Qualities
 
     @property
@@ -581,26 +536,29 @@ class CoupledAnalysis:
                 "metrics": self.metrics.to_dict(), "qualities": self.qualities.to_dict()}
 
 
-def coupled_analysis(params=None, flow=RATED_FLOW, model: str = "original", op: OperatingPoint | None = None,
-                     band=IMMUNITY_BAND) -> CoupledAnalysis:
+def coupled_analysis(params=None, *, flow=None, model: str = "original", op: OperatingPoint | None = None,
+                     band=NOISE_BAND) -> CoupledAnalysis:
     """Poles, zeros, modes, metrics and qualities of the full coupled model ``p_s/Q``.
 
     Parameters
     ----------
     params : ValveParameters, optional
         Default Table 3.
-    flow : float
-        Flow [m^3/s], default 90 L/min.
+    flow : float, optional
+        Flow [m^3/s], default the operating flow (:func:`~reliefvalve_lti.steady_state.resolve_flow`).
     model : {"original", "contrast"}
+    op : OperatingPoint, optional
+        Precomputed operating point (``flow`` is then ignored).
     band : (float, float)
         Immunity noise band [rad/s].
     """
     check_model(model)
-    sys = state_space(params, flow, model, op)[OUTPUT_NAMES[model].index("p_s"), 0]
+    p, op = _resolve(params, flow, op)
+    sys = state_space(p, model=model, op=op)[OUTPUT_NAMES[model].index("p_s"), 0]
     poles = np.linalg.eigvals(sys.A)
     poles = poles[np.argsort(np.abs(poles))]
     zeros = transmission_zeros(sys)
-    m = response_metrics(sys, band=band)
+    m = closed_loop_metrics(sys, band=band)
     q = Qualities(_min_zeta(poles), m.bandwidth, m.immunity_db)
     return CoupledAnalysis(model, poles, zeros, bool(np.all(poles.real < 0)), pole_modes(poles), m, q)
 
@@ -665,16 +623,18 @@ class StabilityAnalysis:
                 "statements": self.statements()}
 
 
-def stability_analysis(params=None, flow=RATED_FLOW, op: OperatingPoint | None = None,
-                       band=IMMUNITY_BAND) -> StabilityAnalysis:
+def stability_analysis(params=None, *, flow=None, op: OperatingPoint | None = None,
+                       band=NOISE_BAND) -> StabilityAnalysis:
     """Both views of stability at one operating point (``reliefvalve margins``).
 
     Parameters
     ----------
     params : ValveParameters, optional
         Default Table 3.
-    flow : float
-        Flow [m^3/s], default 90 L/min.
+    flow : float, optional
+        Flow [m^3/s], default the operating flow.
+    op : OperatingPoint, optional
+        Precomputed operating point (``flow`` is then ignored).
     band : (float, float)
         Immunity noise band [rad/s].
 
@@ -682,10 +642,8 @@ def stability_analysis(params=None, flow=RATED_FLOW, op: OperatingPoint | None =
     -------
     StabilityAnalysis
     """
-    p = ValveParameters() if params is None else params
-    if op is None:
-        op = operating_point(p, flow)
-    loops = {name: loop_analysis(L, name, LOOP_EQUATIONS[name], band)
+    p, op = _resolve(params, flow, op)
+    loops = {name: loop_analysis(L, name=name, equation=LOOP_EQUATIONS[name], band=band)
              for name, L in loop_transfer_functions(p, op=op).items()}
     coupled = {m: coupled_analysis(p, model=m, op=op, band=band) for m in MODELS}
     return StabilityAnalysis(loops, coupled, float(op.flow))
@@ -693,31 +651,23 @@ def stability_analysis(params=None, flow=RATED_FLOW, op: OperatingPoint | None =
 
 # -- vectorised batch functions --------------------------------------------------------------------
 
-@dataclass(frozen=True)
-class _Modal:
-    poles: np.ndarray      # (..., n)
-    residues: np.ndarray   # (..., n)
-    dc: np.ndarray         # (...)
-
-    def __call__(self, omega):
-        s = 1j * np.asarray(omega, dtype=float)
-        return np.sum(self.residues / (s - self.poles), axis=-1)
+def _resolve(params, flow, op):
+    """``(params, op)`` with the defaults of the toolkit (Table 3, the operating flow)."""
+    p = resolve_params(params)
+    if op is None:
+        op = operating_point(p, flow=resolve_flow(p, flow))
+    return p, op
 
 
-def _modal(params, flow, model, op, output="p_s"):
+def _modal(params, flow, model, op, output="p_s") -> lti.ModalForm:
+    """Modal form of ``output/Q`` of the full coupled model (batched)."""
     check_model(model)
-    p = ValveParameters() if params is None else params
-    m = state_matrices(p, flow, model, op)
-    ev, V = np.linalg.eig(m.A)
-    Vinv = np.linalg.inv(V)
-    c = m.C[OUTPUT_NAMES[model].index(output)] @ V                 # (..., n)
-    b = (Vinv @ m.B)[..., 0]                                       # (..., n)
-    res = c * b
-    dc = -np.linalg.solve(m.A, m.B)[..., 0] @ m.C[OUTPUT_NAMES[model].index(output)]
-    return _Modal(ev, res, dc), m
+    p, op = _resolve(params, flow, op)
+    m = state_matrices(p, model=model, op=op)
+    return lti.modal_form(m.A, m.B, m.C[OUTPUT_NAMES[model].index(output)])
 
 
-def coupled_response(params=None, flow=RATED_FLOW, model: str = "original", omega=None,
+def coupled_response(params=None, *, flow=None, model: str = "original", omega=None,
                      op: OperatingPoint | None = None, output: str = "p_s") -> np.ndarray:
     """Frequency response ``output/Q`` of the full coupled model, vectorised over a batch.
 
@@ -745,12 +695,10 @@ def coupled_response(params=None, flow=RATED_FLOW, model: str = "original", omeg
     ``O(batch x n)`` per frequency.
     """
     omega = np.atleast_1d(np.asarray([1.0] if omega is None else omega, dtype=float))
-    md, _ = _modal(params, flow, model, op, output)
-    s = 1j * omega
-    return np.sum(md.residues[..., None, :] / (s[:, None] - md.poles[..., None, :]), axis=-1)
+    return _modal(params, flow, model, op, output).response(omega)
 
 
-def bandwidth(params=None, flow=RATED_FLOW, model: str = "original", op: OperatingPoint | None = None,
+def bandwidth(params=None, *, flow=None, model: str = "original", op: OperatingPoint | None = None,
               omega_range=(1e-1, 1e8), points_per_decade: int = 40) -> np.ndarray:
     """Closed-loop bandwidth of ``p_s/Q`` (rapidity) over a batch [rad/s].
 
@@ -772,8 +720,8 @@ def bandwidth(params=None, flow=RATED_FLOW, model: str = "original", op: Operati
     ndarray
         Shape of the batch (a float for a single set).
     """
-    md, _ = _modal(params, flow, model, op)
-    thr = np.abs(md.dc) * _SQRT_HALF
+    md = _modal(params, flow, model, op)
+    thr = np.abs(md.dc) * HALF_POWER
     grid = np.logspace(np.log10(omega_range[0]), np.log10(omega_range[1]),
                        int(np.log10(omega_range[1] / omega_range[0]) * points_per_decade) + 1)
     shape = np.shape(thr)
@@ -782,7 +730,7 @@ def bandwidth(params=None, flow=RATED_FLOW, model: str = "original", op: Operati
     prev = np.full(shape, grid[0])
     found = np.zeros(shape, dtype=bool)
     for w in grid:
-        below = (np.abs(md(w)) < thr) & ~found
+        below = (np.abs(md.response(w)) < thr) & ~found
         hi = np.where(below, w, hi)
         lo = np.where(below, prev, lo)
         found |= below
@@ -790,27 +738,18 @@ def bandwidth(params=None, flow=RATED_FLOW, model: str = "original", op: Operati
         if np.all(found):
             break
     a, b = np.log(np.where(found, lo, 1.0)), np.log(np.where(found, hi, 1.0))
-    for _ in range(50):
-        mid = 0.5 * (a + b)
-        below = np.abs(_eval_each(md, np.exp(mid))) < thr
-        b = np.where(below, mid, b)
-        a = np.where(below, a, mid)
+    # bisection in log w: |H| >= thr at a (the grid point before the first one below)
+    a, b = lti.bisect(lambda u: np.abs(md.response(np.exp(u)[..., None])[..., 0]) < thr, a, b, n=50, at_lo=False)
     out = np.where(found, np.exp(0.5 * (a + b)), np.inf)
     return out if np.ndim(out) else float(out)
 
 
-def _eval_each(md, omega):
-    """Evaluate the modal response at one frequency per batch element."""
-    s = 1j * np.asarray(omega, dtype=float)
-    return np.sum(md.residues / (s[..., None] - md.poles), axis=-1)
-
-
-def immunity(params=None, flow=RATED_FLOW, model: str = "original", band=IMMUNITY_BAND,
+def immunity(params=None, *, flow=None, model: str = "original", band=NOISE_BAND,
              op: OperatingPoint | None = None, n: int = 101) -> np.ndarray:
     """Immunity of the coupled valve over a batch [dB].
 
     ``I = -20 log10(max_{w in band} |p_s/Q (j w)| / |p_s/Q (0)|)`` on ``n``
-    log-spaced frequencies of ``band`` (default :data:`IMMUNITY_BAND`); larger means
+    log-spaced frequencies of ``band`` (default :data:`NOISE_BAND`); larger means
     better rejection of high-frequency flow disturbances.
 
     Returns
@@ -818,29 +757,29 @@ def immunity(params=None, flow=RATED_FLOW, model: str = "original", band=IMMUNIT
     ndarray
         Shape of the batch (a float for a single set).
     """
-    md, _ = _modal(params, flow, model, op)
+    md = _modal(params, flow, model, op)
     wb = np.logspace(np.log10(band[0]), np.log10(band[1]), n)
     peak = np.zeros(np.shape(md.dc))
     for w in wb:
-        peak = np.maximum(peak, np.abs(md(w)))
+        peak = np.maximum(peak, np.abs(md.response(w)))
     out = -20 * np.log10(peak / np.abs(md.dc))
     return out if np.ndim(out) else float(out)
 
 
-def resonant_peak(params=None, flow=RATED_FLOW, model: str = "original", op: OperatingPoint | None = None,
+def resonant_peak(params=None, *, flow=None, model: str = "original", op: OperatingPoint | None = None,
                   omega_range=(1e-1, 1e7), points_per_decade: int = 100):
     """Resonant peak of ``p_s/Q`` over a batch: ``(peak [dB] re DC, frequency [rad/s])``.
 
     Grid maximum of ``|p_s/Q|/|p_s/Q(0)|`` (0 dB and 0 rad/s when it is at DC).
     """
-    md, _ = _modal(params, flow, model, op)
+    md = _modal(params, flow, model, op)
     grid = np.logspace(np.log10(omega_range[0]), np.log10(omega_range[1]),
                        int(np.log10(omega_range[1] / omega_range[0]) * points_per_decade) + 1)
     dc = np.abs(md.dc)
     best = np.ones(np.shape(dc))
     wbest = np.zeros(np.shape(dc))
     for w in grid:
-        r = np.abs(md(w)) / dc
+        r = np.abs(md.response(w)) / dc
         better = r > best
         best = np.where(better, r, best)
         wbest = np.where(better, w, wbest)
@@ -848,16 +787,25 @@ def resonant_peak(params=None, flow=RATED_FLOW, model: str = "original", op: Ope
     return (peak, wbest) if np.ndim(peak) else (float(peak), float(wbest))
 
 
-def min_damping(params=None, flow=RATED_FLOW, model: str = "original", op: OperatingPoint | None = None):
-    """Smallest damping ratio of the full coupled poles (stability) over a batch [-]."""
-    m = state_matrices(params, flow, model, op)
-    ev = np.linalg.eigvals(m.A)
-    z = np.min(-ev.real / np.abs(ev), axis=-1)
+def min_damping(params=None, *, flow=None, model: str = "original", op: OperatingPoint | None = None):
+    """Smallest damping ratio of the full coupled poles (stability) over a batch [-].
+
+    :func:`reliefvalve_lti.lti.damping_ratio` (a pole at the origin counts as 0).
+
+    Examples
+    --------
+    >>> bool(min_damping(model="contrast") < min_damping())
+    True
+    """
+    check_model(model)
+    p, op = _resolve(params, flow, op)
+    ev = np.linalg.eigvals(state_matrices(p, model=model, op=op).A)
+    z = np.min(lti.damping_ratio(ev), axis=-1)
     return z if np.ndim(z) else float(z)
 
 
-def qualities(params=None, flow=RATED_FLOW, model: str = "original", op: OperatingPoint | None = None,
-              band=IMMUNITY_BAND) -> dict:
+def qualities(params=None, *, flow=None, model: str = "original", op: OperatingPoint | None = None,
+              band=NOISE_BAND) -> dict:
     """The three qualities of the coupled valve over a batch.
 
     Returns
@@ -866,8 +814,6 @@ def qualities(params=None, flow=RATED_FLOW, model: str = "original", op: Operati
         ``{"stability": min damping ratio [-], "rapidity": bandwidth [rad/s],
         "immunity": [dB]}``, arrays of the batch shape.
     """
-    p = ValveParameters() if params is None else params
-    if op is None:
-        op = operating_point(p, flow)
+    p, op = _resolve(params, flow, op)
     return {"stability": min_damping(p, model=model, op=op), "rapidity": bandwidth(p, model=model, op=op),
             "immunity": immunity(p, model=model, band=band, op=op)}

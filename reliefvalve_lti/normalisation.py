@@ -48,19 +48,23 @@ from dataclasses import dataclass, asdict
 
 import numpy as np
 
+from . import lti
 from .coefficients import coefficients
 from .errors import ReliefValveError
-from .parameters import ValveParameters
+from .parameters import ValveParameters, resolve_params
 from .paper_values import CONDITION_I_PRINTED
-from .steady_state import operating_point, OperatingPoint, RATED_FLOW
+from .steady_state import operating_point, OperatingPoint, resolve_flow
 
 __all__ = ["NormalisationRoots", "normalisation_roots", "normalised_roots", "eq40", "eq41",
            "symbolic_check", "condition_errors", "condition_thresholds", "ConditionThresholds",
-           "Classification", "classify", "dr2_ranges", "DR2Ranges", "NormalisationCurves",
-           "normalisation_curves", "DEFAULT_TOLERANCE"]
+           "Classification", "classify", "dr2_ranges", "DR2Ranges", "dr2_for_ratio", "NormalisationCurves",
+           "normalisation_curves", "DEFAULT_TOLERANCE", "DR2_BRACKET"]
 
 DEFAULT_TOLERANCE = 0.10
 """Relative tolerance within which an approximation of Eqs. (42)-(48) is said to hold."""
+
+DR2_BRACKET = (1e-5, 2e-2)
+"""Search interval of the orifice diameter ``d_r2`` [m] (0.01 to 20 mm)."""
 
 
 # -- roots of the cubic ------------------------------------------------------------------------
@@ -181,7 +185,7 @@ class NormalisationRoots:
         return d
 
 
-def normalisation_roots(params=None, flow=RATED_FLOW, op: OperatingPoint | None = None,
+def normalisation_roots(params=None, *, flow=None, op: OperatingPoint | None = None,
                         include_zeta1: bool = False) -> NormalisationRoots:
     """Exact ``omega_alpha``, ``omega_beta``, ``zeta_beta`` of the cubic Eq. (35), vectorised.
 
@@ -189,8 +193,8 @@ def normalisation_roots(params=None, flow=RATED_FLOW, op: OperatingPoint | None 
     ----------
     params : ValveParameters or ParameterBatch, optional
         Default Table 3.
-    flow : float or array_like
-        Flow [m^3/s], default 90 L/min.
+    flow : float or array_like, optional
+        Flow [m^3/s], default the operating flow (:func:`~reliefvalve_lti.steady_state.resolve_flow`).
     op : OperatingPoint, optional
         Precomputed operating point.
     include_zeta1 : bool
@@ -206,9 +210,9 @@ def normalisation_roots(params=None, flow=RATED_FLOW, op: OperatingPoint | None 
     >>> round(float(r.ratio), 3), bool(r.oscillatory)
     (2.857, True)
     """
-    p = ValveParameters() if params is None else params
+    p = resolve_params(params)
     if op is None:
-        op = operating_point(p, flow)
+        op = operating_point(p, flow=resolve_flow(p, flow))
     c = coefficients(p, op=op)
     w1, w7, wc, wh1 = (np.asarray(c[k], dtype=float) for k in ("omega_1", "omega_7", "omega_c", "omega_h1"))
     K = np.asarray(c["K_h1"], dtype=float) / np.asarray(c["K_m1"], dtype=float)
@@ -331,14 +335,7 @@ def _intervals(R, ok):
 
 def _bisect_boundary(f, a, b, n=60):
     """Boundary between f(a) != f(b) in log space (f boolean, scalar)."""
-    fa = f(a)
-    la, lb = np.log(a), np.log(b)
-    for _ in range(n):
-        m = 0.5 * (la + lb)
-        if f(np.exp(m)) == fa:
-            la = m
-        else:
-            lb = m
+    la, lb = lti.bisect(lambda u: f(np.exp(u)), np.log(a), np.log(b), n=n, at_lo=f(a))
     return float(np.exp(0.5 * (la + lb)))
 
 
@@ -390,7 +387,7 @@ class ConditionThresholds:
         return d
 
 
-def condition_thresholds(K, tol: float = DEFAULT_TOLERANCE, scan=(1e-4, 1e4), n: int = 4001,
+def condition_thresholds(K, *, tol: float = DEFAULT_TOLERANCE, scan=(1e-4, 1e4), n: int = 4001,
                          zeta_1: float = 0.0) -> ConditionThresholds:
     """The ``omega_c/omega_1`` thresholds of Conditions I and II that the exact roots support.
 
@@ -482,7 +479,7 @@ class Classification:
                 "thresholds": self.thresholds.to_dict()}
 
 
-def classify(params=None, flow=RATED_FLOW, tol: float = DEFAULT_TOLERANCE,
+def classify(params=None, *, flow=None, tol: float = DEFAULT_TOLERANCE,
              op: OperatingPoint | None = None) -> Classification:
     """Classify a design into Condition I, Condition II or neither from the exact roots of Eq. (35).
 
@@ -494,16 +491,18 @@ def classify(params=None, flow=RATED_FLOW, tol: float = DEFAULT_TOLERANCE,
     ----------
     params : ValveParameters, optional
         One parameter set, default Table 3.
-    flow : float
-        Flow [m^3/s], default 90 L/min.
+    flow : float, optional
+        Flow [m^3/s], default the operating flow.
     tol : float
         Relative tolerance [-], default 10 %.
+    op : OperatingPoint, optional
+        Precomputed operating point (``flow`` is then ignored).
 
     Returns
     -------
     Classification
     """
-    roots = normalisation_roots(params, flow, op)
+    roots = normalisation_roots(params, flow=flow, op=op)
     if np.ndim(roots.ratio):
         raise ReliefValveError("classify() takes one parameter set and one flow; use condition_errors() for batches")
     R, K = float(roots.ratio), float(roots.K)
@@ -515,7 +514,7 @@ def classify(params=None, flow=RATED_FLOW, tol: float = DEFAULT_TOLERANCE,
     printed = [c for c, ok in (("I", R >= CONDITION_I_PRINTED), ("II", R <= 2 * np.sqrt(K))) if ok]
     errs = {c: {k: float(np.asarray(v).ravel()[0]) for k, v in e.items()}
             for c, e in condition_errors(np.array([R]), K).items()}
-    return Classification(R, K, cond, printed, roots, errs, condition_thresholds(K, tol))
+    return Classification(R, K, cond, printed, roots, errs, condition_thresholds(K, tol=tol))
 
 
 @dataclass(frozen=True)
@@ -553,12 +552,12 @@ class DR2Ranges:
 
 def _ratio_of_dr2(params, flow, d):
     b = ValveParameters.batch(params, d_r2=np.atleast_1d(d))
-    c = coefficients(b, flow)
+    c = coefficients(b, flow=flow)
     return np.asarray(c["omega_c"]) / np.asarray(c["omega_1"]), float(np.asarray(c["K_h1"] / c["K_m1"]).ravel()[0])
 
 
-def dr2_ranges(params=None, flow=RATED_FLOW, tol: float = DEFAULT_TOLERANCE,
-               bracket=(1e-5, 2e-2)) -> DR2Ranges:
+def dr2_ranges(params=None, *, flow=None, tol: float = DEFAULT_TOLERANCE,
+               bracket=DR2_BRACKET) -> DR2Ranges:
     """The ``d_r2`` ranges of Conditions I and II, from the exact roots.
 
     Each threshold on ``omega_c/omega_1`` (:func:`condition_thresholds`) is turned
@@ -569,16 +568,17 @@ def dr2_ranges(params=None, flow=RATED_FLOW, tol: float = DEFAULT_TOLERANCE,
     ----------
     params : ValveParameters, optional
         Default Table 3 (its ``d_r2`` is ignored).
-    flow : float
-        Flow [m^3/s].
+    flow : float, optional
+        Flow [m^3/s], default the operating flow.
     tol : float
         Relative tolerance [-].
     bracket : (float, float)
         Search interval of ``d_r2`` [m].
     """
-    p = ValveParameters() if params is None else params
+    p = resolve_params(params)
+    flow = resolve_flow(p, flow)
     _, K = _ratio_of_dr2(p, flow, p.d_r2)
-    th = condition_thresholds(K, tol)
+    th = condition_thresholds(K, tol=tol)
 
     targets = [th.condition_I_min, th.condition_II_max, th.printed_I_min, th.printed_II_max]
     if th.three_real_roots is not None:
@@ -597,12 +597,44 @@ def _solve_dr2(p, flow, targets, bracket, n=60):
     r_ends = _ratio_of_dr2(p, flow, np.array(bracket, dtype=float))[0]
     ok &= (r_ends[0] <= targets) & (targets <= r_ends[1])
     t = np.where(ok, targets, 1.0)
-    for _ in range(n):
-        mid = 0.5 * (lo + hi)
-        below = _ratio_of_dr2(p, flow, np.exp(mid))[0] < t
-        lo = np.where(below, mid, lo)
-        hi = np.where(below, hi, mid)
+    # the ratio is below the target at the lower end of the bracket
+    lo, hi = lti.bisect(lambda u: _ratio_of_dr2(p, flow, np.exp(u))[0] < t, lo, hi, n=n, at_lo=True)
     return np.where(ok, np.exp(0.5 * (lo + hi)), np.nan)
+
+
+def dr2_for_ratio(params=None, *, ratio, flow=None, bracket=DR2_BRACKET) -> np.ndarray:
+    """Orifice diameters ``d_r2`` [m] at which ``omega_c/omega_1`` takes the given values.
+
+    Vectorised bisection in ``log d_r2`` (``omega_c/omega_1`` increases with ``d_r2``;
+    every trial diameter gets its own operating point).
+
+    Parameters
+    ----------
+    params : ValveParameters, optional
+        Default Table 3 (its ``d_r2`` is ignored).
+    ratio : float or array_like
+        Target values of ``omega_c/omega_1`` [-].
+    flow : float, optional
+        Flow [m^3/s], default the operating flow.
+    bracket : (float, float)
+        Search interval of ``d_r2`` [m].
+
+    Returns
+    -------
+    ndarray
+        ``d_r2`` [m], the shape of ``ratio`` (at least 1-D); NaN for a ratio outside the
+        bracket or not finite.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> d = dr2_for_ratio(ratio=float(normalisation_roots().ratio))
+    >>> bool(np.isclose(d[0], 0.8e-3, rtol=1e-9))
+    True
+    """
+    p = resolve_params(params)
+    targets = np.atleast_1d(np.asarray(ratio, dtype=float))
+    return _solve_dr2(p, resolve_flow(p, flow), targets, tuple(map(float, bracket)))
 
 
 # -- normalisation curves (Figs. 9, 10) -------------------------------------------------------------------
@@ -641,17 +673,13 @@ class NormalisationCurves:
     design: dict
     thresholds: ConditionThresholds
 
-    def plot_alpha(self, ax=None):
-        """Fig. 9: Eq. (40) with the exact roots (see :func:`reliefvalve_lti.plotting.frequency.plot_normalisation`)."""
+    def plot(self, ax=None, *, which: str = "alpha"):
+        """Fig. 9 (``which="alpha"``, Eq. 40) or Fig. 10 (``which="beta"``, Eq. 41) with the exact
+        roots (see :func:`reliefvalve_lti.plotting.frequency.plot_normalisation`); returns what it drew."""
+        if which not in ("alpha", "beta"):
+            raise ReliefValveError(f"which: {which!r} is not 'alpha' or 'beta'")
         from .plotting.frequency import plot_normalisation
-        return plot_normalisation(self, "alpha", ax=ax)
-
-    def plot_beta(self, ax=None):
-        """Fig. 10: Eq. (41) with the exact roots."""
-        from .plotting.frequency import plot_normalisation
-        return plot_normalisation(self, "beta", ax=ax)
-
-    plot = plot_alpha
+        return plot_normalisation(self, which, ax=ax)
 
     def to_dict(self) -> dict:
         f = lambda a: np.where(np.isfinite(a), a, np.nan).tolist()  # noqa: E731
@@ -661,7 +689,7 @@ class NormalisationCurves:
                 "thresholds": self.thresholds.to_dict()}
 
 
-def normalisation_curves(params=None, flow=RATED_FLOW, n: int = 800, ratios=None,
+def normalisation_curves(params=None, *, flow=None, n: int = 800, ratios=None,
                          tol: float = DEFAULT_TOLERANCE, designs: dict | None = None) -> NormalisationCurves:
     """Data of Figs. 9 and 10 for the actual ``K_h1/K_m1``.
 
@@ -669,8 +697,8 @@ def normalisation_curves(params=None, flow=RATED_FLOW, n: int = 800, ratios=None
     ----------
     params : ValveParameters, optional
         Default Table 3 (sets ``K``; its own point is the design point).
-    flow : float
-        Flow [m^3/s].
+    flow : float, optional
+        Flow [m^3/s], default the operating flow.
     n : int
         Points along each curve.
     ratios : array_like, optional
@@ -679,8 +707,9 @@ def normalisation_curves(params=None, flow=RATED_FLOW, n: int = 800, ratios=None
     designs : dict, optional
         Extra design points ``{label: ValveParameters}`` to mark.
     """
-    p = ValveParameters() if params is None else params
-    base = normalisation_roots(p, flow)
+    p = resolve_params(params)
+    flow = resolve_flow(p, flow)
+    base = normalisation_roots(p, flow=flow)
     K = float(base.K)
     lo = K / (K + 1)
     r = np.logspace(np.log10(lo), np.log10(K), n + 2)[1:-1]
@@ -690,7 +719,7 @@ def normalisation_curves(params=None, flow=RATED_FLOW, n: int = 800, ratios=None
     q = np.concatenate([q, [qhi]])
     if ratios is None:
         R = np.logspace(-2, 2, 60)
-        th0 = condition_thresholds(K, tol)
+        th0 = condition_thresholds(K, tol=tol)
         if th0.three_real_roots:   # resolve the three-real-root band too
             lo3, hi3 = th0.three_real_roots
             R = np.unique(np.concatenate([R, np.linspace(lo3, hi3, 7)[1:-1]]))
@@ -706,7 +735,7 @@ def normalisation_curves(params=None, flow=RATED_FLOW, n: int = 800, ratios=None
     pts.update(designs or {})
     design = {}
     for label, dp in pts.items():
-        nr = normalisation_roots(dp, flow)
+        nr = normalisation_roots(dp, flow=flow)
         design[label] = (float(nr.ratio), float(nr.omega_alpha / nr.omega_c), float(nr.omega_beta / nr.omega_h1))
     return NormalisationCurves(K, r, eq40(r, K), q, eq41(q, K), R, exact_r, exact_q, design,
-                               condition_thresholds(K, tol))
+                               condition_thresholds(K, tol=tol))

@@ -31,7 +31,7 @@ CASES = [(ValveParameters(), 90e-3 / 60), (ValveParameters().replace(d_r2="0.3 m
 def diagram(request):
     model, k = request.param
     p, q = CASES[k]
-    return block_diagram(p, q, model), state_space(p, q, model), p, q
+    return block_diagram(p, flow=q, model=model), state_space(p, flow=q, model=model), p, q
 
 
 def test_closed_loop_equals_state_space(diagram):
@@ -61,7 +61,7 @@ def test_loops_cut_from_the_diagram_equal_the_symbolic_loops(diagram):
     """Third route: cutting the diagram where the paper opens its loops gives Eqs. (28), (31),
     (32), (34) as solved symbolically."""
     bd, _, p, q = diagram
-    L = loop_transfer_functions(p, q)
+    L = loop_transfer_functions(p, flow=q)
     for name in LOOP_NAMES:
         if not name.endswith(bd.model):
             continue

@@ -69,8 +69,8 @@ def test_pressure_loop_response_equals_state_space_frequency_response():
 def test_flow_bandwidth_equals_control_bandwidth_and_bandwidth_is_margins():
     b, q = _batch()
     fm = design.frequency_metrics(b, q)
-    np.testing.assert_array_equal(fm["bandwidth"], margins.bandwidth(b, q))
-    np.testing.assert_array_equal(fm["immunity"], margins.immunity(b, q))
+    np.testing.assert_array_equal(fm["bandwidth"], margins.bandwidth(b, flow=q))
+    np.testing.assert_array_equal(fm["immunity"], margins.immunity(b, flow=q))
     for k, (d, flow) in enumerate(DESIGNS):
         p = ValveParameters().replace(d_r2=d)
         G = state_space(p, flow)[0, 0]

@@ -9,7 +9,7 @@ import control  # noqa: E402
 
 from reliefvalve_lti import ValveParameters, state_space, RATED_FLOW  # noqa: E402
 from reliefvalve_lti.loops import loop_transfer_functions, approximate_loops  # noqa: E402
-from reliefvalve_lti.margins import transmission_zeros  # noqa: E402
+from reliefvalve_lti.margins import transmission_zeros, coupled_analysis  # noqa: E402
 from reliefvalve_lti.normalisation import eq40, eq41, dr2_ranges, normalisation_roots  # noqa: E402
 from reliefvalve_lti.reproduction import Context  # noqa: E402
 from reliefvalve_lti.reproduction import frequency as sec  # noqa: E402
@@ -136,6 +136,7 @@ def test_locus_figure():
     plt.close(fig)
 
 
+@pytest.mark.slow
 def test_section_writes_its_figures(tmp_path):
     ctx = Context(tmp_path, quiet=True)
     s = sec.build(ctx)
@@ -144,7 +145,9 @@ def test_section_writes_its_figures(tmp_path):
                 "poles_original_vs_contrast.png", "pole_locus_dr2.png"]
     assert s.key == "frequency" and sorted(s.figures) == sorted(expected)
     for name in expected:
-        assert (tmp_path / name).stat().st_size > 20_000
+        img = plt.imread(tmp_path / name)                 # a decodable PNG with a drawn (not blank) figure
+        assert img.ndim == 3 and min(img.shape[:2]) >= 400
+        assert float(np.mean(img[..., :3] < 0.5)) > 0.005
         assert f"({name})" in s.body
     items = {v.item: v for v in s.verdicts}
     assert items["Contrast valve unstable (Secs. 4.3.3, 5.3)"].verdict == "differs"
@@ -153,7 +156,9 @@ def test_section_writes_its_figures(tmp_path):
     for v in s.verdicts:
         if v.verdict == "differs":
             assert any(ch.isdigit() for ch in v.toolkit + v.reason), v.item
-    assert s.readme.count("\n- ") >= 3 and "0.1076" in s.readme
+    assert s.readme.count("\n- ") >= 3
+    z = coupled_analysis().qualities.stability          # least damping of the coupled original valve
+    assert z == pytest.approx(0.1076, abs=5e-5) and f"{z:.4f}" in s.readme
 
 
 def test_condition_designs_exist_when_a_condition_holds_nowhere():

@@ -15,7 +15,7 @@ def matched(a, b):
 
 @pytest.fixture(scope="module")
 def locus():
-    return parameter_locus("d_r2", np.geomspace(0.1e-3, 2e-3, 300))
+    return parameter_locus(name="d_r2", values=np.geomspace(0.1e-3, 2e-3, 300))
 
 
 def test_points_equal_single_models(locus):
@@ -29,11 +29,11 @@ def test_each_point_at_its_own_operating_point():
     """Sweeping the flow (which moves the operating point) reproduces poles(flow=q) point by point;
     sweeping V_A reproduces single-model poles too."""
     q = np.linspace(10, 150, 15) / 60e3
-    loc = parameter_locus("flow", q, model="contrast")
+    loc = parameter_locus(name="flow", values=q, model="contrast")
     for i in (0, 7, 14):
         assert matched(loc.poles[i], poles(flow=q[i], model="contrast")) < 1e-9
     v = np.geomspace(1e-5, 3e-3, 20)
-    loc = parameter_locus("V_A", v)
+    loc = parameter_locus(name="V_A", values=v)
     assert matched(loc.poles[3], poles(ValveParameters().replace(V_A=float(v[3])))) < 1e-9
 
 
@@ -73,22 +73,34 @@ def test_stability_boundary(locus):
 
 def test_bad_input():
     with pytest.raises(ParameterError, match="did you mean"):
-        parameter_locus("d_r3", [1e-3, 2e-3])
+        parameter_locus(name="d_r3", values=[1e-3, 2e-3])
     with pytest.raises(ReliefValveError, match="contrast"):
-        parameter_locus("d_r2", [1e-3, 2e-3], model="contrast")
+        parameter_locus(name="d_r2", values=[1e-3, 2e-3], model="contrast")
     with pytest.raises(ReliefValveError, match="at least 2"):
-        parameter_locus("V_B", [1e-6])
+        parameter_locus(name="V_B", values=[1e-6])
     with pytest.raises(ReliefValveError, match="give the values"):
-        parameter_locus("V_B")
+        parameter_locus(name="V_B")
     with pytest.raises(ParameterError):
-        parameter_locus("V_B", [1e-6, -1e-6])
+        parameter_locus(name="V_B", values=[1e-6, -1e-6])
 
 
 def test_export(locus, tmp_path):
     import json
-    d = locus.to_dict()
-    json.dumps(d)
-    assert len(d["values"]) == 300 and len(d["poles_real"][0]) == 7
-    locus.to_csv(tmp_path / "locus.csv")
-    lines = (tmp_path / "locus.csv").read_text().splitlines()
-    assert len(lines) == 301 and lines[0].startswith("d_r2 [m]")
+    d = json.loads(json.dumps(d := locus.to_dict()))
+    np.testing.assert_array_equal(d["values"], locus.values)
+    np.testing.assert_array_equal(np.array(d["poles_real"]) + 1j * np.array(d["poles_imag"]), locus.poles)
+    np.testing.assert_array_equal(d["min_damping"], locus.min_damping)
+    text = locus.to_csv(tmp_path / "locus.csv")
+    assert (tmp_path / "locus.csv").read_text() == text == locus.to_csv()       # path=None returns the text
+    lines = text.splitlines()
+    assert lines[0].split(",")[:3] == ["d_r2 [m]", "branch0 real [rad/s]", "branch0 imag [rad/s]"]
+    table = np.array([[float(v) for v in r.split(",")] for r in lines[1:]])
+    np.testing.assert_allclose(table[:, 0], locus.values, rtol=1e-12)
+    np.testing.assert_allclose(table[:, 1::2] + 1j * table[:, 2::2], locus.poles, rtol=1e-9)
+
+
+def test_min_damping_uses_the_one_convention(locus):
+    """min_damping is lti.damping_ratio's: -Re p/|p| (Table 3 end of the sweep), never NaN."""
+    from reliefvalve_lti.lti import damping_ratio
+    np.testing.assert_array_equal(locus.min_damping, np.min(damping_ratio(locus.poles), axis=1))
+    assert not np.isnan(locus.min_damping).any()

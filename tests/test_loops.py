@@ -5,8 +5,9 @@ import pytest
 import control
 
 from reliefvalve_lti import ValveParameters, coefficients, operating_point, ReliefValveError, MainStageClosedError
+from reliefvalve_lti.lti import frequency_response as freqresp
 from reliefvalve_lti.loops import (LOOP_NAMES, loop_coefficients, loop_transfer_functions, approximate_loops,
-                                   approximation_errors, assumption_checks, bode_data, _freqresp)
+                                   approximation_errors, assumption_checks, bode_data)
 
 
 @pytest.fixture(scope="module")
@@ -94,7 +95,7 @@ def test_approximate_forms_equal_their_printed_factors(c, op):
     cubic = s ** 3 / (c["omega_1"] ** 2 * c["omega_7"]) + s ** 2 / c["omega_1"] ** 2 + s / c["omega_7"] + s / c["omega_c"] + 1
     eq35 = K_main * f(c["omega_5"]) * f(c["omega_7"]) / (f(c["omega_3"]) * cubic)                         # Eq. (35)
     for key, ref in (("eq29", eq29), ("eq45", eq45), ("eq49", eq49), ("eq35", eq35)):
-        np.testing.assert_allclose(_freqresp(A[key], s.imag), ref, rtol=1e-10, err_msg=key)
+        np.testing.assert_allclose(freqresp(A[key], s.imag), ref, rtol=1e-10, err_msg=key)
 
 
 def test_approximation_errors_are_measured(op):
@@ -106,11 +107,11 @@ def test_approximation_errors_are_measured(op):
     for key, e in errs.items():
         ex = L[e.exact]
         # the reported maximum is the value at the reported frequency ...
-        v = 20 * np.log10(abs(_freqresp(A[key], [e.omega_max_db])[0] / _freqresp(ex, [e.omega_max_db])[0]))
+        v = 20 * np.log10(abs(freqresp(A[key], [e.omega_max_db])[0] / freqresp(ex, [e.omega_max_db])[0]))
         assert abs(v) == pytest.approx(e.max_db, rel=1e-9)
         # ... and nothing on an independent random grid exceeds it noticeably
         w = 10 ** rng.uniform(0, 6, 4000)
-        r = _freqresp(A[key], w) / _freqresp(ex, w)
+        r = freqresp(A[key], w) / freqresp(ex, w)
         assert np.max(np.abs(20 * np.log10(np.abs(r)))) <= e.max_db * (1 + 1e-3) + 1e-9
         assert np.max(np.abs(np.degrees(np.angle(r)))) <= e.max_deg * (1 + 1e-3) + 1e-9
 
@@ -171,7 +172,32 @@ def test_bode_data(tmp_path):
         assert np.max(np.abs(diff)) < 1e-8
         assert np.max(np.abs(np.diff(ph[k]))) < 30                        # ... and continuous (unwrapped)
         assert -180 < ph[k][0] <= 180
-    bd.to_csv(tmp_path / "bode.csv")
-    rows = (tmp_path / "bode.csv").read_text().splitlines()
-    assert len(rows) == 401 and rows[0].startswith("omega_rad_s")
-    assert set(bd.to_dict()["magnitude_db"]) == {"main-original", "main-contrast"}
+    text = bd.to_csv(tmp_path / "bode.csv")
+    assert (tmp_path / "bode.csv").read_text() == text == bd.to_csv()        # path=None returns the same text
+    rows = text.splitlines()
+    assert rows[0].split(",") == ["omega_rad_s", "main-original magnitude_dB", "main-original phase_deg",
+                                  "main-contrast magnitude_dB", "main-contrast phase_deg"]
+    table = np.array([[float(v) for v in r.split(",")] for r in rows[1:]])
+    np.testing.assert_allclose(table[:, 0], w, rtol=1e-12)
+    np.testing.assert_allclose(table[:, 1], mag["main-original"], rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(table[:, 4], ph["main-contrast"], rtol=1e-9, atol=1e-9)
+    d = bd.to_dict()
+    np.testing.assert_allclose(d["magnitude_db"]["main-contrast"], mag["main-contrast"], rtol=0)
+    # every response is python-control's FrequencyResponseData on the same grid
+    for k in ("main-original", "main-contrast"):
+        assert isinstance(bd.frd[k], control.FrequencyResponseData)
+        np.testing.assert_array_equal(bd.response[k], freqresp(L[k], w))
+    np.testing.assert_array_equal(bd.omega, w)
+
+
+def test_bode_data_first_order_and_plot():
+    """1/(s/100 + 1): -3.01 dB and -45 deg at 100 rad/s (textbook); the plot draws those numbers."""
+    bd = bode_data({"lag": control.tf([1.0], [0.01, 1.0])}, [1.0, 100.0, 1e4], title="lag")
+    assert bd.magnitude_db["lag"][1] == pytest.approx(-10 * np.log10(2), rel=1e-12)
+    assert bd.phase_deg["lag"][1] == pytest.approx(-45.0, abs=1e-12)
+    drawn = bd.plot()
+    l_mag, l_ph = drawn["lag"]
+    np.testing.assert_allclose(l_mag.get_ydata(), bd.magnitude_db["lag"], rtol=0)
+    np.testing.assert_allclose(l_ph.get_ydata(), bd.phase_deg["lag"], rtol=0)
+    with pytest.raises(ReliefValveError, match="increasing"):
+        bode_data({"lag": control.tf([1.0], [0.01, 1.0])}, [10.0, 1.0])

@@ -8,9 +8,10 @@ from scipy.optimize import linear_sum_assignment
 from reliefvalve_lti import ValveParameters, state_space, poles, MODELS
 from reliefvalve_lti.block_diagram import block_diagram
 from reliefvalve_lti.loops import loop_transfer_functions
-from reliefvalve_lti.margins import (all_margins, pole_modes, response_metrics, stability_analysis,
+from reliefvalve_lti.margins import (all_margins, pole_modes, closed_loop_metrics, stability_analysis,
                                      coupled_analysis, coupled_response, bandwidth, immunity, resonant_peak,
-                                     min_damping, qualities, transmission_zeros, IMMUNITY_BAND, loop_analysis)
+                                     min_damping, qualities, transmission_zeros, NOISE_BAND, HALF_POWER,
+                                     loop_analysis)
 
 s = control.tf("s")
 HALF_POWER_DB = -10 * np.log10(2.0)   # our bandwidth: |H| = |H(0)|/sqrt(2)
@@ -56,13 +57,19 @@ def analysis():
 
 
 def test_every_crossing_agrees_with_python_control_on_the_valve_loops(loops):
-    """Our bracketing + Brent refinement and python-control's polynomial method find the same crossings."""
+    """all_margins keeps every crossing of python-control's polynomial method, sorted by frequency."""
     for name, L in loops.items():
         ours = all_margins(L).as_tuple()
         theirs = control.stability_margins(L, returnall=True)
         for k in (0, 1, 3, 4):   # gm, pm, wpc, wgc
             np.testing.assert_allclose(ours[k], theirs[k], rtol=1e-7, err_msg=f"{name} item {k}")
         np.testing.assert_allclose(ours[2], theirs[2], rtol=1e-6)
+        for w in (ours[3], ours[4], ours[5]):
+            assert np.all(np.diff(w) > 0)
+    # Table 3 regression (computed, not paper values): pilot-original crossings [rad/s]
+    m = all_margins(loops["pilot-original"])
+    np.testing.assert_allclose(m.phase_crossovers[0], 5706.16, rtol=1e-5)
+    assert m.pm == pytest.approx(-46.0, abs=0.05)
 
 
 def test_crossings_are_crossings(loops):
@@ -88,7 +95,7 @@ def test_second_order_metrics_closed_form():
     """Resonant peak and bandwidth of wn^2/(s^2 + 2 zeta wn s + wn^2) have closed forms."""
     wn, z = 300.0, 0.2
     H = control.tf([wn ** 2], [1, 2 * z * wn, wn ** 2])
-    m = response_metrics(H, band=(1e4, 1e5))
+    m = closed_loop_metrics(H, band=(1e4, 1e5))
     assert m.resonant_peak_db == pytest.approx(20 * np.log10(1 / (2 * z * np.sqrt(1 - z ** 2))), rel=1e-9)
     assert m.resonant_frequency == pytest.approx(wn * np.sqrt(1 - 2 * z ** 2), rel=1e-6)
     bw = wn * np.sqrt(1 - 2 * z ** 2 + np.sqrt(4 * z ** 4 - 4 * z ** 2 + 2))
@@ -101,7 +108,7 @@ def test_second_order_metrics_closed_form():
 def test_first_order_immunity_and_no_peak():
     a = 50.0
     H = control.tf([3.0], [1 / a, 1])
-    m = response_metrics(H, band=(200.0, 2000.0))
+    m = closed_loop_metrics(H, band=(200.0, 2000.0))
     assert m.resonant_peak_db == 0.0 and m.resonant_frequency == 0.0
     assert m.bandwidth == pytest.approx(a, rel=1e-9)
     assert m.immunity_db == pytest.approx(10 * np.log10(1 + (200.0 / a) ** 2), rel=1e-9)
@@ -113,6 +120,15 @@ def test_pole_modes():
     assert [m.kind for m in modes] == ["pair", "real", "real"]
     assert modes[0].omega_n == pytest.approx(np.sqrt(5)) and modes[0].zeta == pytest.approx(1 / np.sqrt(5))
     assert modes[1].zeta == -1.0 and modes[2].zeta == 1.0
+    # a pole at the origin is marginally stable: damping 0 (lti.damping_ratio convention)
+    origin = pole_modes([0.0, -2.0])
+    assert [(m.kind, m.zeta) for m in origin] == [("real", 0.0), ("real", 1.0)]
+
+
+def test_half_power_is_the_one_bandwidth_threshold():
+    """|H|/|H(0)| = 1/sqrt(2), i.e. -3.0103 dB (half power)."""
+    assert 20 * np.log10(HALF_POWER) == pytest.approx(HALF_POWER_DB, rel=1e-15)
+    assert 20 * np.log10(HALF_POWER) == pytest.approx(-3.0103, abs=1e-4)
 
 
 def test_loop_closed_loop_poles_three_ways(loops, analysis):
@@ -215,7 +231,7 @@ def test_loop_analysis_to_dict_is_plain(analysis):
 
 
 def test_immunity_band_default_and_loop_analysis_band():
-    assert IMMUNITY_BAND == (1.0e4, 1.0e5)
+    assert NOISE_BAND == (1.0e4, 1.0e5)
     L = loop_transfer_functions()["main-original"]
     a = loop_analysis(L, band=(2e4, 2e5))
     assert a.metrics.immunity_band == (2e4, 2e5)

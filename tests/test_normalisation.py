@@ -7,7 +7,7 @@ from reliefvalve_lti import ValveParameters, coefficients, ReliefValveError
 from reliefvalve_lti.loops import loop_coefficients
 from reliefvalve_lti.normalisation import (normalisation_roots, normalised_roots, eq40, eq41, symbolic_check,
                                            condition_errors, condition_thresholds, classify, dr2_ranges,
-                                           normalisation_curves)
+                                           dr2_for_ratio, normalisation_curves)
 from reliefvalve_lti.paper_values import CONDITION_I_PRINTED
 from reliefvalve_lti.symbolic import normalisation_equations
 
@@ -183,3 +183,31 @@ def test_bad_input():
         classify(ValveParameters.batch(d_r2=np.array([1e-3, 2e-3])))
     with pytest.raises(ReliefValveError, match="K_h1/K_m1"):
         condition_thresholds(-1.0)
+
+
+def test_dr2_for_ratio_inverts_the_ratio():
+    """omega_c/omega_1 at the returned diameters equals the targets (each at its own operating point);
+    Table 3's own ratio gives back its d_r2 = 0.8 mm; out-of-bracket targets give NaN."""
+    targets = np.array([0.05, 0.5, float(normalisation_roots().ratio), 20.0])
+    d = dr2_for_ratio(ratio=targets)
+    assert d[2] == pytest.approx(0.8e-3, rel=1e-9)                       # Table 3
+    for di, t in zip(d, targets):
+        assert float(normalisation_roots(ValveParameters().replace(d_r2=float(di))).ratio) == pytest.approx(t, rel=1e-9)
+    assert np.isnan(dr2_for_ratio(ratio=[1e9, -1.0])).all()
+    r = dr2_ranges()
+    assert dr2_for_ratio(ratio=r.thresholds.condition_I_min)[0] == r.condition_I_min
+
+
+@pytest.mark.parametrize("which, eq", [("alpha", eq40), ("beta", eq41)])
+def test_normalisation_curves_plot_which(which, eq):
+    """One plot method: which="alpha" draws Eq. (40) (Fig. 9), which="beta" Eq. (41) (Fig. 10)."""
+    import matplotlib.pyplot as plt
+    curves = normalisation_curves(n=50)
+    drawn = curves.plot(which=which)
+    x, y = drawn["curve"].get_xdata(), drawn["curve"].get_ydata()
+    ok = np.isfinite(y)
+    np.testing.assert_allclose(y[ok], eq(x[ok], curves.K), rtol=1e-12)
+    np.testing.assert_array_equal(x, curves.r if which == "alpha" else curves.q)
+    plt.close(drawn["curve"].figure)
+    with pytest.raises(ReliefValveError, match="which"):
+        curves.plot(which="gamma")

@@ -78,7 +78,7 @@ print(rv.dr2_ranges(p))
 # ## The parameter locus: poles of the full model as d_r2 varies
 
 # %%
-locus = rv.parameter_locus("d_r2", np.geomspace(0.15e-3, 2e-3, 80), p)
+locus = rv.parameter_locus(p, name="d_r2", values=np.geomspace(0.15e-3, 2e-3, 80))
 locus.plot();
 print("stability boundaries:", locus.stability_boundaries())
 

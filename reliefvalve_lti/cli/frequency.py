@@ -3,7 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .common import resolve, emit_json, emit_table, CLIError, parse_range, write_csv
+from ..units import to_lpm, to_mm
+from .common import resolve, emit_json, emit_table, CLIError, parse_range
 
 
 def register(sub, common):
@@ -48,7 +49,7 @@ def register(sub, common):
 def cmd_loops(args):
     from ..loops import loop_coefficients, LOOP_EQUATIONS
     params, flow = resolve(args)
-    coeffs = loop_coefficients(params, flow)
+    coeffs = loop_coefficients(params, flow=flow)
     out = {name: {"num": num.tolist(), "den": den.tolist()} for name, (num, den) in coeffs.items()}
     if args.json:
         emit_json(out)
@@ -58,7 +59,7 @@ def cmd_loops(args):
         rows.append([name, LOOP_EQUATIONS[name], " ".join(f"{c:.6g}" for c in d["num"]),
                      " ".join(f"{c:.6g}" for c in d["den"])])
     emit_table(rows, ["loop", "equation", "numerator (descending powers of s)", "denominator"],
-               title=f"Exact loop transfer functions at {flow * 60e3:.4g} L/min (s in rad/s, loop gains dimensionless)")
+               title=f"Exact loop transfer functions at {to_lpm(flow):.4g} L/min (s in rad/s, loop gains dimensionless)")
     return 0
 
 
@@ -70,7 +71,7 @@ def _fmt(vals, f="{:.4g}"):
 def cmd_margins(args):
     from ..margins import stability_analysis
     params, flow = resolve(args)
-    sa = stability_analysis(params, flow)
+    sa = stability_analysis(params, flow=flow)
     if args.json:
         emit_json(sa.to_dict())
         return 0
@@ -85,7 +86,7 @@ def cmd_margins(args):
                      f"{q.stability:.4f}", f"{q.rapidity:.4g}", f"{q.immunity:.2f}"])
     emit_table(rows, ["loop", "w_gc [rad/s]", "PM [deg]", "w_pc [rad/s]", "GM [dB]", "closed loop",
                       "stability", "rapidity [rad/s]", "immunity [dB]"],
-               title=f"Loops closed on their own at {flow * 60e3:.4g} L/min")
+               title=f"Loops closed on their own at {to_lpm(flow):.4g} L/min")
     print()
     rows = []
     for m in models:
@@ -116,8 +117,8 @@ def cmd_condition(args):
     if not (0 < tol < 1):
         raise CLIError(f"--tolerance: {args.tolerance!r} must lie between 0 and 1 (a relative tolerance, e.g. 0.1)")
     params, flow = resolve(args)
-    c = classify(params, flow, tol=tol)
-    r = dr2_ranges(params, flow, tol=tol)
+    c = classify(params, flow=flow, tol=tol)
+    r = dr2_ranges(params, flow=flow, tol=tol)
     if args.json:
         d = c.to_dict()
         d["d_r2_ranges"] = {k: v for k, v in r.to_dict().items() if k != "thresholds"}
@@ -132,7 +133,7 @@ def cmd_condition(args):
     rows = [[k, f"{float(getattr(ro, k)):.6g}", f"{float(apx['I'][i]):.6g}", f"{float(apx['II'][i]):.6g}"]
             for i, k in enumerate(("omega_alpha", "omega_beta", "zeta_beta"))]
     emit_table(rows, ["root (Eq. 35)", "exact", "Condition I (Eqs. 42-44)", "Condition II (Eqs. 46-48)"])
-    mm = lambda v: f"{v * 1e3:.4g} mm"  # noqa: E731
+    mm = lambda v: f"{to_mm(v):.4g} mm"  # noqa: E731
     rows = [["Condition I", f">= {th.printed_I_min:.4g}", f">= {th.condition_I_min:.4g}", f">= {mm(r.condition_I_min)}"],
             ["Condition II", f"<= {th.printed_II_max:.4g}", f"<= {th.condition_II_max:.4g}",
              f"<= {mm(r.condition_II_max)}"]]
@@ -150,7 +151,7 @@ def cmd_locus(args):
     name = args.param if args.param == "flow" else resolve_name(args.param, "--param")
     unit = "m**3/s" if name == "flow" else parameter_info(name)["unit"]
     values = parse_range("--range", args.range_, unit)
-    loc = parameter_locus(name, values, params, flow, model=args.model)
+    loc = parameter_locus(params, name=name, values=values, flow=flow, model=args.model)
     if args.csv:
         loc.to_csv(args.csv)
     if args.json:

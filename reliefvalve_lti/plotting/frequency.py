@@ -8,6 +8,8 @@ from __future__ import annotations
 import numpy as np
 import matplotlib.pyplot as plt
 
+from ..lti import damping_ratio
+from ..units import LPM_PER_M3S, MM_PER_M
 from ._util import axes
 
 __all__ = ["plot_bode", "plot_normalisation", "plot_pole_zero_map", "plot_locus", "plot_locus_damping",
@@ -181,7 +183,7 @@ def plot_pole_zero_map(systems: dict, ax=None, zoom: float | None = 2.5e4,
         sz = a_pz.scatter(zr.real, zr.imag, marker="o", s=45 + 25 * k, facecolors="none", edgecolors=col,
                           label=f"{label}: zeros of $p_s/Q$", zorder=3)
         wn = np.abs(pl)
-        zeta = -pl.real / wn
+        zeta = damping_ratio(pl)
         sm = a_md.scatter(wn, zeta, marker="x" if k == 0 else "+", s=60 + 30 * k, color=col, lw=1.5, label=label)
         drawn[label] = {"poles": sp, "zeros": sz, "modes": sm}
     a_pz.axvline(0, color="k", lw=0.9)
@@ -215,7 +217,7 @@ def plot_pole_zero_map(systems: dict, ax=None, zoom: float | None = 2.5e4,
 
 def _display_scale(locus, scale):
     if scale is None:
-        return {"m": (1e3, "mm"), "m^3/s": (6e4, "L/min")}.get(locus.unit, (1.0, locus.unit))
+        return {"m": (MM_PER_M, "mm"), "m^3/s": (LPM_PER_M3S, "L/min")}.get(locus.unit, (1.0, locus.unit))
     return scale, locus.unit
 
 
@@ -229,7 +231,7 @@ def plot_locus(locus, ax=None, scale: float | None = None, unit_label: str | Non
     ax : Axes, optional
     scale : float, optional
         Display factor of the parameter (default 1e3 for lengths in m -> mm,
-        6e4 for flows in m^3/s -> L/min).
+        :data:`~reliefvalve_lti.units.LPM_PER_M3S` for flows in m^3/s -> L/min).
     unit_label : str, optional
         Display unit of the parameter.
     zoom : (float, float, float, float), optional

@@ -3,9 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..units import to_lpm, to_mpa
 from ._util import axes
-
-L_PER_MIN = 60e3
 
 
 def plot_static_characteristic(char, ax=None, label="static, Eqs. (1)-(7)", mark_cracking=True, **kw):
@@ -13,15 +12,15 @@ def plot_static_characteristic(char, ax=None, label="static, Eqs. (1)-(7)", mark
 
     Returns the line drawn."""
     fig, ax = axes(ax)
-    (line,) = ax.plot(char.flow * L_PER_MIN, char.p_s / 1e6, label=label, **kw)
+    (line,) = ax.plot(to_lpm(char.flow), to_mpa(char.p_s), label=label, **kw)
     if mark_cracking:
         c = char.cracking
-        ax.axhline(c.pilot / 1e6, color="0.6", lw=0.8, ls=":")
-        ax.annotate(f"pilot cracking {c.pilot / 1e6:.2f} MPa", (ax.get_xlim()[1], c.pilot / 1e6),
+        ax.axhline(to_mpa(c.pilot), color="0.6", lw=0.8, ls=":")
+        ax.annotate(f"pilot cracking {to_mpa(c.pilot):.2f} MPa", (ax.get_xlim()[1], to_mpa(c.pilot)),
                     xytext=(-4, -12), textcoords="offset points", ha="right", fontsize=8, color="0.35")
-        ax.plot([c.main_flow * L_PER_MIN], [c.main / 1e6], "o", color=line.get_color(), ms=4)
-        ax.annotate(f"main opens: {c.main_flow * L_PER_MIN:.2f} L/min, {c.main / 1e6:.2f} MPa",
-                    (c.main_flow * L_PER_MIN, c.main / 1e6), xytext=(8, 6), textcoords="offset points",
+        ax.plot([to_lpm(c.main_flow)], [to_mpa(c.main)], "o", color=line.get_color(), ms=4)
+        ax.annotate(f"main opens: {to_lpm(c.main_flow):.2f} L/min, {to_mpa(c.main):.2f} MPa",
+                    (to_lpm(c.main_flow), to_mpa(c.main)), xytext=(8, 6), textcoords="offset points",
                     fontsize=8)
     ax.set_xlabel("flow $Q_p - Q_L$ [L/min]")
     ax.set_ylabel("inlet pressure $p_s$ [MPa]")

@@ -28,7 +28,7 @@ LARGE_DR2 = 1.6e-3
 
 
 def _coupled_min_damping(p, flow, model):
-    return float(min_damping(p, flow, model))
+    return float(min_damping(p, flow=flow, model=model))
 
 
 def build(ctx) -> Section:
@@ -39,7 +39,7 @@ def build(ctx) -> Section:
     # (1) large orifice --------------------------------------------------------------------------
     big = p.replace(d_r2=LARGE_DR2)
     z_big = _coupled_min_damping(big, flow, "original")
-    sa_big = stability_analysis(big, flow)
+    sa_big = stability_analysis(big, flow=flow)
     zl_o = sa_big.loops["main-original"].qualities.stability
     zl_c = sa_big.loops["main-contrast"].qualities.stability
     ok1 = z_big >= z_con and abs(z_big - z_con) <= 0.1 * z_con and zl_o >= zl_c
@@ -50,11 +50,11 @@ def build(ctx) -> Section:
                             "" if ok1 else "the change is not small, or the damping ratio falls"))
 
     # (2) small orifice -----------------------------------------------------------------------------
-    ranges = dr2_ranges(p, flow)
+    ranges = dr2_ranges(p, flow=flow)
     d_small = float(0.75 * ranges.condition_II_max) if np.isfinite(ranges.condition_II_max) else 0.3e-3
     small = p.replace(d_r2=d_small)
     z_small = _coupled_min_damping(small, flow, "original")
-    nr = normalisation_roots(small, flow)
+    nr = normalisation_roots(small, flow=flow)
     lift = float(nr.omega_beta / nr.omega_1)
     loc = ctx.cache.get("locus_dr2")
     boundary = ""

@@ -15,10 +15,12 @@ from ..linear_model import MODELS, state_space
 from ..locus import parameter_locus
 from ..loops import (LOOP_NAMES, LOOP_EQUATIONS, APPROXIMATIONS, loop_transfer_functions, approximate_loops,
                      approximation_errors, assumption_checks, bode_data)
-from ..margins import stability_analysis, transmission_zeros, IMMUNITY_BAND
-from ..normalisation import classify, dr2_ranges, normalisation_curves, normalisation_roots, symbolic_check
-from ..parameters import ValveParameters
-from ..steady_state import operating_point
+from ..margins import stability_analysis, transmission_zeros, NOISE_BAND
+from ..normalisation import (classify, dr2_ranges, dr2_for_ratio, normalisation_curves, normalisation_roots,
+                             symbolic_check, DR2_BRACKET)
+from ..parameters import resolve_params
+from ..steady_state import operating_point, resolve_flow
+from ..units import to_lpm, to_mm
 
 BODE_OMEGA = np.logspace(0, 6, 1500)
 """Frequency grid of the Bode figures [rad/s]."""
@@ -35,7 +37,7 @@ _STYLES = {"original (with R2), exact": dict(color="C0", lw=1.8),
 
 
 def _mm(d):
-    return f"{d * 1e3:.3g} mm"
+    return f"{to_mm(d):.3g} mm"
 
 
 def condition_dr2(params=None, flow=None, ranges=None) -> dict:
@@ -45,20 +47,18 @@ def condition_dr2(params=None, flow=None, ranges=None) -> dict:
     Condition I range, else 1.5 times the range's lower end; Condition II: 0.75 times
     the upper end of the Condition II range.
     """
-    from ..steady_state import RATED_FLOW
-    from ..normalisation import _solve_dr2
-    p = ValveParameters() if params is None else params
-    q = RATED_FLOW if flow is None else flow
-    r = ranges if ranges is not None else dr2_ranges(p, q)
+    p = resolve_params(params)
+    q = resolve_flow(p, flow)
+    r = ranges if ranges is not None else dr2_ranges(p, flow=q)
     th = r.thresholds
     if np.isfinite(r.condition_I_min):
         d1 = 1.6e-3 if r.condition_I_min <= 1.6e-3 else 1.5 * r.condition_I_min
     else:  # Condition I holds nowhere at this tolerance: show the large-orifice regime
-        d1 = float(_solve_dr2(p, q, np.array([10.0 * th.printed_I_min]), (1e-5, 2e-2))[0])
+        d1 = float(dr2_for_ratio(p, ratio=10.0 * th.printed_I_min, flow=q, bracket=DR2_BRACKET)[0])
     if np.isfinite(r.condition_II_max) and r.condition_II_max > 0:
         d2 = 0.75 * r.condition_II_max
     else:  # Condition II holds nowhere at this tolerance: show the small-orifice regime
-        d2 = float(_solve_dr2(p, q, np.array([0.05]), (1e-5, 2e-2))[0])
+        d2 = float(dr2_for_ratio(p, ratio=0.05, flow=q, bracket=DR2_BRACKET)[0])
     return {"I": float(d1), "II": float(d2)}
 
 
@@ -92,7 +92,7 @@ def _bode_main(p, op, title, approx_key=None):
 def make_fig07(params, flow):
     """Fig. 7: G_pilot-o vs G_pilot-c (exact Eqs. 28, 31) and Eq. (29)."""
     from ..plotting.frequency import plot_bode, bode_axes
-    op = operating_point(params, flow)
+    op = operating_point(params, flow=flow)
     L = loop_transfer_functions(params, op=op)
     systems = {"original (with R2), exact": L["pilot-original"], "contrast (no R2), exact": L["pilot-contrast"],
                "original, Eq. (29) with omega_a of Eq. (30)": approximate_loops(params, op=op)["eq29"]}
@@ -100,7 +100,7 @@ def make_fig07(params, flow):
     styles["original, Eq. (29) with omega_a of Eq. (30)"] = dict(color="k", lw=1.0, ls=":")
     data = bode_data(systems, BODE_OMEGA, styles=styles,
                      title=f"Fig. 7: pilot loops G_pilot-o (Eq. 28) and G_pilot-c (Eq. 31)\nd_r2 = {_mm(params.d_r2)}, "
-                           f"{flow * 60e3:.4g} L/min")
+                           f"{to_lpm(flow):.4g} L/min")
     fig, ax = bode_axes()
     plot_bode(data, ax=ax)
     return fig, data
@@ -109,9 +109,9 @@ def make_fig07(params, flow):
 def make_fig08(params, flow):
     """Fig. 8: G_main-o vs G_main-c (exact Eqs. 32, 34) at the given parameters."""
     from ..plotting.frequency import plot_bode, bode_axes
-    op = operating_point(params, flow)
+    op = operating_point(params, flow=flow)
     data = _bode_main(params, op, f"Fig. 8: main loops G_main-o (Eq. 32) and G_main-c (Eq. 34)\n"
-                                  f"d_r2 = {_mm(params.d_r2)}, {flow * 60e3:.4g} L/min")
+                                  f"d_r2 = {_mm(params.d_r2)}, {to_lpm(flow):.4g} L/min")
     fig, ax = bode_axes()
     plot_bode(data, ax=ax)
     return fig, data
@@ -121,12 +121,12 @@ def make_fig_condition(params, flow, condition: str, d_r2: float):
     """Fig. 11 (Condition I, with Eq. 45) or Fig. 12 (Condition II, with Eq. 49) at ``d_r2`` [m]."""
     from ..plotting.frequency import plot_bode, bode_axes
     p = params.replace(d_r2=d_r2)
-    op = operating_point(p, flow)
+    op = operating_point(p, flow=flow)
     ratio = float(normalisation_roots(p, op=op).ratio)
     key = "eq45" if condition == "I" else "eq49"
     fig_no = 11 if condition == "I" else 12
     data = _bode_main(p, op, f"Fig. {fig_no}: main loops G_main-o and G_main-c under Condition {condition}\n"
-                             f"d_r2 = {_mm(d_r2)}, omega_c/omega_1 = {ratio:.3g}, {flow * 60e3:.4g} L/min",
+                             f"d_r2 = {_mm(d_r2)}, omega_c/omega_1 = {ratio:.3g}, {to_lpm(flow):.4g} L/min",
                       approx_key=key)
     fig, ax = bode_axes()
     plot_bode(data, ax=ax)
@@ -136,9 +136,9 @@ def make_fig_condition(params, flow, condition: str, d_r2: float):
 def make_fig_normalisation(params, flow, which: str, designs=None):
     """Fig. 9 (``which="alpha"``) or Fig. 10 (``"beta"``) with the exact roots overlaid."""
     from ..plotting._util import axes
-    curves = normalisation_curves(params, flow, designs=designs)
+    curves = normalisation_curves(params, flow=flow, designs=designs)
     fig, ax = axes(figsize=(6.8, 5.0))
-    (curves.plot_alpha if which == "alpha" else curves.plot_beta)(ax=ax)
+    curves.plot(ax=ax, which=which)
     return fig, curves
 
 
@@ -147,11 +147,11 @@ def make_pole_map(params, flow):
     from ..plotting.frequency import plot_pole_zero_map, panel_axes
     systems = {}
     for m, label in (("original", "original (with R2)"), ("contrast", "contrast (no R2)")):
-        sys = state_space(params, flow, m)[0, 0]
+        sys = state_space(params, flow=flow, model=m)[0, 0]
         systems[label] = (np.linalg.eigvals(sys.A), transmission_zeros(sys))
     fig, ax = panel_axes(2, (11.0, 4.8), (1.25, 1.0))
     plot_pole_zero_map(systems, ax=ax)
-    fig.suptitle(f"Full coupled linear models at {flow * 60e3:.4g} L/min, d_r2 = {_mm(params.d_r2)}")
+    fig.suptitle(f"Full coupled linear models at {to_lpm(flow):.4g} L/min, d_r2 = {_mm(params.d_r2)}")
     return fig, systems
 
 
@@ -161,17 +161,17 @@ def make_locus(params, flow, values=None, marks=None):
     from ..margins import min_damping
     from ..plotting.frequency import plot_locus_damping, panel_axes
     vals = np.geomspace(0.1e-3, 2.0e-3, 400) if values is None else values
-    loc = parameter_locus("d_r2", vals, params, flow)
+    loc = parameter_locus(params, name="d_r2", values=vals, flow=flow)
     fig, ax = panel_axes(2, (13.0, 5.2), (1.3, 1.0))
     mk = [d for d in (marks if marks is not None else PAPER_DR2) if loc.values[0] <= d <= loc.values[-1]]
     drawn = loc.plot(ax=ax[0], marks=mk)
     for b in loc.stability_boundaries():
-        ax[0].annotate(f"stability boundary: d_r2 = {b['value'] * 1e3:.3f} mm\n({b['frequency']:.4g} rad/s on the "
+        ax[0].annotate(f"stability boundary: d_r2 = {to_mm(b['value']):.3f} mm\n({b['frequency']:.4g} rad/s on the "
                        f"imaginary axis)", (0, b["frequency"]), xytext=(-190, 30), textcoords="offset points",
                        fontsize=7, arrowprops=dict(arrowstyle="->", lw=0.7))
-    ref = {"contrast valve (no R2)": min_damping(params, flow, "contrast")}
+    ref = {"contrast valve (no R2)": min_damping(params, flow=flow, model="contrast")}
     drawn.update(plot_locus_damping(loc, ax=ax[1], references=ref, marks=mk))
-    fig.suptitle(f"Parameter locus of d_r2 at {flow * 60e3:.4g} L/min (each point at its own operating point)")
+    fig.suptitle(f"Parameter locus of d_r2 at {to_lpm(flow):.4g} L/min (each point at its own operating point)")
     return fig, loc, drawn
 
 
@@ -197,7 +197,7 @@ def _fmt_list(vals, fmt="{:.4g}"):
 def build(ctx) -> Section:
     p, flow = ctx.params, ctx.flow
     op = ctx.cache.get("op_rated") if ctx.is_table3 and ctx.cache.get("op_rated") is not None else None
-    op = op if op is not None and abs(float(op.flow) - flow) <= 1e-12 else operating_point(p, flow)
+    op = op if op is not None and abs(float(op.flow) - flow) <= 1e-12 else operating_point(p, flow=flow)
     body, verdicts, readme = [], [], []
     sa = stability_analysis(p, op=op)
     ctx.cache["stability_analysis"] = sa
@@ -243,7 +243,7 @@ def build(ctx) -> Section:
                     f"{q.immunity:.2f} |")
     body += ["", f"Stability = smallest damping ratio of the closed-loop poles; rapidity = closed-loop half-power (-3 dB) "
              f"bandwidth; immunity = attenuation of the closed loop relative to DC over "
-             f"{IMMUNITY_BAND[0]:.0e} to {IMMUNITY_BAND[1]:.0e} rad/s (definitions in `reliefvalve_lti.margins`).", ""]
+             f"{NOISE_BAND[0]:.0e} to {NOISE_BAND[1]:.0e} rad/s (definitions in `reliefvalve_lti.margins`).", ""]
     fig, d7 = make_fig07(p, flow)
     n7 = ctx.save_figure(fig, "fig07_bode_pilot.png")
     fig, d8 = make_fig08(p, flow)
@@ -259,7 +259,7 @@ def build(ctx) -> Section:
                     f"{c.detail} |")
     wgc_max = {n: (float(np.max(la.margins.gain_crossovers)) if la.margins.gain_crossovers.size else 1e3)
                for n, la in sa.loops.items()}
-    ranges = dr2_ranges(p, flow)
+    ranges = dr2_ranges(p, flow=flow)
     dsel = condition_dr2(p, flow, ranges)
     err_rows, approx_err, vs35 = [], {}, {}
     for key, (loop, text) in APPROXIMATIONS.items():
@@ -271,7 +271,7 @@ def build(ctx) -> Section:
         cond = {"eq45": "I", "eq49": "II"}.get(key)
         if cond:
             pc = p.replace(d_r2=dsel[cond])
-            opc = operating_point(pc, flow)
+            opc = operating_point(pc, flow=flow)
             lc = loop_transfer_functions(pc, op=opc)[loop]
             from ..margins import all_margins
             wg = all_margins(lc).gain_crossovers
@@ -318,7 +318,7 @@ def build(ctx) -> Section:
                             "reproduced" if c_z1.holds else "differs", c_z1.detail))
 
     # -- normalisation -------------------------------------------------------------------------------------------
-    cls = classify(p, flow, op=op)
+    cls = classify(p, flow=flow, op=op)
     roots, full = cls.roots, normalisation_roots(p, op=op, include_zeta1=True)
     th = cls.thresholds
     symb = symbolic_check()
@@ -411,7 +411,7 @@ def build(ctx) -> Section:
     cond_rows = []
     for cond in ("I", "II"):
         pc = p.replace(d_r2=dsel[cond])
-        Lc = loop_transfer_functions(pc, flow)
+        Lc = loop_transfer_functions(pc, flow=flow)
         modes = {}
         for n in ("main-original", "main-contrast"):
             from ..margins import pole_modes
@@ -458,7 +458,7 @@ def build(ctx) -> Section:
              f"the least damping ratio of the original valve peaks at {loc.min_damping[imax]:.4f} for d_r2 = "
              f"{_mm(loc.values[imax])}; " + ("; ".join(
                  f"the model is {'unstable' if b['direction'] == 'stabilising' else 'stable'} below d_r2 = "
-                 f"{b['value'] * 1e3:.3f} mm (a mode at {b['frequency']:.4g} rad/s crosses the imaginary axis)"
+                 f"{to_mm(b['value']):.3f} mm (a mode at {b['frequency']:.4g} rad/s crosses the imaginary axis)"
                  for b in bnd) or "no stability boundary is crossed") + ".", ""]
     co, cc = sa.coupled["original"], sa.coupled["contrast"]
     verdicts.append(Verdict("Contrast valve unstable (Secs. 4.3.3, 5.3)", "unstable control system",
@@ -470,7 +470,7 @@ def build(ctx) -> Section:
     if bnd:
         b0 = bnd[0]
         verdicts.append(Verdict("A small R2 improves stability (Sec. 4.3.3, conclusion 2)", "smaller is more stable",
-                                f"coupled original model unstable below d_r2 = {b0['value'] * 1e3:.3f} mm; least "
+                                f"coupled original model unstable below d_r2 = {to_mm(b0['value']):.3f} mm; least "
                                 f"damping peaks at d_r2 = {_mm(loc.values[imax])}", "differs",
                                 f"a mode at {b0['frequency']:.4g} rad/s crosses into the right half-plane as d_r2 "
                                 f"decreases"))
@@ -492,7 +492,7 @@ def build(ctx) -> Section:
     d_pp = co.qualities.stability - cc.qualities.stability
     readme += [
         f"- Frequency analysis at {'Table 3' if ctx.is_table3 else 'this design'} (d_r2 = {_mm(p.d_r2)}, "
-        f"{flow * 60e3:.4g} L/min): both full coupled linear models are "
+        f"{to_lpm(flow):.4g} L/min): both full coupled linear models are "
         f"{'stable' if co.stable else 'unstable'}/{'stable' if cc.stable else 'unstable'} (original/contrast), least "
         f"damping ratio {co.qualities.stability:.4f} vs {cc.qualities.stability:.4f}: R2 adds {d_pp:+.4f}. The paper's "
         f"conclusion that the contrast valve is unstable is {'not ' if cc.stable else ''}supported by the linear model.",
@@ -502,7 +502,7 @@ def build(ctx) -> Section:
         f"margin ({20 * np.log10(mo.margins.gm):.1f} vs {20 * np.log10(mc.margins.gm):.1f} dB), as Fig. 8 claims.",
     ]
     if bnd:
-        readme.append(f"- d_r2 locus: the coupled original valve is unstable below d_r2 = {bnd[0]['value'] * 1e3:.3f} mm "
+        readme.append(f"- d_r2 locus: the coupled original valve is unstable below d_r2 = {to_mm(bnd[0]['value']):.3f} mm "
                       f"(mode at {bnd[0]['frequency']:.4g} rad/s); its least damping peaks at "
                       f"{loc.min_damping[imax]:.4f} for d_r2 = {_mm(loc.values[imax])}, so a smaller orifice is not "
                       f"always more stable, contrary to Sec. 4.3.3.")
