@@ -38,7 +38,7 @@ def check_bode(fig, systems, hz=False):
 
 
 def test_fig07_pilot_loops():
-    fig, data = sec.make_fig07(P, RATED_FLOW)
+    fig, data = sec.make_fig07(P, flow=RATED_FLOW)
     L = loop_transfer_functions()
     check_bode(fig, {"original (with R2), exact": L["pilot-original"], "contrast (no R2), exact": L["pilot-contrast"],
                      "original, Eq. (29) with omega_a of Eq. (30)": approximate_loops()["eq29"]})
@@ -47,7 +47,7 @@ def test_fig07_pilot_loops():
 
 
 def test_fig08_main_loops_and_hz_option():
-    fig, data = sec.make_fig08(P, RATED_FLOW)
+    fig, data = sec.make_fig08(P, flow=RATED_FLOW)
     L = loop_transfer_functions()
     systems = {"original (with R2), exact": L["main-original"], "contrast (no R2), exact": L["main-contrast"]}
     check_bode(fig, systems)
@@ -65,12 +65,12 @@ def ranges():
 
 @pytest.mark.parametrize("cond, key", [("I", "eq45"), ("II", "eq49")])
 def test_fig11_fig12_conditions(cond, key, ranges):
-    d = sec.condition_dr2(P, RATED_FLOW, ranges)[cond]
+    d = sec.condition_dr2(P, flow=RATED_FLOW, ranges=ranges)[cond]
     if cond == "I":
         assert d >= ranges.condition_I_min
     else:
         assert d <= ranges.condition_II_max
-    fig, data = sec.make_fig_condition(P, RATED_FLOW, cond, d)
+    fig, data = sec.make_fig_condition(P, flow=RATED_FLOW, condition=cond, d_r2=d)
     p = P.replace(d_r2=d)
     L = loop_transfer_functions(p)
     label = [k for k in data.response if k.startswith("original, Eq.")][0]
@@ -84,7 +84,7 @@ def test_fig11_fig12_conditions(cond, key, ranges):
 
 @pytest.mark.parametrize("which", ["alpha", "beta"])
 def test_fig09_fig10_normalisation(which):
-    fig, curves = sec.make_fig_normalisation(P, RATED_FLOW, which)
+    fig, curves = sec.make_fig_normalisation(P, flow=RATED_FLOW, which=which)
     ax = fig.axes[0]
     ln = lines_by_label(ax)
     curve = [v for k, v in ln.items() if k.startswith("Eq. (4")][0]
@@ -105,7 +105,7 @@ def test_fig09_fig10_normalisation(which):
 
 
 def test_pole_zero_map():
-    fig, systems = sec.make_pole_map(P, RATED_FLOW)
+    fig, systems = sec.make_pole_map(P, flow=RATED_FLOW)
     a_pz, a_md = fig.axes[:2]
     colls = {c.get_label(): c for c in a_pz.collections}
     for m, label in (("original", "original (with R2)"), ("contrast", "contrast (no R2)")):
@@ -124,7 +124,7 @@ def test_pole_zero_map():
 
 
 def test_locus_figure():
-    fig, loc, drawn = sec.make_locus(P, RATED_FLOW, values=np.geomspace(0.1e-3, 2e-3, 120))
+    fig, loc, drawn = sec.make_locus(P, flow=RATED_FLOW, values=np.geomspace(0.1e-3, 2e-3, 120))
     for ln, b in zip(drawn["branches"], loc.branches):
         np.testing.assert_array_equal(ln.get_xdata(), b.real)
         np.testing.assert_array_equal(ln.get_ydata(), b.imag)
@@ -168,7 +168,7 @@ def test_condition_designs_exist_when_a_condition_holds_nowhere():
     p = P.replace(V_B="5 mL", k_1="5 N/mm")
     r = dr2_ranges(p)
     assert r.thresholds.condition_II_max == 0.0 and np.isnan(r.condition_II_max)
-    d = sec.condition_dr2(p, RATED_FLOW, r)
+    d = sec.condition_dr2(p, flow=RATED_FLOW, ranges=r)
     assert np.isfinite(d["I"]) and d["I"] >= r.condition_I_min
     assert float(normalisation_roots(p.replace(d_r2=d["II"])).ratio) == pytest.approx(0.05, rel=1e-9)
     assert sec._range_II(r.thresholds, r).startswith("nowhere")

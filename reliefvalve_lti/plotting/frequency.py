@@ -13,7 +13,7 @@ from ..units import LPM_PER_M3S, MM_PER_M
 from ._util import axes
 
 __all__ = ["plot_bode", "plot_normalisation", "plot_pole_zero_map", "plot_locus", "plot_locus_damping",
-           "bode_axes", "panel_axes"]
+           "bode_axes", "panel_axes", "single_axes"]
 
 _TWO_PI = 2 * np.pi
 
@@ -23,6 +23,11 @@ def panel_axes(n: int = 2, figsize=(11.0, 4.8), width_ratios=None):
     fig, ax = plt.subplots(1, n, figsize=figsize, layout="constrained",
                            gridspec_kw={"width_ratios": list(width_ratios)} if width_ratios else None)
     return fig, ax
+
+
+def single_axes(figsize=(6.4, 4.4)):
+    """A new figure with one axes (constrained layout); returns ``(fig, ax)``."""
+    return axes(None, figsize=figsize)
 
 
 def bode_axes(figsize=(7.0, 6.0)):

@@ -40,7 +40,7 @@ def _mm(d):
     return f"{to_mm(d):.3g} mm"
 
 
-def condition_dr2(params=None, flow=None, ranges=None) -> dict:
+def condition_dr2(params=None, *, flow=None, ranges=None) -> dict:
     """Orifice diameters used for Figs. 11 and 12 [m], chosen inside the exact Condition ranges.
 
     Condition I: 1.6 mm (the paper's largest orifice, Fig. 18) when it lies in the
@@ -89,8 +89,10 @@ def _bode_main(p, op, title, approx_key=None):
     return bode_data(systems, BODE_OMEGA, title=title, styles=styles)
 
 
-def make_fig07(params, flow):
-    """Fig. 7: G_pilot-o vs G_pilot-c (exact Eqs. 28, 31) and Eq. (29)."""
+def make_fig07(params=None, *, flow=None):
+    """Fig. 7: G_pilot-o vs G_pilot-c (exact Eqs. 28, 31) and Eq. (29); ``flow`` [m^3/s]."""
+    params = resolve_params(params)
+    flow = resolve_flow(params, flow)
     from ..plotting.frequency import plot_bode, bode_axes
     op = operating_point(params, flow=flow)
     L = loop_transfer_functions(params, op=op)
@@ -106,8 +108,10 @@ def make_fig07(params, flow):
     return fig, data
 
 
-def make_fig08(params, flow):
-    """Fig. 8: G_main-o vs G_main-c (exact Eqs. 32, 34) at the given parameters."""
+def make_fig08(params=None, *, flow=None):
+    """Fig. 8: G_main-o vs G_main-c (exact Eqs. 32, 34) at the given parameters; ``flow`` [m^3/s]."""
+    params = resolve_params(params)
+    flow = resolve_flow(params, flow)
     from ..plotting.frequency import plot_bode, bode_axes
     op = operating_point(params, flow=flow)
     data = _bode_main(params, op, f"Fig. 8: main loops G_main-o (Eq. 32) and G_main-c (Eq. 34)\n"
@@ -117,8 +121,10 @@ def make_fig08(params, flow):
     return fig, data
 
 
-def make_fig_condition(params, flow, condition: str, d_r2: float):
-    """Fig. 11 (Condition I, with Eq. 45) or Fig. 12 (Condition II, with Eq. 49) at ``d_r2`` [m]."""
+def make_fig_condition(params=None, *, flow=None, condition: str, d_r2: float):
+    """Fig. 11 (Condition I, with Eq. 45) or Fig. 12 (Condition II, with Eq. 49) at ``d_r2`` [m]; ``flow`` [m^3/s]."""
+    params = resolve_params(params)
+    flow = resolve_flow(params, flow)
     from ..plotting.frequency import plot_bode, bode_axes
     p = params.replace(d_r2=d_r2)
     op = operating_point(p, flow=flow)
@@ -133,17 +139,21 @@ def make_fig_condition(params, flow, condition: str, d_r2: float):
     return fig, data
 
 
-def make_fig_normalisation(params, flow, which: str, designs=None):
-    """Fig. 9 (``which="alpha"``) or Fig. 10 (``"beta"``) with the exact roots overlaid."""
-    from ..plotting._util import axes
+def make_fig_normalisation(params=None, *, flow=None, which: str = "alpha", designs=None):
+    """Fig. 9 (``which="alpha"``) or Fig. 10 (``"beta"``) with the exact roots overlaid; ``flow`` [m^3/s]."""
+    params = resolve_params(params)
+    flow = resolve_flow(params, flow)
+    from ..plotting.frequency import single_axes
     curves = normalisation_curves(params, flow=flow, designs=designs)
-    fig, ax = axes(figsize=(6.8, 5.0))
+    fig, ax = single_axes(figsize=(6.8, 5.0))
     curves.plot(ax=ax, which=which)
     return fig, curves
 
 
-def make_pole_map(params, flow):
-    """Poles of both full models and the zeros of p_s/Q, at the operating point."""
+def make_pole_map(params=None, *, flow=None):
+    """Poles of both full models and the zeros of p_s/Q, at the operating point; ``flow`` [m^3/s]."""
+    params = resolve_params(params)
+    flow = resolve_flow(params, flow)
     from ..plotting.frequency import plot_pole_zero_map, panel_axes
     systems = {}
     for m, label in (("original", "original (with R2)"), ("contrast", "contrast (no R2)")):
@@ -155,9 +165,12 @@ def make_pole_map(params, flow):
     return fig, systems
 
 
-def make_locus(params, flow, values=None, marks=None):
+def make_locus(params=None, *, flow=None, values=None, marks=None):
     """Poles of the full original model as d_r2 varies (each point at its own operating point),
-    and the least damping ratio along the sweep, with the contrast valve as reference."""
+    and the least damping ratio along the sweep, with the contrast valve as reference; ``flow``
+    [m^3/s], ``values`` of d_r2 [m]."""
+    params = resolve_params(params)
+    flow = resolve_flow(params, flow)
     from ..margins import min_damping
     from ..plotting.frequency import plot_locus_damping, panel_axes
     vals = np.geomspace(0.1e-3, 2.0e-3, 400) if values is None else values
@@ -244,9 +257,9 @@ def build(ctx) -> Section:
     body += ["", f"Stability = smallest damping ratio of the closed-loop poles; rapidity = closed-loop half-power (-3 dB) "
              f"bandwidth; immunity = attenuation of the closed loop relative to DC over "
              f"{NOISE_BAND[0]:.0e} to {NOISE_BAND[1]:.0e} rad/s (definitions in `reliefvalve_lti.margins`).", ""]
-    fig, d7 = make_fig07(p, flow)
+    fig, d7 = make_fig07(p, flow=flow)
     n7 = ctx.save_figure(fig, "fig07_bode_pilot.png")
-    fig, d8 = make_fig08(p, flow)
+    fig, d8 = make_fig08(p, flow=flow)
     n8 = ctx.save_figure(fig, "fig08_bode_main.png")
     body += [f"![Fig. 7]({n7})", "", f"![Fig. 8]({n8})", ""]
 
@@ -260,7 +273,7 @@ def build(ctx) -> Section:
     wgc_max = {n: (float(np.max(la.margins.gain_crossovers)) if la.margins.gain_crossovers.size else 1e3)
                for n, la in sa.loops.items()}
     ranges = dr2_ranges(p, flow=flow)
-    dsel = condition_dr2(p, flow, ranges)
+    dsel = condition_dr2(p, flow=flow, ranges=ranges)
     err_rows, approx_err, vs35 = [], {}, {}
     for key, (loop, text) in APPROXIMATIONS.items():
         band_op = (1.0, 10 * wgc_max[loop])
@@ -356,11 +369,11 @@ def build(ctx) -> Section:
     designs = {f"Fig. 11 design (d_r2 = {_mm(dsel['I'])})": p.replace(d_r2=dsel["I"]),
                f"Fig. 12 design (d_r2 = {_mm(dsel['II'])})": p.replace(d_r2=dsel["II"])}
     for which, name in (("alpha", "fig09_normalisation_alpha.png"), ("beta", "fig10_normalisation_beta.png")):
-        fig, _ = make_fig_normalisation(p, flow, which, designs)
+        fig, _ = make_fig_normalisation(p, flow=flow, which=which, designs=designs)
         figs_n[which] = ctx.save_figure(fig, name)
-    fig, d11 = make_fig_condition(p, flow, "I", dsel["I"])
+    fig, d11 = make_fig_condition(p, flow=flow, condition="I", d_r2=dsel["I"])
     n11 = ctx.save_figure(fig, "fig11_bode_main_condition1.png")
-    fig, d12 = make_fig_condition(p, flow, "II", dsel["II"])
+    fig, d12 = make_fig_condition(p, flow=flow, condition="II", d_r2=dsel["II"])
     n12 = ctx.save_figure(fig, "fig12_bode_main_condition2.png")
     body += [f"![Fig. 9]({figs_n['alpha']})", "", f"![Fig. 10]({figs_n['beta']})", "",
              f"Figs. 11 and 12 use d_r2 = {_mm(dsel['I'])} (Condition I) and {_mm(dsel['II'])} (Condition II), "
@@ -446,9 +459,9 @@ def build(ctx) -> Section:
         modes = "; ".join(f"{md.omega_n:.4g} ({md.zeta:.3f})" for md in ca.modes)
         body.append(f"| {m} | {modes} | {ca.qualities.stability:.4f} | {ca.qualities.rapidity:.4g} | "
                     f"{ca.metrics.resonant_peak_db:.3f} | {ca.qualities.immunity:.2f} |")
-    fig, _ = make_pole_map(p, flow)
+    fig, _ = make_pole_map(p, flow=flow)
     npm = ctx.save_figure(fig, "poles_original_vs_contrast.png")
-    fig, loc, _ = make_locus(p, flow, marks=sorted(set(PAPER_DR2) | {dsel["II"]}))
+    fig, loc, _ = make_locus(p, flow=flow, marks=sorted(set(PAPER_DR2) | {dsel["II"]}))
     nloc = ctx.save_figure(fig, "pole_locus_dr2.png")
     ctx.cache["locus_dr2"] = loc
     bnd = loc.stability_boundaries()
