@@ -196,6 +196,9 @@ def all_margins(sys) -> LoopMargins:
     (2.0, 1.7321)
     """
     import control
+    # python-control returns every crossing the former grid + Brent search found (same values to
+    # 1e-7 on the valve loops and on python-control's own margin fixtures, see tests/test_margins.py),
+    # including the second phase crossover of the pilot loop with R2; only the sorting is added here.
     gm, pm, sm, wpc, wgc, wms = (np.atleast_1d(np.asarray(v, dtype=float))
                                  for v in control.stability_margins(sys, returnall=True))
     i, j, k = np.argsort(wpc, kind="stable"), np.argsort(wgc, kind="stable"), np.argsort(wms, kind="stable")
