@@ -1,13 +1,18 @@
 """Export of results: CSV text and atomic file writes, shared by every result object and the CLI.
 
 A file is written to a temporary file in the same folder and renamed over the target,
-so an interrupted write never leaves a half-written file.
+so an interrupted write never leaves a half-written file.  The file gets the permissions
+a plain ``open(path, "w")`` would give it: those of the file it replaces, or for a new
+file ``0666`` less the process umask (0644 under the usual umask 022), not the 0600 of
+the temporary file.
 """
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import os
+import stat
 import tempfile
 from typing import Mapping
 
@@ -15,23 +20,69 @@ import numpy as np
 
 from .errors import OutputError
 
-__all__ = ["atomic_write_text", "csv_text", "write_csv"]
+__all__ = ["atomic_write_text", "atomic_write_bytes", "atomic_path", "csv_text", "write_csv"]
 
 
-def atomic_write_text(path, text: str):
-    """Write ``text`` to ``path`` atomically (temporary file in the same folder, then rename).
+def _umask() -> int:
+    """The process umask, read without changing it where the OS allows (Linux /proc)."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0o022)      # elsewhere: set and restore at once
+    os.umask(mask)
+    return mask
 
-    Raises :class:`OutputError` when the folder cannot be created or written."""
+
+def _target_mode(path) -> int:
+    """Permission bits for ``path``: those of an existing file, else ``0o666 & ~umask``."""
+    try:
+        return stat.S_IMODE(os.stat(path).st_mode)
+    except OSError:
+        return 0o666 & ~_umask()
+
+
+@contextlib.contextmanager
+def atomic_path(path):
+    """Context manager yielding a temporary path next to ``path``; on success the file written
+    there is given the target's permissions and renamed over ``path``, on error removed.
+
+    The temporary name keeps the extension of ``path`` (``savefig`` picks the format from it).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file to write.
+
+    Raises
+    ------
+    OutputError
+        When the folder cannot be created or written.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> d = tempfile.mkdtemp()
+    >>> with atomic_path(os.path.join(d, "a.txt")) as tmp:
+    ...     _ = open(tmp, "w").write("hello")
+    >>> open(os.path.join(d, "a.txt")).read()
+    'hello'
+    """
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
+    base = os.path.basename(path)
     try:
         os.makedirs(folder, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp", dir=folder)
+        fd, tmp = tempfile.mkstemp(prefix="." + base + ".", suffix=".tmp" + os.path.splitext(base)[1], dir=folder)
+        os.close(fd)
     except OSError as exc:
         raise OutputError(f"output {path!r} cannot be written: {exc.strerror or exc}") from None
     try:
-        with os.fdopen(fd, "w", newline="") as fh:
-            fh.write(text)
+        yield tmp
+        os.chmod(tmp, _target_mode(path))
         os.replace(tmp, path)
     except BaseException:
         try:
@@ -39,6 +90,23 @@ def atomic_write_text(path, text: str):
         except OSError:
             pass
         raise
+
+
+def atomic_write_text(path, text: str):
+    """Write ``text`` to ``path`` atomically (temporary file in the same folder, then rename),
+    with the permissions described in the module docstring.
+
+    Raises :class:`OutputError` when the folder cannot be created or written."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", newline="") as fh:
+            fh.write(text)
+
+
+def atomic_write_bytes(path, data: bytes):
+    """Write ``data`` to ``path`` atomically, as :func:`atomic_write_text` does for text."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
 
 
 def _cell(v):

@@ -20,7 +20,7 @@ import numpy as np
 
 from . import symbolic
 from .parameters import ValveParameters
-from .steady_state import operating_point, OperatingPoint, RATED_FLOW
+from .steady_state import operating_point, OperatingPoint
 
 __all__ = ["MODELS", "STATE_NAMES", "OUTPUT_NAMES", "state_matrices", "state_space", "poles",
            "LinearMatrices", "check_model"]
@@ -65,7 +65,7 @@ class LinearMatrices:
     op: OperatingPoint
 
 
-def state_matrices(params=None, flow=RATED_FLOW, model: str = "original",
+def state_matrices(params=None, flow=None, model: str = "original",
                    op: OperatingPoint | None = None) -> LinearMatrices:
     """Linear state matrices of the full coupled model, vectorised.
 
@@ -74,7 +74,7 @@ def state_matrices(params=None, flow=RATED_FLOW, model: str = "original",
     params : ValveParameters or ParameterBatch, optional
         Default Table 3.
     flow : float or array_like
-        Flow ``Q_p - Q_L`` [m^3/s]; default 90 L/min.
+        Flow ``Q_p - Q_L`` [m^3/s]; default the valve's rated flow.
     model : {"original", "contrast"}
     op : OperatingPoint, optional
         Precomputed operating point (``flow`` is then ignored).
@@ -101,7 +101,7 @@ def state_matrices(params=None, flow=RATED_FLOW, model: str = "original",
     return LinearMatrices(A=A, B=B, C=C, D=D, model=model, op=op)
 
 
-def state_space(params=None, flow=RATED_FLOW, model: str = "original", op: OperatingPoint | None = None):
+def state_space(params=None, flow=None, model: str = "original", op: OperatingPoint | None = None):
     """The full coupled linear model as a ``control.StateSpace`` with named signals.
 
     Parameters
@@ -109,7 +109,7 @@ def state_space(params=None, flow=RATED_FLOW, model: str = "original", op: Opera
     params : ValveParameters, optional
         Default Table 3.
     flow : float
-        Flow [m^3/s], default 90 L/min.
+        Flow [m^3/s], default the valve's rated flow.
     model : {"original", "contrast"}
 
     Returns
@@ -132,7 +132,7 @@ def state_space(params=None, flow=RATED_FLOW, model: str = "original", op: Opera
                       states=STATE_NAMES[model], name=f"valve-{model}")
 
 
-def poles(params=None, flow=RATED_FLOW, model: str = "original", op: OperatingPoint | None = None) -> np.ndarray:
+def poles(params=None, flow=None, model: str = "original", op: OperatingPoint | None = None) -> np.ndarray:
     """Poles of the full coupled linear model [rad/s], sorted by frequency; batched.
 
     Returns an array of shape ``(..., n)`` of complex poles.

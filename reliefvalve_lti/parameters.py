@@ -33,16 +33,16 @@ from .errors import ParameterError, ParameterFileError
 from .units import to_si, format_quantity
 
 __all__ = ["ValveParameters", "ParameterBatch", "PARAMETER_NAMES", "parameter_info", "resolve_params",
-           "load_parameter_file", "resolve_name"]
+           "load_parameter_file", "resolve_name", "parameter_table_markdown", "FLOW_ALIAS"]
 
 _ALLOW_IMPLAUSIBLE = contextvars.ContextVar("allow_implausible", default=False)
 
 
-def _p(value, unit, table_unit, table_value, description, lo, hi, kind="positive"):
+def _p(value, unit, table_unit, table_value, description, lo, hi, kind="positive", source="Table 3"):
     return field(default=value, metadata=dict(unit=unit, table_unit=table_unit,
                                               table_value=table_value,
                                               description=description,
-                                              plausible=(lo, hi), kind=kind))
+                                              plausible=(lo, hi), kind=kind, source=source))
 
 
 @dataclass(frozen=True)
@@ -107,11 +107,19 @@ class ValveParameters:
         Diameter of the dynamic pressure feedback orifice R2 [m]. Table 3: 0.8 mm.
     l_r2 : float
         Length of R2 [m]. Table 3: 10.0 mm.
+    rated_flow : float
+        Rated flow of the valve [m^3/s]; the paper's 90 L/min (Table 4).  Not a
+        physical dimension: it is the default operating flow of every analysis
+        (:func:`reliefvalve_lti.steady_state.resolve_flow`) and the centre of every
+        default flow range (:func:`reliefvalve_lti.steady_state.default_flow_range`).
 
     Notes
     -----
     The poppet areas are derived, not stored: :attr:`A_1` ``= pi d_1^2/4`` and
     :attr:`A_2` ``= pi d_2^2/4`` (see the module docstring for the evidence).
+    ``rated_flow`` is the only field that is not in Table 3; its default is the flow of
+    the paper's operating point (Table 4), so ``ValveParameters()`` is Table 3 rated at
+    90 L/min.
 
     Examples
     --------
@@ -123,23 +131,23 @@ class ValveParameters:
     1.2
     """
 
-    m_1: float = _p(0.030, "kg", "g", 30.0, "effective main poppet mass", 1e-5, 10.0)
+    m_1: float = _p(0.030, "kg", "g", 30.0, "effective main poppet mass (incl. 1/3 of the spring)", 1e-5, 10.0)
     m_2: float = _p(0.0035, "kg", "g", 3.5, "effective pilot poppet mass", 1e-6, 1.0)
     k_1: float = _p(20e3, "N/m", "N/mm", 20, "main spring stiffness", 10.0, 1e8)
     k_2: float = _p(40e3, "N/m", "N/mm", 40, "pilot spring stiffness", 10.0, 1e8)
     x_0: float = _p(3.4e-3, "m", "mm", 3.4, "pilot spring pre-compression", 1e-6, 0.1)
     y_0: float = _p(5.8e-3, "m", "mm", 5.8, "main spring pre-compression", 1e-6, 0.2)
-    d_1: float = _p(14.0e-3, "m", "mm", 14.0, "main exit port diameter", 1e-4, 0.2)
-    d_2: float = _p(3.0e-3, "m", "mm", 3.0, "pilot port diameter", 1e-5, 0.05)
+    d_1: float = _p(14.0e-3, "m", "mm", 14.0, "main seat (exit port) diameter", 1e-4, 0.2)
+    d_2: float = _p(3.0e-3, "m", "mm", 3.0, "pilot seat (port) diameter", 1e-5, 0.05)
     alpha: float = _p(math.radians(30.0), "rad", "deg", 30, "half-angle of the main poppet", 1e-3, math.pi / 2, "angle")
     beta: float = _p(math.radians(15.0), "rad", "deg", 15, "half-angle of the pilot poppet", 1e-3, math.pi / 2, "angle")
-    A_m: float = _p(220e-6, "m**2", "mm**2", 220, "equivalent wetted area of the main poppet", 1e-9, 1e-2)
-    A_p: float = _p(94.2e-6, "m**2", "mm**2", 94.2, "equivalent wetted area of the pilot poppet", 1e-10, 1e-2)
-    d_r1: float = _p(1.0e-3, "m", "mm", 1.0, "diameter of orifice R1", 1e-5, 0.02)
+    A_m: float = _p(220e-6, "m**2", "mm**2", 220, "wetted area of the main poppet (viscous damping, Eq. 11)", 1e-9, 1e-2)
+    A_p: float = _p(94.2e-6, "m**2", "mm**2", 94.2, "wetted area of the pilot poppet (viscous damping, Eq. 17)", 1e-10, 1e-2)
+    d_r1: float = _p(1.0e-3, "m", "mm", 1.0, "diameter of the sharp-edged orifice R1 (chamber A to C)", 1e-5, 0.02)
     C_r1: float = _p(0.61, "dimensionless", "", 0.61, "discharge coefficient of R1", 0.0, 1.0, "coefficient")
-    delta_1: float = _p(10.0e-6, "m", "um", 10.0, "clearance main poppet / body", 1e-8, 1e-3)
-    delta_2: float = _p(20.0e-6, "m", "um", 20.0, "clearance pilot poppet / body", 1e-8, 1e-3)
-    V_A: float = _p(1500e-6, "m**3", "mL", 1500, "volume of chamber A", 1e-9, 10.0)
+    delta_1: float = _p(10.0e-6, "m", "um", 10.0, "radial clearance main poppet / body", 1e-8, 1e-3)
+    delta_2: float = _p(20.0e-6, "m", "um", 20.0, "radial clearance pilot poppet / body", 1e-8, 1e-3)
+    V_A: float = _p(1500e-6, "m**3", "mL", 1500, "volume of chamber A: valve inlet plus the line from the pump", 1e-9, 10.0)
     V_B: float = _p(1.905e-6, "m**3", "mL", 1.905, "volume of chamber B (main spring chamber)", 1e-11, 1e-2)
     V_C: float = _p(0.388e-6, "m**3", "mL", 0.388, "volume of chamber C (pilot chamber)", 1e-11, 1e-2)
     C_d1: float = _p(0.65, "dimensionless", "", 0.65, "discharge coefficient of the main port", 0.0, 1.0, "coefficient")
@@ -149,10 +157,12 @@ class ValveParameters:
     E: float = _p(800e6, "Pa", "MPa", 800, "bulk modulus of the fluid", 1e7, 1e11)
     rho: float = _p(833.0, "kg/m**3", "kg/m**3", 833, "fluid density", 100.0, 5000.0)
     mu: float = _p(1.96e-3, "Pa*s", "Pa*s", 1.96e-3, "dynamic viscosity", 1e-6, 10.0)
-    l_1: float = _p(25.0e-3, "m", "mm", 25.0, "damping length of the main poppet", 1e-5, 0.5)
-    l_2: float = _p(10.0e-3, "m", "mm", 10.0, "damping length of the pilot poppet", 1e-5, 0.5)
-    d_r2: float = _p(0.8e-3, "m", "mm", 0.8, "diameter of the dynamic pressure feedback orifice R2", 1e-5, 0.02)
+    l_1: float = _p(25.0e-3, "m", "mm", 25.0, "damping length of the main poppet (transient flow force, Eq. 12)", 1e-5, 0.5)
+    l_2: float = _p(10.0e-3, "m", "mm", 10.0, "damping length of the pilot poppet (transient flow force, Eq. 18)", 1e-5, 0.5)
+    d_r2: float = _p(0.8e-3, "m", "mm", 0.8, "diameter of the dynamic pressure feedback orifice R2 (B to C)", 1e-5, 0.02)
     l_r2: float = _p(10.0e-3, "m", "mm", 10.0, "length of orifice R2", 1e-5, 0.5)
+    rated_flow: float = _p(1.5e-3, "m**3/s", "L/min", 90, "rated flow: the default flow of every analysis", 1e-6, 0.1,
+                           source="Table 4")
 
     def __post_init__(self):
         for f in fields(self):
@@ -208,10 +218,13 @@ class ValveParameters:
     def from_toml(cls, path, allow_implausible: bool = False) -> "ValveParameters":
         """Load a parameter file (TOML, values may carry units; see ``examples/``).
 
-        Keys are parameter names; a ``flow`` key is allowed and ignored here (it is
-        read by :func:`load_parameter_file`).
+        Keys are parameter names (:data:`PARAMETER_NAMES`), optionally inside a
+        ``[parameters]`` table.  ``rated_flow`` (e.g. ``"40 L/min"``) is the valve's
+        rating and so the default flow of every analysis.  The key ``flow`` of older
+        files is read as ``rated_flow`` (it always meant the file's default operating
+        flow); a file with both is refused.
         """
-        values, _flow = load_parameter_file(path)
+        values = load_parameter_file(path)
         return cls.from_mapping(values, allow_implausible=allow_implausible, source=str(path))
 
     def to_dict(self) -> dict:
@@ -249,8 +262,37 @@ _FIELD_META = {f.name: f.metadata for f in fields(ValveParameters)}
 
 
 def parameter_info(name: str) -> Mapping:
-    """Metadata of a field: ``unit``, ``table_unit``, ``table_value``, ``description``, ``plausible``."""
+    """Metadata of a field: ``unit``, ``table_unit``, ``table_value``, ``description``, ``plausible``,
+    ``kind`` and ``source`` (the paper's table the default comes from)."""
     return _FIELD_META[resolve_name(name)]
+
+
+PARAMETER_TABLE_BEGIN = "<!-- BEGIN GENERATED: reliefvalve_lti.parameters.parameter_table_markdown() -->"
+PARAMETER_TABLE_END = "<!-- END GENERATED PARAMETERS -->"
+
+
+def parameter_table_markdown() -> str:
+    """Markdown table of every parameter from the fields' metadata (the README's table).
+
+    Columns: symbol (the field name), meaning, the unit a file or ``--set`` is best written in
+    (the unit the paper prints; a bare number is SI), SI unit, and the paper's value (Table 3,
+    or Table 4 for ``rated_flow``).
+
+    Returns
+    -------
+    str
+        The table, one row per field of :class:`ValveParameters`, ending with a newline.
+    """
+    def u(text):
+        return (text or "-").replace("**", "^").replace("dimensionless", "-")
+    rows = ["| symbol | meaning | unit | SI unit | paper's value |", "|---|---|---|---|---|"]
+    for f in fields(ValveParameters):
+        m = f.metadata
+        value = f"{m['table_value']:g}"
+        if m["source"] != "Table 3":
+            value += f" ({m['source']})"
+        rows.append(f"| `{f.name}` | {m['description']} | {u(m['table_unit'])} | {u(m['unit'])} | {value} |")
+    return "\n".join(rows) + "\n"
 
 
 def _label(name, source):
@@ -298,10 +340,15 @@ def _check_value(name, val, meta, plausible=True):
             f"(CLI: --allow-implausible) to use it anyway")
 
 
-def load_parameter_file(path) -> tuple[dict, Any]:
-    """Read a TOML parameter file; return ``(parameter values, flow or None)``.
+FLOW_ALIAS = "flow"
+"""Key of older parameter files read as ``rated_flow``."""
 
-    Raises :class:`ParameterFileError` for a missing or malformed file.
+
+def load_parameter_file(path) -> dict:
+    """Read a TOML parameter file; return ``{key: value}`` as written (units not applied).
+
+    The alias ``flow`` is renamed ``rated_flow``.  Raises :class:`ParameterFileError`
+    for a missing or malformed file, or one that has both ``flow`` and ``rated_flow``.
     """
     try:
         import tomllib
@@ -324,13 +371,18 @@ def load_parameter_file(path) -> tuple[dict, Any]:
     if "parameters" in data and isinstance(data["parameters"], dict):
         extra = {k: v for k, v in data.items() if k != "parameters"}
         data = {**data["parameters"], **extra}
-    flow = data.pop("flow", None)
+    if FLOW_ALIAS in data:
+        if "rated_flow" in data:
+            raise ParameterFileError(
+                f"parameter file {path!r} has both 'flow' and 'rated_flow'; keep only 'rated_flow' "
+                f"(the valve's rating, the default flow of every analysis)")
+        data["rated_flow"] = data.pop(FLOW_ALIAS)
     for key, value in data.items():
         if isinstance(value, dict):
             raise ParameterFileError(f"parameter file {path!r}: key {key!r} is a table, expected a value like '0.8 mm'")
         if not isinstance(value, (int, float, str)) or isinstance(value, bool):
             raise ParameterFileError(f"parameter file {path!r}: key {key!r} has value {value!r}, expected a number or a string like '0.8 mm'")
-    return data, flow
+    return data
 
 
 class ParameterBatch:

@@ -23,34 +23,86 @@ from typing import Any
 
 import numpy as np
 
-from .errors import OperatingPointError, MainStageClosedError
-from .parameters import ValveParameters, ParameterBatch
+from .errors import OperatingPointError, MainStageClosedError, ParameterError
+from .parameters import ValveParameters, ParameterBatch, resolve_params
+from .units import to_lpm, from_lpm, to_mm, to_mpa
 
 __all__ = ["OperatingPoint", "operating_point", "static_characteristic", "StaticCharacteristic",
            "cracking_pressures", "CrackingPressures", "SmallOpeningWarning", "RATED_FLOW",
-           "flow_force_coefficients", "static_residuals", "resolve_flow"]
+           "flow_force_coefficients", "static_residuals", "resolve_flow", "default_flow_range",
+           "FLOW_RANGE_LPM_AT_RATED", "FLOW_LIMIT_FACTOR", "P_S_LIMIT", "SMALL_OPENING_LIMIT",
+           "plausibility_problems", "check_plausible", "set_cracking_pressure", "static_flows", "small_opening_mask"]
 
 RATED_FLOW = 90e-3 / 60.0
-"""Rated flow of the paper's valve, 90 L/min [m^3/s] (Table 4)."""
+"""Rated flow of the paper's valve, 90 L/min [m^3/s] (Table 4); the default of
+``ValveParameters.rated_flow``."""
 
 
-
-def resolve_flow(params, flow=None):
-    """The one way to default a flow argument: ``None`` means the valve's operating flow.
+def resolve_flow(params=None, flow=None):
+    """The one way to default a flow argument: ``None`` means the valve's rated flow.
 
     Parameters
     ----------
     params : ValveParameters, ParameterBatch or None
-        The valve (its rating decides the default).
+        The valve; its ``rated_flow`` is the default (None: Table 3, 90 L/min).
     flow : float, array or None
-        Flow [m^3/s]; None for the default operating flow, :data:`RATED_FLOW`.
+        Flow [m^3/s]; None for ``params.rated_flow``.
 
     Returns
     -------
     float or ndarray
-        ``flow`` itself, or the default operating flow [m^3/s].
+        ``flow`` itself, or the valve's rated flow [m^3/s].
+
+    Examples
+    --------
+    >>> from reliefvalve_lti.units import to_lpm
+    >>> round(to_lpm(resolve_flow(ValveParameters().replace(rated_flow="40 L/min"))), 9)
+    40.0
+    >>> resolve_flow(None, 1e-3)
+    0.001
     """
-    return RATED_FLOW if flow is None else flow
+    return resolve_params(params).rated_flow if flow is None else flow
+
+
+FLOW_RANGE_LPM_AT_RATED = (10.0, 120.0)
+"""The default flow range of the paper's valve at its 90 L/min rating, 10-120 L/min [L/min];
+every default flow range scales it with the valve's rating (:func:`default_flow_range`)."""
+
+
+def default_flow_range(params=None):
+    """The default flow range of a valve: from 1/9 to 4/3 of its rated flow.
+
+    For the paper's valve (rated 90 L/min) this is the 10-120 L/min of its figures; any
+    other valve gets the same range relative to its own ``rated_flow``.  The ends are
+    computed as ``(10, 120) L/min * rated_flow / (90 L/min)``, so that for Table 3 they are
+    exactly the paper's numbers.
+
+    Parameters
+    ----------
+    params : ValveParameters, optional
+        The valve, default Table 3.
+
+    Returns
+    -------
+    tuple of float
+        ``(lowest, highest)`` flow [m^3/s].
+
+    Examples
+    --------
+    >>> from reliefvalve_lti.units import to_lpm
+    >>> [to_lpm(q) for q in default_flow_range()]
+    [10.0, 120.0]
+    >>> [round(to_lpm(q), 9) for q in default_flow_range(ValveParameters().replace(rated_flow="45 L/min"))]
+    [5.0, 60.0]
+    """
+    scale = _rating_scale(params)
+    lo, hi = FLOW_RANGE_LPM_AT_RATED
+    return from_lpm(lo) * scale, from_lpm(hi) * scale
+
+
+def _rating_scale(params):
+    """``rated_flow / RATED_FLOW`` (exactly 1.0 for Table 3, so its ranges are unchanged)."""
+    return resolve_params(params).rated_flow / RATED_FLOW
 
 
 SMALL_OPENING_LIMIT = 0.05
@@ -154,7 +206,7 @@ class OperatingPoint:
         if not bool(np.all(self.main_open)):
             q = np.atleast_1d(self.flow)[~np.atleast_1d(self.main_open)][0]
             raise MainStageClosedError(
-                f"flow {q * 60e3:.4g} L/min: the main poppet is seated (the pilot alone carries the flow); "
+                f"flow {to_lpm(q):.4g} L/min: the main poppet is seated (the pilot alone carries the flow); "
                 f"{what} needs the main stage open: linear models, loops, margins, poles and normalisation "
                 f"are defined only above the main-stage opening flow")
         return self
@@ -178,7 +230,7 @@ class OperatingPoint:
         return out
 
 
-def operating_point(params: ValveParameters | ParameterBatch | None = None, flow=RATED_FLOW,
+def operating_point(params: ValveParameters | ParameterBatch | None = None, flow=None,
                     warn: bool = True) -> OperatingPoint:
     """Solve the static Eqs. (1)-(7) for the operating point at ``flow``.
 
@@ -186,9 +238,9 @@ def operating_point(params: ValveParameters | ParameterBatch | None = None, flow
     ----------
     params : ValveParameters or ParameterBatch, optional
         Parameter set, default Table 3; a batch solves every set at once.
-    flow : float or array_like
+    flow : float or array_like, optional
         Flow through the valve ``Q_p - Q_L`` [m^3/s], broadcast against the batch.
-        Default 90 L/min.
+        Default the valve's ``rated_flow`` (:func:`resolve_flow`).
     warn : bool
         Issue :class:`SmallOpeningWarning` where the small-opening assumption
         ``y << d_1`` (Eqs. 3, 7) fails.
@@ -211,7 +263,8 @@ def operating_point(params: ValveParameters | ParameterBatch | None = None, flow
     >>> round(op.p_s / 1e6, 1), round(op.x * 1e3, 2)
     (23.1, 0.1)
     """
-    p = ValveParameters() if params is None else params
+    p = resolve_params(params)
+    flow = resolve_flow(p, flow)
     q = np.asarray(flow, dtype=float)
     if not np.all(np.isfinite(q)):
         raise OperatingPointError(f"flow: value {flow!r} is not finite; expected a positive flow in m^3/s")
@@ -245,9 +298,15 @@ def _out(a):
     return a.item() if a.ndim == 0 else a
 
 
-def _warn_small_opening(p, x, y):
+def _opening_ratios(p, x, y):
+    """Relative size of the area terms neglected in Eqs. (3) and (7): main, pilot [-]."""
     ry = np.asarray(y * np.sin(2 * p.alpha) / (2 * p.d_1))
     rx = np.asarray(x * np.sin(2 * p.beta) / (2 * p.d_2))
+    return ry, rx
+
+
+def _warn_small_opening(p, x, y):
+    ry, rx = _opening_ratios(p, x, y)
     if np.any(ry > SMALL_OPENING_LIMIT) or np.any(rx > SMALL_OPENING_LIMIT):
         worst = max(float(np.max(ry)), float(np.max(rx)))
         stage = "main" if float(np.max(ry)) >= float(np.max(rx)) else "pilot"
@@ -293,7 +352,7 @@ def cracking_pressures(params: ValveParameters | None = None) -> CrackingPressur
     CrackingPressures
         Pressures [Pa] and flow [m^3/s].
     """
-    p = ValveParameters() if params is None else params
+    p = resolve_params(params)
     pilot = p.k_2 * p.x_0 / p.A_2                                              # Eq. (5), x = 0
     dp_main = p.k_1 * p.y_0 / p.A_1                                            # Eq. (2), y = 0
     a_r1 = p.C_r1 * np.pi * p.d_r1 ** 2 / 4
@@ -343,6 +402,27 @@ class StaticCharacteristic:
                 "cracking": self.cracking.to_dict()}
 
 
+def static_flows(params=None, *, n: int = 200) -> np.ndarray:
+    """Default flows of a static characteristic: ``n`` points from 1/900 to 4/3 of the rated flow.
+
+    The upper end is that of :func:`default_flow_range`; the lower end is near zero so that
+    the curve shows both cracking points.  For Table 3: 0.1 to 120 L/min.
+
+    Parameters
+    ----------
+    params : ValveParameters, optional
+        The valve, default Table 3.
+    n : int
+        Number of flows.
+
+    Returns
+    -------
+    ndarray
+        Flows [m^3/s].
+    """
+    return from_lpm(np.linspace(0.1, 120.0, n)) * _rating_scale(params)
+
+
 def static_characteristic(params: ValveParameters | None = None, flows=None) -> StaticCharacteristic:
     """Static pressure-flow characteristic, Eqs. (1)-(7).
 
@@ -351,18 +431,19 @@ def static_characteristic(params: ValveParameters | None = None, flows=None) -> 
     params : ValveParameters, optional
         Default Table 3.
     flows : array_like, optional
-        Flows [m^3/s]; default 200 points from 0.1 to 120 L/min.
+        Flows [m^3/s]; default 200 points from 1/900 to 4/3 of the rated flow (0.1 to
+        120 L/min for Table 3; the upper end is that of :func:`default_flow_range`).
     """
-    p = ValveParameters() if params is None else params
+    p = resolve_params(params)
     if flows is None:
-        flows = np.linspace(0.1, 120.0, 200) / 60e3
+        flows = static_flows(p)
     flows = np.asarray(flows, dtype=float)
     op = operating_point(p, flows, warn=False)
     return StaticCharacteristic(flow=flows, p_s=np.asarray(op.p_s), operating_points=op,
                                 cracking=cracking_pressures(p))
 
 
-def static_residuals(params=None, flow=RATED_FLOW, *, p_s, p_c, x, y) -> dict:
+def static_residuals(params=None, flow=None, *, p_s, p_c, x, y) -> dict:
     """Residuals of Eqs. (1), (2), (4), (5) at given pressures [Pa] and openings [m].
 
     Used to test whether a printed operating point (Table 4) solves the static
@@ -370,7 +451,8 @@ def static_residuals(params=None, flow=RATED_FLOW, *, p_s, p_c, x, y) -> dict:
     "force_main_eq2": [N], "r1_eq4": Q_r1 - Q_x [m^3/s], "force_pilot_eq5": [N],
     "p_c_eq5": p_c that Eq. (5) gives at x [Pa]}``.
     """
-    p = ValveParameters() if params is None else params
+    p = resolve_params(params)
+    flow = resolve_flow(p, flow)
     K_D, K_G = flow_force_coefficients(p)
     rq = np.sqrt(2.0 / p.rho)
     Q_y = p.C_d1 * np.pi * p.d_1 * np.sin(p.alpha) * y * rq * np.sqrt(p_s)      # Eq. (3)
@@ -385,3 +467,193 @@ def static_residuals(params=None, flow=RATED_FLOW, *, p_s, p_c, x, y) -> dict:
         "p_c_eq5": p.k_2 * (x + p.x_0) / (p.A_2 - K_G * x),
         "Q_x": Q_x, "Q_y": Q_y, "Q_r1": Q_r1,
     }
+
+
+# -- plausibility of an operating point ------------------------------------------------------
+FLOW_LIMIT_FACTOR = 4.0
+"""Largest accepted flow relative to the valve's rated flow [-].
+
+Four times the rating: a relief valve passes more than its rating only in a fault, and
+for Table 3 the main opening reaches the small-opening limit (:data:`SMALL_OPENING_LIMIT`)
+at about 4.2 times the rating (380 L/min), so beyond this factor the model's Eqs. (3) and
+(7) no longer describe the valve either."""
+
+P_S_LIMIT = 63e6
+"""Largest accepted inlet pressure p_s [Pa] (63 MPa).
+
+The model keeps the bulk modulus ``E`` and the density ``rho`` of the oil constant, a fair
+approximation over the working range of industrial relief valves (the paper's operating
+point is 23 MPa, cartridge relief valves are rated to 35-42 MPa).  63 MPa, about three
+times the paper's point, is taken as the end of that range; a higher p_s almost always
+means a unit mistake (e.g. a pre-compression in m instead of mm)."""
+
+
+def plausibility_problems(params=None, *, flow=None, op=None, openings: bool = True) -> list:
+    """Why an operating point lies outside what the model covers (empty list if it does not).
+
+    Three checks, each giving one sentence that names the quantity, its value and the limit:
+
+    * the flow is at most :data:`FLOW_LIMIT_FACTOR` times ``params.rated_flow``;
+    * ``p_s`` is at most :data:`P_S_LIMIT`;
+    * both openings keep the area terms neglected in Eqs. (3) and (7) under
+      :data:`SMALL_OPENING_LIMIT` (``y << d_1``, ``x << d_2``).
+
+    Parameters
+    ----------
+    params : ValveParameters, optional
+        The valve, default Table 3.
+    flow : float or array_like, optional
+        Flow(s) [m^3/s], default the rated flow.
+    op : OperatingPoint, optional
+        The operating point at ``flow`` if already solved.
+    openings : bool
+        Include the small-opening check (a characteristic over many flows may leave it out
+        and mark the flows where it fails instead, see :func:`small_opening_mask`).
+
+    Returns
+    -------
+    list of str
+        One message per failed check (for arrays of flows, the worst flow of each check).
+    """
+    p = resolve_params(params)
+    q = np.atleast_1d(np.asarray(resolve_flow(p, flow), dtype=float))
+    if op is None:
+        op = operating_point(p, q, warn=False)
+    problems = []
+    rated = float(np.max(p.rated_flow))
+    ratio = q / p.rated_flow
+    if np.any(ratio > FLOW_LIMIT_FACTOR):
+        k = int(np.argmax(ratio))
+        problems.append(
+            f"flow {to_lpm(q[k]):.4g} L/min is {ratio.flat[k]:.3g} times the rated flow {to_lpm(rated):.4g} L/min "
+            f"(more than {FLOW_LIMIT_FACTOR:g} times is outside what the valve is rated for; set rated_flow "
+            f"if the rating is wrong)")
+    p_s = np.atleast_1d(op.p_s)
+    if np.any(p_s > P_S_LIMIT):
+        k = int(np.argmax(p_s))
+        problems.append(
+            f"p_s = {to_mpa(p_s[k]):.4g} MPa at {to_lpm(q.flat[min(k, q.size - 1)]):.4g} L/min is above "
+            f"{to_mpa(P_S_LIMIT):g} MPa, beyond the pressures the model (constant E and rho) is meant for; "
+            f"check the spring pre-compressions and stiffnesses (bare numbers are SI: m, N/m)")
+    ry, rx = _opening_ratios(p, np.atleast_1d(op.x), np.atleast_1d(op.y))
+    for stage, r, opening, sym, d_name in (("main", ry, op.y, "y", "d_1"), ("pilot", rx, op.x, "x", "d_2")):
+        if not openings:
+            break
+        if np.any(r > SMALL_OPENING_LIMIT):
+            k = int(np.argmax(r))
+            problems.append(
+                f"the {stage} opening {sym} = {to_mm(np.atleast_1d(opening)[k]):.4g} mm at "
+                f"{to_lpm(q.flat[min(k, q.size - 1)]):.4g} L/min is not small against "
+                f"{d_name} = {to_mm(float(np.max(getattr(p, d_name)))):.4g} mm: the area term neglected in Eqs. (3)/(7) "
+                f"is {100 * r.flat[k]:.1f} % (limit {100 * SMALL_OPENING_LIMIT:.0f} %)")
+    return problems
+
+
+def small_opening_mask(op: OperatingPoint) -> np.ndarray:
+    """Where the small-opening assumption fails (either area term above :data:`SMALL_OPENING_LIMIT`).
+
+    Parameters
+    ----------
+    op : OperatingPoint
+        Operating point(s) with their parameters.
+
+    Returns
+    -------
+    ndarray of bool
+        True where ``y sin(2 alpha)/(2 d_1)`` or ``x sin(2 beta)/(2 d_2)`` exceeds the limit.
+    """
+    ry, rx = _opening_ratios(op.params, np.asarray(op.x), np.asarray(op.y))
+    return (ry > SMALL_OPENING_LIMIT) | (rx > SMALL_OPENING_LIMIT)
+
+
+def check_plausible(params=None, *, flow=None, allow_implausible: bool = False,
+                    openings: bool = True) -> OperatingPoint:
+    """Solve the operating point and refuse it if it lies outside the model's assumptions.
+
+    Parameters
+    ----------
+    params : ValveParameters, optional
+        The valve, default Table 3.
+    flow : float or array_like, optional
+        Flow(s) [m^3/s], default the rated flow.
+    allow_implausible : bool
+        Return the operating point even when :func:`plausibility_problems` finds some.
+    openings : bool
+        Include the small-opening check.
+
+    Returns
+    -------
+    OperatingPoint
+        The operating point(s), solved without the small-opening warning.
+
+    Raises
+    ------
+    OperatingPointError
+        One line: the first problem found and how to override the check.
+
+    Examples
+    --------
+    >>> from reliefvalve_lti.units import from_lpm
+    >>> round(check_plausible(flow=from_lpm(90.0)).p_s / 1e6, 1)
+    23.1
+    >>> check_plausible(flow=from_lpm(5400.0))
+    Traceback (most recent call last):
+    ...
+    reliefvalve_lti.errors.OperatingPointError: flow 5400 L/min is 60 times the rated flow 90 L/min ...
+    """
+    p = resolve_params(params)
+    op = operating_point(p, resolve_flow(p, flow), warn=False)
+    if not allow_implausible:
+        problems = plausibility_problems(p, flow=op.flow, op=op, openings=openings)
+        if problems:
+            raise OperatingPointError(
+                f"{problems[0]}. Pass allow_implausible=True (CLI: --allow-implausible) to use it anyway")
+    return op
+
+
+# -- setting the valve's pressure --------------------------------------------------------------
+def set_cracking_pressure(params=None, *, pressure, by: str = "preload") -> ValveParameters:
+    """A copy of the parameters whose pilot cracks at ``pressure``.
+
+    The pilot poppet lifts when ``p_c A_2 = k_2 x_0`` (Eq. 5 with ``x = 0``); at that point
+    no flow passes R1, so ``p_s = p_c`` and the cracking pressure is ``k_2 x_0 / A_2``.
+    Solved in closed form for the pre-compression ``x_0 = pressure A_2 / k_2`` (``by="preload"``,
+    the spring is re-shimmed) or the stiffness ``k_2 = pressure A_2 / x_0``
+    (``by="stiffness"``, another spring).
+
+    Parameters
+    ----------
+    params : ValveParameters, optional
+        The valve, default Table 3.
+    pressure : float or str
+        Pilot cracking pressure [Pa], or a string with a unit (``"16 MPa"``).
+    by : {"preload", "stiffness"}
+        Which pilot spring quantity is changed.
+
+    Returns
+    -------
+    ValveParameters
+        The same valve with ``x_0`` or ``k_2`` changed.
+
+    Raises
+    ------
+    ParameterError
+        For a pressure that is not positive and finite, an unknown ``by``, or a resulting
+        ``x_0``/``k_2`` outside its plausible range.
+
+    Examples
+    --------
+    >>> p = set_cracking_pressure(pressure="16 MPa")
+    >>> round(p.x_0 * 1e3, 4), round(cracking_pressures(p).pilot / 1e6, 6)
+    (2.8274, 16.0)
+    """
+    from .units import to_si
+    p = resolve_params(params)
+    value = to_si("pressure", pressure, "Pa")
+    if not math.isfinite(value) or value <= 0:
+        raise ParameterError(f"pressure: value {pressure!r} must be a positive, finite pressure (e.g. '16 MPa')")
+    if by == "preload":
+        return p.replace(x_0=value * p.A_2 / p.k_2)                           # Eq. (5), x = 0
+    if by == "stiffness":
+        return p.replace(k_2=value * p.A_2 / p.x_0)                           # Eq. (5), x = 0
+    raise ParameterError(f"by: {by!r} is not one of 'preload', 'stiffness'")

@@ -49,6 +49,10 @@ CASES = [
     ("flow-bare-huge", ["--flow", "90"], "did you mean '90 L/min'"),
     ("code-injection", ["--set", "d_r2=__import__('os').system('touch {tmp}/PWNED')"], "d_r2: cannot read"),
     ("code-injection-flow", ["--flow", "__import__('os').getcwd()"], "--flow: cannot read"),
+    # plausibility of the operating point (steady_state.check_plausible)
+    ("flow-far-above-rating", ["--flow", "90 l/s"], "flow 5400 L/min is 60 times the rated flow 90 L/min"),
+    ("p_s-above-limit", ["--set", "x_0=50mm"], "p_s = 295 MPa at 90 L/min is above 63 MPa"),
+    ("rating-in-file-and-flow", ["--params", "{tmp}/both.toml"], "has both 'flow' and 'rated_flow'"),
 ]
 
 
@@ -60,6 +64,7 @@ def _fill(args, tmp):
 def files(tmp_path):
     (tmp_path / "bad.toml").write_text("d_r2 = = 1\n")
     (tmp_path / "badkey.toml").write_text('V_a = "1 L"\n')
+    (tmp_path / "both.toml").write_text('flow = "60 L/min"\nrated_flow = "60 L/min"\n')
     return tmp_path
 
 
@@ -103,11 +108,33 @@ def test_main_stage_closed(cmd, capsys, tmp_path):
         assert not (tmp_path / "out").exists() or not os.listdir(tmp_path / "out")
 
 
-def test_large_flow_warns_but_runs(capsys):
+def test_large_flow_refused_then_allowed_with_a_warning(capsys):
+    """700 L/min is 7.8 x the 90 L/min rating (limit 4 x): refused; --allow-implausible runs it,
+    and the small-opening warning (area term 8.0 % > 5 %) is still printed once."""
     rc = main(["operating-point", "--flow", "700 L/min", "--json"])
     out, err = capsys.readouterr()
+    assert rc == 2 and out == "" and err.count("\n") == 1
+    assert "flow 700 L/min is 7.78 times the rated flow 90 L/min" in err and "--allow-implausible" in err
+    rc = main(["operating-point", "--flow", "700 L/min", "--json", "--allow-implausible"])
+    out, err = capsys.readouterr()
     assert rc == 0 and out.startswith("{")
-    assert "warning" in err and "y << d_1" in err and err.count("\n") == 1
+    assert "warning" in err and "y << d_1" in err and "8.0 %" in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["operating-point", "--flow", "90 l/s"], "flow 5400 L/min is 60 times the rated flow 90 L/min"),
+    (["operating-point", "--set", "x_0=50mm"], "p_s = 295 MPa"),
+    (["static", "--range", "1:500:3"], "flow 500 L/min is 5.56 times the rated flow 90 L/min"),
+    (["operating-point", "--set", "rated_flow=200L/min", "--flow", "420 L/min"],
+     "the main opening y = 1.746 mm at 420 L/min is not small against d_1 = 14 mm"),
+])
+def test_implausible_operating_points_exit_2(argv, needle, capsys):
+    """Plausibility of combinations: each refused with one line naming what and why."""
+    rc = main(argv)
+    out, err = capsys.readouterr()
+    assert rc == 2 and out == "" and err.count("\n") == 1 and needle in err, err
+    assert main(argv + ["--allow-implausible"]) in (0,)
+    capsys.readouterr()
 
 
 def test_library_raises_typed_errors_with_the_same_messages(capsys):

@@ -19,12 +19,14 @@ TABLE3 = {
     "C_d2": (0.65, ""), "C_v1": (0.98, ""), "C_v2": (0.98, ""), "E": (800, "MPa"),
     "rho": (833, "kg/m^3"), "mu": (1.96e-3, "Pa*s"), "l_1": (25.0, "mm"), "l_2": (10.0, "mm"),
     "d_r2": (0.8, "mm"), "l_r2": (10.0, "mm"),
+    "rated_flow": (90, "L/min"),   # Table 4's operating point: the rating, not a Table 3 entry
 }
 
 
 def test_fields_are_the_paper_symbols():
     assert set(PARAMETER_NAMES) == set(TABLE3)
-    assert len(PARAMETER_NAMES) == 30
+    assert len(PARAMETER_NAMES) == 31
+    assert [n for n in PARAMETER_NAMES if parameter_info(n)["source"] != "Table 3"] == ["rated_flow"]
 
 
 @pytest.mark.parametrize("name", sorted(TABLE3))
@@ -104,10 +106,24 @@ def test_toml_roundtrip(tmp_path, table3):
 
 
 def test_toml_with_units_and_flow(tmp_path):
+    """The key flow of older files is read as rated_flow; rated_flow itself is the current key."""
     f = tmp_path / "p.toml"
     f.write_text('d_r2 = "1.2 mm"\nV_A = "1.5 L"\nflow = "60 L/min"\nE = 1.0e9\n')
     q = ValveParameters.from_toml(f)
     assert q.d_r2 == pytest.approx(1.2e-3) and q.E == 1.0e9
+    assert q.rated_flow == pytest.approx(1e-3, rel=1e-12)
+    f.write_text('[parameters]\nrated_flow = "40 L/min"\n')
+    assert ValveParameters.from_toml(f).rated_flow == pytest.approx(40 / 60e3, rel=1e-12)
+    f.write_text('rated_flow = "40 L/min"\nflow = "40 L/min"\n')
+    with pytest.raises(ParameterFileError, match="both 'flow' and 'rated_flow'; keep only 'rated_flow'"):
+        ValveParameters.from_toml(f)
+    with pytest.raises(ParameterError, match=r"rated_flow: value 40 m\*\*3/s is implausible .* did you mean '40 L/min'"):
+        ValveParameters().replace(rated_flow=40)
+
+
+def test_toml_writes_rated_flow(table3):
+    text = table3.to_toml()
+    assert 'rated_flow = "90 L/min"' in text and "\nflow" not in text
 
 
 @pytest.mark.parametrize("content, match", [
@@ -151,11 +167,16 @@ def test_display_unit_factors_equal_pint():
 
 
 def test_one_way_to_default_params_and_flow():
-    """resolve_params(None) is Table 3; resolve_flow(p, None) is the rated 90 L/min (Table 4)."""
+    """resolve_params(None) is Table 3; resolve_flow(p, None) is p.rated_flow (Table 3: 90 L/min,
+    Table 4); a batch gives its array of ratings."""
     from reliefvalve_lti.parameters import resolve_params
     from reliefvalve_lti.steady_state import resolve_flow
     assert resolve_params(None) == ValveParameters()
     p = ValveParameters(d_r2=0.5e-3)
     assert resolve_params(p) is p
     assert resolve_flow(p, None) == pytest.approx(90.0 / 60e3, rel=1e-15)
+    assert resolve_flow(None, None) == 1.5e-3
+    assert resolve_flow(p.replace(rated_flow="40 L/min")) == pytest.approx(40 / 60e3, rel=1e-15)
     assert resolve_flow(p, 1e-3) == 1e-3
+    b = ValveParameters.batch(rated_flow=[1e-3, 2e-3])
+    assert resolve_flow(b).tolist() == [1e-3, 2e-3]

@@ -55,3 +55,27 @@ def test_linear_routes_agree(pf, model):
     rel = np.max(np.abs(A_num[mask] - A_sym[mask]) / np.abs(A_sym[mask]))
     assert rel < 1e-8
     assert np.max(np.abs(A_num[~mask]), initial=0) < 1e-9 * np.max(np.abs(A_sym))
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(pf=valve_and_flow())
+def test_toml_round_trip_of_every_field(tmp_path_factory, pf):
+    """Every field, rated_flow included (it is scaled with the others in SCALED), survives
+    to_toml -> from_toml to 1e-9."""
+    params, _ = pf
+    f = tmp_path_factory.mktemp("toml") / "p.toml"
+    f.write_text(params.to_toml())
+    back = ValveParameters.from_toml(f, allow_implausible=True)
+    assert "rated_flow" in SCALED
+    for n in PARAMETER_NAMES:
+        assert getattr(back, n) == pytest.approx(getattr(params, n), rel=1e-9), n
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(valve_and_flow(), st.floats(5.0, 40.0), st.sampled_from(["preload", "stiffness"]))
+def test_set_cracking_pressure_is_exact(pf, mpa, by):
+    """set_cracking_pressure then cracking_pressures gives the pressure back (Eq. 5, x = 0)."""
+    from reliefvalve_lti.steady_state import set_cracking_pressure, cracking_pressures
+    params, _ = pf
+    p = set_cracking_pressure(params, pressure=mpa * 1e6, by=by)
+    assert cracking_pressures(p).pilot == pytest.approx(mpa * 1e6, rel=1e-12)

@@ -205,10 +205,11 @@ def test_static_fields_are_exactly_those_that_move_the_operating_point():
     from reliefvalve_lti.parameters import PARAMETER_NAMES
     from reliefvalve_lti.stability_map import STATIC_FIELDS
     base = ValveParameters()
-    op0 = rv.operating_point(base)
+    q = base.rated_flow        # at a given flow: rated_flow only moves the default flow
+    op0 = rv.operating_point(base, q)
     for name in PARAMETER_NAMES:
         v = getattr(base, name)
-        changed = rv.operating_point(base.replace(allow_implausible=True, **{name: v * (0.97 if "C_" in name else 1.1)}))
+        changed = rv.operating_point(base.replace(allow_implausible=True, **{name: v * (0.97 if "C_" in name else 1.1)}), q)
         moved = abs(changed.p_s - op0.p_s) > 0 or abs(changed.x - op0.x) > 0 or abs(changed.y - op0.y) > 0
         assert moved == (name in STATIC_FIELDS), name
 

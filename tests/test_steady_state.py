@@ -129,3 +129,78 @@ def test_csv_export_roundtrip(table3, tmp_path):
     assert [int(r["main_open"]) for r in rows] == [0, 1, 1]
     one = operating_point(table3).to_csv().splitlines()
     assert len(one) == 2 and float(one[1].split(",")[1]) == operating_point(table3).p_s
+
+
+# -- rated conditions -------------------------------------------------------------------------
+def test_default_flow_is_the_rating(table3):
+    """operating_point(p) solves at p.rated_flow (Table 3: 90 L/min, Table 4)."""
+    from reliefvalve_lti.steady_state import resolve_flow
+    assert operating_point(table3).p_s == operating_point(table3, 90 * LPM).p_s
+    small = table3.replace(rated_flow="40 L/min")
+    assert operating_point(small).flow == pytest.approx(40 * LPM, rel=1e-12)
+    assert operating_point(small).p_s == operating_point(table3, resolve_flow(small)).p_s
+
+
+def test_default_flow_range_rule(table3):
+    """One rule, 1/9 to 4/3 of the rating: exactly the paper's 10-120 L/min for Table 3."""
+    from reliefvalve_lti.steady_state import default_flow_range
+    assert default_flow_range(table3) == (10 / 60e3, 120 / 60e3)      # bit for bit the paper's range
+    assert default_flow_range() == (10 / 60e3, 120 / 60e3)
+    lo, hi = default_flow_range(table3.replace(rated_flow="40 L/min"))
+    assert lo == pytest.approx(40 / 9 * LPM, rel=1e-12) and hi == pytest.approx(160 / 3 * LPM, rel=1e-12)
+
+
+def test_static_characteristic_default_flows_scale_with_the_rating(table3):
+    from reliefvalve_lti.steady_state import static_flows
+    assert np.array_equal(static_characteristic(table3).flow, np.linspace(0.1, 120.0, 200) / 60e3)
+    f = static_flows(table3.replace(rated_flow="45 L/min"), n=3)
+    assert f == pytest.approx(np.array([0.05, 30.025, 60.0]) * LPM, rel=1e-12)
+
+
+# -- plausibility of combinations -------------------------------------------------------------
+def test_plausibility_limits(table3):
+    """Flow above 4 x rated, p_s above 63 MPa and openings with a neglected area term above 5 %
+    are refused, each naming the quantity, its value and the limit."""
+    from reliefvalve_lti.steady_state import check_plausible, plausibility_problems
+    assert plausibility_problems(table3) == []
+    assert plausibility_problems(table3, flow=360 * LPM) == []          # 4 x rated, y-term 4.8 %
+    (msg,) = plausibility_problems(table3, flow=370 * LPM)
+    assert msg.startswith("flow 370 L/min is 4.11 times the rated flow 90 L/min")
+    probs = plausibility_problems(table3, flow=5400 * LPM)              # the 90 l/s of a unit slip
+    assert len(probs) == 4 and probs[1].startswith("p_s = 489.7 MPa at 5400 L/min is above 63 MPa")
+    assert "the main opening y = 5.775 mm" in probs[2] and "17.9 % (limit 5 %)" in probs[2]
+    assert "the pilot opening x = 0.9805 mm" in probs[3]
+    with pytest.raises(OperatingPointError, match=r"p_s = 295 MPa at 90 L/min is above 63 MPa.*allow_implausible=True"):
+        check_plausible(table3.replace(x_0="50 mm"))
+    op = check_plausible(table3.replace(x_0="50 mm"), allow_implausible=True)
+    assert op.p_s == pytest.approx(295e6, rel=0.01)
+    # a batch of flows: the worst one is named
+    (msg,) = plausibility_problems(table3, flow=np.array([90, 400, 500]) * LPM, openings=False)
+    assert msg.startswith("flow 500 L/min is 5.56 times")
+
+
+# -- setting the valve's pressure -------------------------------------------------------------
+@pytest.mark.parametrize("by, changed", [("preload", "x_0"), ("stiffness", "k_2")])
+@pytest.mark.parametrize("pressure", [5e6, 16e6, 31.5e6])
+def test_set_cracking_pressure_round_trip(table3, by, changed, pressure):
+    """The cracking pressure computed back (cracking_pressures, k_2 x_0 / A_2) is the one asked for,
+    and only the chosen spring quantity changed."""
+    from reliefvalve_lti.steady_state import set_cracking_pressure
+    p = set_cracking_pressure(table3, pressure=pressure, by=by)
+    assert cracking_pressures(p).pilot == pytest.approx(pressure, rel=1e-12)
+    assert set(p.differences(table3)) == {changed}
+    # the operating point moves up with the setting: p_s at the rating is above the cracking pressure
+    assert operating_point(p).p_s > pressure
+
+
+def test_set_cracking_pressure_bad_input(table3):
+    from reliefvalve_lti.errors import ParameterError
+    from reliefvalve_lti.steady_state import set_cracking_pressure
+    with pytest.raises(ParameterError, match="pressure: value -1.0 must be a positive"):
+        set_cracking_pressure(table3, pressure=-1.0)
+    with pytest.raises(ParameterError, match="pressure: unit 'mm'"):
+        set_cracking_pressure(table3, pressure="16 mm")
+    with pytest.raises(ParameterError, match="by: 'spring' is not one of"):
+        set_cracking_pressure(table3, pressure="16 MPa", by="spring")
+    with pytest.raises(ParameterError, match="x_0: value .* is implausible"):
+        set_cracking_pressure(table3, pressure="2000 MPa")           # x_0 = 0.35 m

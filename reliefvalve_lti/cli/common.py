@@ -13,7 +13,7 @@ import numpy as np
 
 from ..errors import ReliefValveError, ParameterError, OutputError
 from ..parameters import ValveParameters, load_parameter_file, resolve_name
-from ..steady_state import RATED_FLOW
+from ..steady_state import check_plausible
 from ..units import to_si
 from ..export import atomic_write_text, write_csv as _write_csv
 
@@ -31,14 +31,16 @@ def common_parser() -> argparse.ArgumentParser:
     g = p.add_argument_group("common options")
     g.add_argument("--flow", metavar="Q", default=None,
                    help="flow Q_p - Q_L, with a unit (e.g. '90 L/min'); a bare number is m^3/s "
-                        "(default: the parameter file's flow, else 90 L/min)")
+                        "(default: the valve's rated_flow, 90 L/min for Table 3)")
     g.add_argument("--params", metavar="FILE.toml", default=None,
                    help="parameter file (TOML, values may carry units); overrides Table 3")
     g.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
                    help="override one parameter, e.g. --set d_r2=1.2mm (repeatable; overrides the file; "
                         "a bare number is SI)")
     g.add_argument("--allow-implausible", action="store_true",
-                   help="accept parameter values outside the plausible range (e.g. a bare d_r2=0.8, i.e. 0.8 m)")
+                   help="accept parameter values outside the plausible range (e.g. a bare d_r2=0.8, i.e. 0.8 m) "
+                        "and operating points outside the model's assumptions (flow above 4 x rated_flow, "
+                        "p_s above 63 MPa, openings not small against the port diameters)")
     g.add_argument("--json", action="store_true", help="print JSON (SI units) instead of a table")
     return p
 
@@ -94,12 +96,18 @@ def _parse_sets(items: Iterable[str]) -> dict:
     return out
 
 
-def resolve(args) -> tuple[ValveParameters, float]:
-    """Effective parameters and flow: Table 3 < parameter file < --set; flow from --flow,
-    else the file's ``flow``, else 90 L/min."""
-    values, file_flow = {}, None
+def resolve(args, *, check: bool = True) -> tuple[ValveParameters, float]:
+    """Effective parameters and flow.
+
+    Parameters: Table 3 < parameter file < ``--set``.  Flow: ``--flow``, else the valve's
+    ``rated_flow`` (from the file or ``--set rated_flow=...``).  Unless ``--allow-implausible``
+    is given, the operating point at that flow is checked with
+    :func:`reliefvalve_lti.steady_state.check_plausible` (``check=False`` skips it, for
+    subcommands that run no analysis).
+    """
+    values = {}
     if getattr(args, "params", None):
-        values, file_flow = load_parameter_file(args.params)
+        values = load_parameter_file(args.params)
         values = {resolve_name(k, args.params): v for k, v in values.items()}
     sets = _parse_sets(getattr(args, "set", []) or [])
     allow = getattr(args, "allow_implausible", False)
@@ -108,12 +116,9 @@ def resolve(args) -> tuple[ValveParameters, float]:
         base = ValveParameters.from_mapping(values, allow_implausible=allow, source=args.params)
     params = ValveParameters.from_mapping(sets, base=base, allow_implausible=allow) if sets else base
     flow_text = getattr(args, "flow", None)
-    if flow_text is not None:
-        flow = parse_flow(flow_text)
-    elif file_flow is not None:
-        flow = parse_flow(file_flow, f"flow (in {args.params})")
-    else:
-        flow = RATED_FLOW
+    flow = parse_flow(flow_text) if flow_text is not None else params.rated_flow
+    if check:
+        check_plausible(params, flow=flow, allow_implausible=allow)
     return params, flow
 
 
