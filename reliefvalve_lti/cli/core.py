@@ -79,8 +79,6 @@ def cmd_params(args):
     params, flow = resolve(args, check=False)
     if args.set_pressure is not None:
         params = set_cracking_pressure(params, pressure=args.set_pressure, by=args.by)
-        if args.flow is None:
-            flow = params.rated_flow
     check_plausible(params, flow=flow, allow_implausible=args.allow_implausible)
     if args.toml:
         print(params.to_toml().rstrip("\n"))
