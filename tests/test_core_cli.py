@@ -205,7 +205,6 @@ def test_human_output_uses_display_units_and_no_nan(capsys):
     assert out.splitlines()[3].split()[0] == "0.1" and out.splitlines()[-1].split()[0] == "120"
 
 
-@pytest.mark.slow
 def test_small_valve_example_works_with_every_core_command(capsys, tmp_path):
     """examples/small_valve.toml (seats and volumes halved, rated 40 L/min, pilot set to 16 MPa)."""
     f = __import__("os").path.join(ROOT, "examples", "small_valve.toml")
