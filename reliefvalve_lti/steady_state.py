@@ -25,7 +25,7 @@ import numpy as np
 
 from .errors import OperatingPointError, MainStageClosedError, ParameterError
 from .parameters import ValveParameters, ParameterBatch, resolve_params
-from .units import to_lpm, from_lpm, to_mm, to_mpa
+from .units import to_lpm, from_lpm, to_mm, to_mpa, to_si
 
 __all__ = ["OperatingPoint", "operating_point", "static_characteristic", "StaticCharacteristic",
            "cracking_pressures", "CrackingPressures", "SmallOpeningWarning", "RATED_FLOW",
@@ -483,7 +483,7 @@ P_S_LIMIT = 63e6
 
 The model keeps the bulk modulus ``E`` and the density ``rho`` of the oil constant, a fair
 approximation over the working range of industrial relief valves (the paper's operating
-point is 23 MPa, cartridge relief valves are rated to 35-42 MPa).  63 MPa, about three
+point is 23 MPa; industrial cartridge relief valves are commonly rated up to 35-42 MPa).  63 MPa, about three
 times the paper's point, is taken as the end of that range; a higher p_s almost always
 means a unit mistake (e.g. a pre-compression in m instead of mm)."""
 
@@ -647,7 +647,6 @@ def set_cracking_pressure(params=None, *, pressure, by: str = "preload") -> Valv
     >>> round(p.x_0 * 1e3, 4), round(cracking_pressures(p).pilot / 1e6, 6)
     (2.8274, 16.0)
     """
-    from .units import to_si
     p = resolve_params(params)
     value = to_si("pressure", pressure, "Pa")
     if not math.isfinite(value) or value <= 0:
