@@ -393,17 +393,13 @@ def plot_uncertainty(res, ax=None, damping_threshold: float | None = 0.1, ripple
 def save_stability_maps(linear, nonlinear, path, dpi: int = 110):
     """Draw :func:`plot_stability_maps` into an image file (atomic write); returns the path."""
     import os
-    import tempfile
+    from ..export import atomic_path
     axes, _ = plot_stability_maps(linear, nonlinear)
     fig = axes[0].figure
     path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    ext = os.path.splitext(path)[1] or ".png"
     try:
-        fd, tmp = tempfile.mkstemp(prefix=".map.", suffix=ext, dir=folder)
-        os.close(fd)
-        fig.savefig(tmp, dpi=dpi)
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=dpi, format=(os.path.splitext(path)[1].lstrip(".") or "png"))
     except OSError as exc:
         from ..errors import OutputError
         raise OutputError(f"--png: {path!r} cannot be written: {exc.strerror or exc}") from None

@@ -19,8 +19,9 @@ from dataclasses import dataclass, field
 from typing import Any, Callable
 
 from ..errors import OutputError
-from ..parameters import ValveParameters
-from ..steady_state import RATED_FLOW
+from ..parameters import ValveParameters, resolve_params
+from ..steady_state import resolve_flow
+from ..units import to_lpm
 
 __all__ = ["Context", "Section", "Verdict", "generate", "SECTIONS", "render_report"]
 
@@ -57,11 +58,11 @@ class Context:
     """What a section builder gets: parameters, flow, output folder, atomic writers,
     progress, and a cache shared between sections."""
 
-    def __init__(self, outdir, params: ValveParameters | None = None, flow: float = RATED_FLOW,
+    def __init__(self, outdir, params: ValveParameters | None = None, flow: float | None = None,
                  quiet: bool = False):
         self.outdir = os.fspath(outdir)
-        self.params = ValveParameters() if params is None else params
-        self.flow = flow
+        self.params = resolve_params(params)
+        self.flow = resolve_flow(self.params, flow)
         self.quiet = quiet or not sys.stderr.isatty()
         self.cache: dict[str, Any] = {}
         self.written: list[str] = []
@@ -75,19 +76,13 @@ class Context:
 
     def save_figure(self, fig, name: str, dpi: int = 110) -> str:
         """Save a matplotlib figure atomically as ``name`` in the output folder; close it."""
-        from ..plotting._util import close
-        final = self.path(name)
-        fd, tmp = tempfile.mkstemp(prefix="." + name + ".", suffix=".tmp" + os.path.splitext(name)[1],
-                                   dir=self.outdir)
-        os.close(fd)
+        from ..export import atomic_path
+        from ..plotting import close_figure
         try:
-            fig.savefig(tmp, dpi=dpi, format=os.path.splitext(name)[1].lstrip(".") or "png")
-            os.replace(tmp, final)
-        except BaseException:
-            _unlink(tmp)
-            raise
+            with atomic_path(self.path(name)) as tmp:
+                fig.savefig(tmp, dpi=dpi, format=os.path.splitext(name)[1].lstrip(".") or "png")
         finally:
-            close(fig)
+            close_figure(fig)
         self.written.append(name)
         return name
 
@@ -153,7 +148,7 @@ def render_report(ctx: Context, sections: list[Section], elapsed: float) -> str:
             f"`{k}` = {v[0]:.6g} (Table 3: {v[1]:.6g})" for k, v in diffs.items()) + " (SI).")
     else:
         lines.append("Parameters: exactly Table 3 of the paper.")
-    lines += [f"Operating flow: {ctx.flow * 60e3:.4g} L/min.", "", "## Summary", "",
+    lines += [f"Operating flow: {to_lpm(ctx.flow):.4g} L/min.", "", "## Summary", "",
               "| result | paper | toolkit | verdict | reason |", "|---|---|---|---|---|"]
     for s in sections:
         for v in s.verdicts:
@@ -164,7 +159,7 @@ def render_report(ctx: Context, sections: list[Section], elapsed: float) -> str:
     return "\n".join(lines) + "\n"
 
 
-def generate(outdir="figures", params: ValveParameters | None = None, flow: float = RATED_FLOW,
+def generate(outdir="figures", params: ValveParameters | None = None, flow: float | None = None,
              quiet: bool = False, only: list[str] | None = None, readme=None) -> Context:
     """Regenerate every figure and ``REPORT.md`` in ``outdir``.
 
@@ -175,8 +170,8 @@ def generate(outdir="figures", params: ValveParameters | None = None, flow: floa
         write are left alone.
     params : ValveParameters, optional
         Default Table 3.
-    flow : float
-        Operating flow [m^3/s], default 90 L/min.
+    flow : float, optional
+        Operating flow [m^3/s]; default the valve's rated flow (90 L/min for Table 3).
     quiet : bool
         No progress bars.
     only : list of str, optional
@@ -190,7 +185,9 @@ def generate(outdir="figures", params: ValveParameters | None = None, flow: floa
         With ``.written`` the files written.
     """
     from ..steady_state import operating_point
-    operating_point(params, flow).require_main_open("the reproduction report")   # before anything is written
+    params = resolve_params(params)
+    flow = resolve_flow(params, flow)
+    operating_point(params, flow=flow).require_main_open("the reproduction report")   # before anything is written
     _check_outdir(outdir)
     _remove_stale_temporaries(outdir)
     ctx = Context(outdir, params, flow, quiet)

@@ -164,8 +164,8 @@ def _min_damping(pl):
 
 
 def _static_figure(ctx, char):
-    from ..plotting._util import axes
-    fig, ax = axes(figsize=(6.4, 4.2))
+    from ..plotting import new_axes
+    fig, ax = new_axes(figsize=(6.4, 4.2))
     char.plot(ax=ax)
     if ctx.is_table3:
         from ..paper_values import TABLE4

@@ -251,7 +251,7 @@ def build(ctx) -> Section:
     body += ["", f"Sensitivity ranking of zeta_min at d_r2 = {_mm(un.sensitivity_d_r2())} (Spearman rank correlation): "
              + ", ".join(f"{n} {r:+.2f}" for n, r in ranking) + f": {ranking[0][0]} matters most.", ""]
     k_rec = int(np.argmin(np.abs(un.d_r2 - p.d_r2)))
-    readme += [f"- Design rule at Table 3 (issue 6): over {fr} the worst-case damping is best at d_r2 = "
+    readme += [f"- Design rule at Table 3: over {fr} the worst-case damping is best at d_r2 = "
                f"{_mm(tr.values[k_best])} (zeta_min = {z_w[k_best]:.4f}) and lowest at {_mm(tr.values[0])} "
                f"(zeta_min = {z_w[0]:.3f}" + ("; linearly unstable" if z_w[0] < 0 else "") + f"). {rec.summary()}.",
                f"- With a compact circuit (V_A = {SMALL_VA * 1e6:.3g} mL) the paper's rule holds: {rec_small.summary()}.",
