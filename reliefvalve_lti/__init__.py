@@ -33,3 +33,4 @@ from .stability_map import linear_stability_map, LinearStabilityMap, nonlinear_s
 from .sweep import parameter_sweep, orifice_tradeoff, SweepResult
 from .recommend import recommend, Recommendation
 from .uncertainty import uncertainty_study, UncertaintyResult
+from .modes import modes, Modes, participation_factors

@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .linear_model import STATE_NAMES, state_matrices
+from .lti import damping_ratio
 from .parameters import resolve_params
 from .steady_state import resolve_flow
 
@@ -60,15 +61,6 @@ named together are written in this order (so a near tie does not swap the name).
 
 SECOND_PART_SHARE = 0.25
 """Share of the participation [-] from which a second part is named with the first."""
-
-
-def _damping_ratio(poles):
-    """``zeta = -Re(p)/|p|``, 0.0 for a pole at the origin (the toolkit's convention)."""
-    poles = np.asarray(poles, dtype=complex)
-    mag = np.abs(poles)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        z = np.where(mag > 0, -poles.real / np.where(mag > 0, mag, 1.0), 0.0)
-    return z
 
 
 def participation_factors(A):
@@ -169,7 +161,7 @@ class Modes:
     @property
     def damping_ratio(self) -> np.ndarray:
         """``-Re(p)/|p|`` [-] of each mode (0.0 at the origin)."""
-        return _damping_ratio(self.poles)
+        return damping_ratio(self.poles)
 
     @property
     def natural_frequency(self) -> np.ndarray:
