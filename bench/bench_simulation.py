@@ -90,7 +90,7 @@ def batch(n, tol, sample=12):
     b = ValveParameters.batch(base, d_r2=rng.uniform(0.5e-3, 2.0e-3, n), V_B=base.V_B * rng.uniform(0.5, 2, n),
                               V_C=base.V_C * rng.uniform(0.5, 2, n), m_1=base.m_1 * rng.uniform(0.7, 1.3, n))
     warm_up()
-    t_tk, res = median_time(lambda: simulate_batch(b, "original"), 3)
+    t_tk, res = median_time(lambda: simulate_batch(b, model="original"), 3)
     assert res.ok.all()
     idx = rng.choice(n, sample, replace=False)
 

@@ -19,7 +19,7 @@ from .nonlinear_model import rhs, jacobian, equilibrium_state
 
 # -- public names of the other parts (each part appends its own import lines below) --
 from .simulation import (simulate, simulate_step, simulate_ramp, simulate_batch, SimulationResult,
-                         BatchResult, FlowProfile, response_metrics)
+                         BatchResult, FlowProfile, step_metrics)
 from .block_diagram import block_diagram, BlockDiagram
 from .loops import (loop_transfer_functions, loop_coefficients, approximate_loops, approximation_errors,
                     assumption_checks, bode_data, LOOP_NAMES)

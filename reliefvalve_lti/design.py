@@ -348,7 +348,7 @@ def simulation_end_time(params, flow):
     rounded up to a multiple of :data:`SIM_DURATION_STEP`; ``bound`` is the charging-time
     bound of chamber A at ``flow``.  Vectorised."""
     from .simulation import charging_time_bound, WINDOW
-    bound = np.asarray(charging_time_bound(params, flow), dtype=float)
+    bound = np.asarray(charging_time_bound(params, flow=flow), dtype=float)
     need = SIM_SETTLE_FACTOR * bound + WINDOW
     dur = np.maximum(SIM_MIN_DURATION, np.ceil(need / SIM_DURATION_STEP - 1e-9) * SIM_DURATION_STEP)
     out = SIM_T_STEP + dur
@@ -413,7 +413,7 @@ def nonlinear_metrics(params=None, flow=RATED_FLOW, model: str = "original", *, 
         idx = np.asarray(idx)
         sub = ParameterBatch({n: a[idx] for n, a in arrays.items()})
         with _SIM_LOCK:
-            res = simulate_batch(sub, model, "step", flow=float(qv), t_step=SIM_T_STEP, t_end=te,
+            res = simulate_batch(sub, model=model, scenario="step", flow=float(qv), t_step=SIM_T_STEP, t_end=te,
                                  on_failure="nan", **sim_options)
         for k in names:
             out[k][idx] = res.metrics[k]

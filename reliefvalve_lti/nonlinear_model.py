@@ -2,7 +2,7 @@
 
 This is the reference formulation of the nonlinear model: the numeric Jacobian
 route to the linear model differentiates :func:`rhs`; the compiled kernels of the
-simulation (:mod:`reliefvalve_lti._kernels`) are tested against it; and
+simulation (:mod:`reliefvalve_lti.simulation.kernels`) are tested against it; and
 :class:`PlainRHS` (the same equations in plain Python floats) drives the
 ``scipy.integrate.solve_ivp`` route of :mod:`reliefvalve_lti.simulation`, which is
 both an independent check of the compiled solver and the benchmark baseline.

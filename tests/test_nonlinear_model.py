@@ -1,14 +1,14 @@
 """The nonlinear model, Eqs. (8)-(18): three implementations agree, Jacobian, equilibrium, seats.
 
 Routes: (a) the NumPy reference ``nonlinear_model.rhs``, (b) the plain-Python
-``PlainRHS`` (scipy route and benchmark baseline), (c) the compiled ``_kernels.rhs_jac``
+``PlainRHS`` (scipy route and benchmark baseline), (c) the compiled ``simulation.kernels.rhs_jac``
 with its analytic Jacobian (checked against finite differences of (a)).
 """
 import numpy as np
 import pytest
 
 from reliefvalve_lti import ValveParameters, operating_point, RATED_FLOW, state_matrices
-from reliefvalve_lti import _kernels as K
+from reliefvalve_lti.simulation import kernels as K
 from reliefvalve_lti.nonlinear_model import (rhs, equilibrium, equilibrium_state, seat_forces, ssqrt, rsqrt,
                                              PlainRHS, DP_REG, STATE_INDEX)
 from reliefvalve_lti.simulation import kernel_constants

@@ -8,12 +8,15 @@ import pytest
 
 from reliefvalve_lti import (ValveParameters, operating_point, state_matrices, RATED_FLOW, SimulationError,
                              simulate_step, simulate_ramp, simulate_batch, simulate, FlowProfile,
-                             response_metrics, cracking_pressures)
+                             step_metrics, cracking_pressures)
 from reliefvalve_lti import simulation as sim
+from reliefvalve_lti.simulation.dormand_prince import stability_function
+from reliefvalve_lti.reproduction.simulation import paper_comparison
 from reliefvalve_lti.paper_values import RESPONSE_TIMES, FLUCTUATION_AMPLITUDES
+from reliefvalve_lti.units import from_lpm
 
 MODELS = ["original", "contrast"]
-L = 1 / 60e3   # 1 L/min in m^3/s
+L = from_lpm(1.0)   # 1 L/min in m^3/s
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -26,8 +29,8 @@ def compiled():
 def steps():
     """Table 3 steps 0 -> 90 L/min at 50 ms, both valves, and the stiffest case d_r2 = 1.6 mm."""
     p = ValveParameters()
-    return {"original": simulate_step(p, "original"), "contrast": simulate_step(p, "contrast"),
-            "1.6mm": simulate_step(p.replace(d_r2=1.6e-3), "original")}
+    return {"original": simulate_step(p, model="original"), "contrast": simulate_step(p, model="contrast"),
+            "1.6mm": simulate_step(p.replace(d_r2=1.6e-3), model="original")}
 
 
 def _err(a, b):
@@ -41,10 +44,10 @@ def test_convergence_against_tight_reference(steps, case):
     Tightening the tolerance reduces the error (convergence)."""
     r = steps[case]
     p = r.params
-    ref = simulate_step(p, r.model, rtol=1e-11, atol=1e-11)
+    ref = simulate_step(p, model=r.model, rtol=1e-11, atol=1e-11)
     e_default = _err(r, ref)
     assert e_default < 1e-5
-    errs = [_err(simulate_step(p, r.model, rtol=t, atol=t), ref) for t in (1e-3, 1e-5, 1e-8)]
+    errs = [_err(simulate_step(p, model=r.model, rtol=t, atol=t), ref) for t in (1e-3, 1e-5, 1e-8)]
     assert errs[0] < 1e-3                     # even rtol = 1e-3 meets the 0.1 % target
     assert errs[0] > errs[1] > errs[2]
     for q in ("x", "y"):
@@ -65,7 +68,8 @@ def test_compiled_solver_equals_scipy_radau(model):
 def test_lsoda_route_runs_and_agrees(steps):
     r = simulate_step(method="LSODA", rtol=1e-6, atol=1e-6)
     assert _err(r, steps["original"]) < 1e-5
-    assert r.solver["method"] == "LSODA" and r.solver["n_fev"] > 0
+    assert r.metrics["reach_time"] == pytest.approx(steps["original"].metrics["reach_time"], abs=1e-6)
+    assert r.solver["method"] == "LSODA" and r.solver["n_fev"] >= r.solver["n_steps"] > 0
 
 
 # -- the step from rest: physics --------------------------------------------------------------
@@ -96,7 +100,10 @@ def test_no_leak_while_seated(steps, model):
     p = r.params
     t_open = r.t[np.argmax(r.x > 0)]
     sel = (r.t > 0.05) & (r.t < t_open - 1e-4)
-    assert sel.sum() > 100
+    # the pilot lifts once the pumped volume has raised all chambers to its cracking pressure
+    # (the R1 drop is ~1e-3 of it): t = (V_A + V_B + V_C) p_crack / (E Q), within one 10 us sample
+    charge = (p.V_A + p.V_B + p.V_C) * cracking_pressures(p).pilot / (p.E * RATED_FLOW)
+    assert t_open - 0.05 == pytest.approx(charge, abs=2e-5)
     if model == "original":
         stored = (p.V_A * r.p_s + p.V_B * r.p_b + p.V_C * r.p_c) / p.E
     else:
@@ -202,7 +209,7 @@ def test_metrics_of_a_first_order_response():
     t = np.linspace(0, 0.2, 20001)
     tau = 3e-3
     p = 2e7 * (1 - np.exp(-np.maximum(t - 0.05, 0) / tau))
-    m = response_metrics(t, p, 0.05)
+    m = step_metrics(t, p, t_step=0.05)
     assert m["reach_time"] == pytest.approx(tau * math.log(50), rel=1e-4)     # 98 %
     assert m["settling_time"] == pytest.approx(tau * math.log(50), rel=1e-4)  # monotone: same band
     assert m["overshoot"] == 0.0 and m["ripple"] < 1e-3
@@ -215,12 +222,12 @@ def test_metrics_of_a_damped_and_a_sustained_oscillation():
     wd = wn * math.sqrt(1 - zeta ** 2)
     s = np.maximum(t - 0.05, 0)
     p = 2e7 * (1 - np.exp(-zeta * wn * s) * (np.cos(wd * s) + zeta / math.sqrt(1 - zeta ** 2) * np.sin(wd * s)))
-    m = response_metrics(t, p, 0.05)
+    m = step_metrics(t, p, t_step=0.05)
     assert m["overshoot"] == pytest.approx(math.exp(-zeta * math.pi / math.sqrt(1 - zeta ** 2)), rel=1e-3)
     assert math.isnan(m["oscillation_frequency"])               # it decays
     w = 2 * math.pi * 850.0
     q = 2e7 + 1e6 * np.sin(w * t)
-    m2 = response_metrics(t, q, 0.05)
+    m2 = step_metrics(t, q, t_step=0.05)
     assert m2["ripple"] == pytest.approx(2e6, rel=1e-3)
     assert m2["oscillation_frequency"] == pytest.approx(w, rel=1e-3)
     assert m2["final_p_s"] == pytest.approx(2e7, rel=1e-4)
@@ -232,7 +239,7 @@ def test_compiled_metrics_equal_the_numpy_reference(steps):
     signals = [steps["original"].p_s[::5], steps["contrast"].p_s[::5]]
     signals += [2e7 * (1 - np.exp(-np.maximum(t - 0.05, 0) / 5e-3)) + rng.normal(0, 5e4, t.size) for _ in range(5)]
     for p in signals:
-        ours = response_metrics(t, p, 0.05)
+        ours = step_metrics(t, p, t_step=0.05)
         ref = _numpy_metrics(t, p, 0.05, 0.02)
         for k, v in ref.items():
             if math.isnan(v):
@@ -245,11 +252,11 @@ def test_compiled_metrics_equal_the_numpy_reference(steps):
 def test_batch_equals_single_runs():
     b = ValveParameters.batch(d_r2=np.array([0.8e-3, 1.2e-3, 1.6e-3]), V_B=np.array([1.9e-6, 3e-6, 1.2e-6]))
     for model in MODELS:
-        res = simulate_batch(b, model)
-        full = simulate_batch(b, model, keep="all")
+        res = simulate_batch(b, model=model)
+        full = simulate_batch(b, model=model, keep="all")
         assert res.ok.all() and len(res) == 3
         for i in range(3):
-            single = simulate_step(b[i], model)
+            single = simulate_step(b[i], model=model)
             for k in ("final_p_s", "reach_time", "ripple", "overshoot", "settling_time"):
                 assert res.metrics[k][i] == pytest.approx(single.metrics[k], rel=1e-12, abs=1e-12), k
             assert np.array_equal(full[i].p_s, single.p_s)
@@ -258,16 +265,20 @@ def test_batch_equals_single_runs():
 
 def test_batch_of_a_list_and_a_2d_grid():
     p = ValveParameters()
-    res = simulate_batch([p, p.replace(d_r2="1.0 mm")], "contrast", scenario="ramp", t_ramp=0.3, keep="p_s")
-    assert res.p_s.shape == (2, len(res.t))
+    res = simulate_batch([p, p.replace(d_r2="1.0 mm")], model="contrast", scenario="ramp", t_ramp=0.3, keep="p_s")
+    single = simulate_ramp(p.replace(d_r2="1.0 mm"), model="contrast", t_ramp=0.3)
+    assert np.array_equal(res.t, single.t) and np.array_equal(res.p_s[1], single.p_s)   # batch = single run
     g = ValveParameters.batch(d_r2=np.array([[0.8e-3, 1.0e-3], [1.2e-3, 1.6e-3]]))
-    r2 = simulate_batch(g, "original")
+    r2 = simulate_batch(g, model="original")
     assert len(r2) == 4 and r2.ok.all()
     assert r2.params.d_r2[3] == 1.6e-3
     d = json.loads(json.dumps(r2.to_dict(), allow_nan=True))
-    assert d["n_runs"] == 4
+    assert d["n_runs"] == 4 and d["metrics"]["reach_time"] == r2.metrics["reach_time"].tolist()
     text = r2.to_csv()
-    assert text.splitlines()[0].startswith("index,ok,d_r2,final_p_s")
+    lines = text.splitlines()
+    assert lines[0].startswith("index,ok,d_r2,final_p_s")
+    row = lines[4].split(",")                       # run 3: d_r2 = 1.6 mm, values at full precision
+    assert row[:3] == ["3", "1", "0.0016"] and float(row[3]) == r2.metrics["final_p_s"][3]
 
 
 def test_batch_failure_is_named_or_recorded():
@@ -288,7 +299,7 @@ def test_paper_fixed_step_solver_diverges_for_large_orifice():
     with pytest.raises(SimulationError, match=r"d_r2=0\.0016.*diverged"):
         simulate_step(p, method="fixed-rk")
     s8 = sim.stiffness_report(ValveParameters())
-    assert s8["stable"] and s8["dt_limit"] == pytest.approx(sim._DP_REAL_STABILITY / abs(s8["lambda_max"]), rel=1e-9)
+    assert s8["stable"] and s8["dt_limit"] == pytest.approx(sim.DP_REAL_STABILITY / abs(s8["lambda_max"]), rel=1e-9)
 
 
 def test_paper_fixed_step_solver_agrees_where_stable(steps):
@@ -297,8 +308,12 @@ def test_paper_fixed_step_solver_agrees_where_stable(steps):
 
 
 def test_dormand_prince_real_axis_limit():
-    assert sim._DP_REAL_STABILITY == pytest.approx(3.3066, abs=1e-3)
-    assert abs(sim._dp_R(-sim._DP_REAL_STABILITY)) == pytest.approx(1.0, abs=1e-9)
+    """Dormand-Prince 5(4): real-axis stability interval [-3.307, 0] (Hairer, Norsett & Wanner I, Fig. IV.2.1)."""
+    assert sim.DP_REAL_STABILITY == pytest.approx(3.3066, abs=1e-3)
+    assert abs(stability_function(-sim.DP_REAL_STABILITY)) == pytest.approx(1.0, abs=1e-9)
+    # R(z) agrees with exp(z) to 5th order: R(z) - exp(z) = O(z^6)
+    z = 1e-2
+    assert abs(stability_function(z) - math.exp(z)) < 1e-12
 
 
 def test_solver_failure_names_the_parameter_set():
@@ -322,14 +337,16 @@ def test_bad_input_raises_one_line_errors(kwargs, match):
 # -- results and the comparison with the paper ---------------------------------------------------------
 def test_result_exports(steps):
     r = steps["contrast"]
-    d = r.to_dict()
-    json.dumps(d, allow_nan=True)
+    d = json.loads(json.dumps(r.to_dict(), allow_nan=True))
     assert set(sim.METRIC_NAMES) == set(d["metrics"])
-    assert len(d["traces"]["p_s"]) == len(r.t) and d["units"]["p_s"] == "Pa"
+    assert d["metrics"]["reach_time"] == r.metrics["reach_time"]
+    assert d["traces"]["p_s"] == r.p_s.tolist() and d["units"]["p_s"] == "Pa"
     text = r.to_csv()
     lines = text.splitlines()
     assert lines[0] == "t [s],flow [m^3/s],p_s [Pa],p_b [Pa],p_c [Pa],y [m],v_y [m/s],x [m],v_x [m/s]"
-    assert len(lines) == len(r.t) + 1
+    table = np.loadtxt(lines[1:], delimiter=",")
+    assert np.array_equal(table[:, 0], r.t) and np.array_equal(table[:, 2], r.p_s)     # full precision
+    assert np.array_equal(table[:, 1], r.flow) and np.array_equal(table[:, 5], r.y)
     assert float(lines[-1].split(",")[2]) == r.p_s[-1]
     t, p = r
     assert t is r.t and np.array_equal(p, r.p_s)
@@ -339,9 +356,11 @@ def test_result_exports(steps):
 def test_paper_comparison_table_comes_from_the_code(steps):
     results = {"contrast": steps["contrast"], "d_r2=1.6mm": steps["1.6mm"], "d_r2=0.8mm": steps["original"],
                "original": steps["original"]}
-    rows = sim.paper_comparison(results=results)
+    rows = paper_comparison(results=results)
     by = {r.item: r for r in rows}
-    assert len(rows) == 5
+    assert [r.item for r in rows] == ["response time, contrast valve", "response time, original, d_r2 = 1.6 mm",
+                                      "response time, original, d_r2 = 0.8 mm",
+                                      "fluctuation amplitude, original valve", "fluctuation amplitude, contrast valve"]
     c = by["response time, contrast valve"]
     assert c.paper == RESPONSE_TIMES["contrast"] and c.toolkit == steps["contrast"].metrics["reach_time"]
     bound = sim.charging_time_bound()
@@ -365,3 +384,15 @@ def test_scipy_route_is_robust_at_loose_tolerance():
                          V_C=base.V_C * rng.uniform(0.5, 2), m_1=base.m_1 * rng.uniform(0.7, 1.3))
         r = simulate_step(p, method="LSODA", rtol=1e-2, atol=1e-2)
         assert r.metrics["final_p_s"] == pytest.approx(operating_point(p).p_s, rel=2e-3)
+
+
+def test_one_signature_style_and_defaults():
+    """``params`` first, everything after it keyword-only; ``flow=None`` is the operating flow (90 L/min)."""
+    for f in (simulate_step, simulate_ramp, simulate, simulate_batch, sim.linear_step_comparison,
+              sim.charging_time_bound, sim.stiffness_report):
+        with pytest.raises(TypeError):
+            f(None, "contrast")
+    with pytest.raises(TypeError):
+        step_metrics(np.linspace(0, 0.1, 11), np.ones(11), 0.05)
+    assert FlowProfile.step().flows == (0.0, 0.0, RATED_FLOW, RATED_FLOW)
+    assert sim.charging_time_bound() == sim.charging_time_bound(ValveParameters(), flow=RATED_FLOW)

@@ -7,6 +7,7 @@ import pytest
 from reliefvalve_lti import simulate_step, simulate_ramp, static_characteristic, ValveParameters
 from reliefvalve_lti import simulation as sim
 from reliefvalve_lti.cli import main
+from reliefvalve_lti.units import to_lpm, to_mm, to_mpa, from_lpm
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -20,7 +21,13 @@ def test_step_table(capsys):
     out = capsys.readouterr().out
     assert out.startswith("Step 0 -> 90 L/min at 50 ms, contrast valve")
     r = simulate_step(model="contrast")
-    assert f"{r.metrics['reach_time']:.6g}" in out and "reach_time" in out and "solver: rodas4" in out
+    rows = {ln.split()[0]: ln.split() for ln in out.splitlines()[3:] if ln and not ln.startswith("solver")}
+    assert rows["reach_time"][1:] == [f"{r.metrics['reach_time']:.6g}", "s", f"{r.metrics['reach_time'] * 1e3:.4g}", "ms"]
+    assert rows["final_p_s"][1:] == [f"{r.metrics['final_p_s']:.6g}", "Pa", f"{to_mpa(r.metrics['final_p_s']):.4g}",
+                                     "MPa"]
+    assert rows["overshoot"][3:] == [f"{100 * r.metrics['overshoot']:.4g}", "%"]
+    assert rows["oscillation_frequency"][1:] == ["nan", "rad/s", "n/a"]
+    assert "solver: rodas4 (rtol = 1e-06, atol = 1e-06)" in out
 
 
 def test_step_json_holds_metrics_and_traces(capsys):
@@ -31,7 +38,8 @@ def test_step_json_holds_metrics_and_traces(capsys):
     r = simulate_step(ValveParameters().replace(d_r2=1.2e-3), dt_out=1e-3)
     assert d["metrics"]["final_p_s"] == pytest.approx(r.metrics["final_p_s"], rel=1e-12)
     assert d["metrics"]["oscillation_frequency"] is None            # NaN -> null: no sustained oscillation
-    assert len(d["traces"]["t"]) == 151 and d["traces"]["p_s"][-1] == pytest.approx(r.p_s[-1], rel=1e-12)
+    assert d["traces"]["t"] == pytest.approx(np.linspace(0.0, 0.15, 151), rel=0, abs=1e-15)   # 1 ms samples
+    assert d["traces"]["p_s"] == pytest.approx(r.p_s.tolist(), rel=1e-12)
 
 
 def test_ramp_csv(tmp_path, capsys):
@@ -40,16 +48,19 @@ def test_ramp_csv(tmp_path, capsys):
                  "--dt-out", "1ms", "--csv", str(f)]) == 0
     assert "Ramp 0 -> 90 L/min over 0.3 s" in capsys.readouterr().out
     lines = f.read_text().splitlines()
-    assert lines[0].startswith("t [s],flow [m^3/s],p_s [Pa]") and len(lines) == 332      # header + 331 samples
+    assert lines[0].startswith("t [s],flow [m^3/s],p_s [Pa]")
+    table = np.loadtxt(lines[1:], delimiter=",")
+    assert table[:, 0] == pytest.approx(np.linspace(0.0, 0.33, 331), abs=1e-15)     # 0.3 s ramp + 30 ms hold
     r = simulate_ramp(t_ramp=0.3, t_hold=0.03, dt_out=1e-3)
     assert float(lines[-1].split(",")[2]) == pytest.approx(r.p_s[-1], rel=1e-12)
+    assert table[:, 1] == pytest.approx(r.flow, rel=1e-12) and table[:, 2] == pytest.approx(r.p_s, rel=1e-12)
 
 
 def test_step_from_an_equilibrium_and_other_method(capsys):
     assert main(["simulate", "step", "--flow-initial", "80 L/min", "--t-step", "0", "--t-end", "40ms",
                  "--method", "Radau", "--rtol", "1e-7", "--json", "--dt-out", "1ms"]) == 0
     d = json.loads(capsys.readouterr().out)
-    assert d["solver"]["method"] == "Radau" and d["traces"]["flow"][0] == pytest.approx(90 / 60e3)
+    assert d["solver"]["method"] == "Radau" and d["traces"]["flow"][0] == pytest.approx(from_lpm(90.0))
 
 
 @pytest.mark.parametrize("argv, match", [
@@ -75,9 +86,9 @@ def test_time_response_plot_draws_the_trace():
     lines = r.plot(paper_reach_time=9.9e-3)
     assert set(lines) == {"p_s", "x", "y"}
     assert np.array_equal(lines["p_s"].get_xdata(), r.t * 1e3)
-    assert np.array_equal(lines["p_s"].get_ydata(), r.p_s * 1e-6)
-    assert np.array_equal(lines["x"].get_ydata(), r.x * 1e3)
-    assert np.array_equal(lines["y"].get_ydata(), r.y * 1e3)
+    assert np.array_equal(lines["p_s"].get_ydata(), to_mpa(r.p_s))
+    assert np.array_equal(lines["x"].get_ydata(), to_mm(r.x))
+    assert np.array_equal(lines["y"].get_ydata(), to_mm(r.y))
     axs = lines["p_s"].figure.axes
     assert axs[0].get_ylabel() == "inlet pressure $p_s$ [MPa]" and axs[-1].get_xlabel() == "time $t$ [ms]"
     import matplotlib.pyplot as plt
@@ -93,14 +104,14 @@ def test_pq_ramp_plot_draws_flow_and_pressure():
     r = simulate_ramp(t_ramp=0.3, dt_out=1e-4)
     st = static_characteristic()
     drawn = plot_pq_ramp([r], static=st)
-    assert np.array_equal(drawn[0].get_xdata(), r.flow * 60e3)
-    assert np.array_equal(drawn[0].get_ydata(), r.p_s * 1e-6)
-    assert np.array_equal(drawn[1].get_ydata(), st.p_s * 1e-6)
+    assert np.array_equal(drawn[0].get_xdata(), to_lpm(r.flow))
+    assert np.array_equal(drawn[0].get_ydata(), to_mpa(r.p_s))
+    assert np.array_equal(drawn[1].get_ydata(), to_mpa(st.p_s))
     assert drawn[0].axes.get_xlabel() == "flow $Q_p - Q_L$ [L/min]"
     plt.close("all")
 
 
-# -- the report section ----------------------------------------------------------------------------------
+# -- the report section (slow: the fixture builds the whole section, ~4-15 s) ------------------------------
 @pytest.fixture(scope="module")
 def section(tmp_path_factory):
     from reliefvalve_lti.reproduction import Context
@@ -113,6 +124,7 @@ def section(tmp_path_factory):
     def spy(fig, name, **kw):
         captured[name] = [(ln.get_xdata().copy(), ln.get_ydata().copy(), ln.axes.get_ylabel())
                           for a in fig.axes for ln in a.get_lines()]
+        captured[name + ":size"] = tuple(fig.get_size_inches())
         return save(fig, name, **kw)
 
     ctx.save_figure = spy
@@ -124,17 +136,27 @@ FIGURES = ["fig15_pq_characteristic.png", "fig17_step_contrast.png", "fig18_step
            "fig19_step_dr2_1.2mm.png", "fig20_step_dr2_1.0mm.png", "fig21_step_dr2_0.8mm.png"]
 
 
+@pytest.mark.slow
 def test_section_writes_the_named_figures(section):
-    out, ctx, sec, _ = section
+    """Each figure file is the figure drawn (its pixel size is figsize x 110 dpi) and is linked."""
+    out, ctx, sec, captured = section
     import matplotlib.image as mpimg
     for name in FIGURES:
         assert (out / name).is_file()
         img = mpimg.imread(out / name)
-        assert img.shape[0] > 300 and img.shape[1] > 400
+        w, h = captured[name + ":size"]
+        assert img.shape[:2] == (round(h * 110), round(w * 110))
         assert f"({name})" in sec.body
-    assert sec.key == "simulation" and sec.readme.count("\n- ") >= 2
+    assert sec.key == "simulation"
+    steps = ctx.cache["simulation"]["steps"]
+    reach = steps["fig17_step_contrast.png"].metrics["reach_time"]
+    bullets = sec.readme.split("\n")
+    assert bullets[0].startswith(f"- Nonlinear step 0 -> 90 L/min (Table 3): p_s reaches 98 % in "
+                                 f"{reach * 1e3:.1f} ms (contrast)")
+    assert [b[:12] for b in bullets] == ["- Nonlinear ", "- Fluctuatio", "- The paper'", "- Linear and"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name, model, d_r2", [("fig17_step_contrast.png", "contrast", 0.8e-3),
                                                ("fig18_step_dr2_1.6mm.png", "original", 1.6e-3),
                                                ("fig21_step_dr2_0.8mm.png", "original", 0.8e-3)])
@@ -142,21 +164,23 @@ def test_section_figure_data_is_the_simulated_trace(section, name, model, d_r2):
     _, ctx, _, captured = section
     r = ctx.cache["simulation"]["steps"][name]
     assert r.model == model and r.params.d_r2 == d_r2
-    ref = simulate_step(ValveParameters().replace(d_r2=d_r2), model)
+    ref = simulate_step(ValveParameters().replace(d_r2=d_r2), model=model)
     p_lines = [(x, y) for x, y, lab in captured[name] if lab.startswith("inlet pressure") and len(x) == len(r.t)]
-    assert np.array_equal(p_lines[0][1], ref.p_s * 1e-6)
+    assert np.array_equal(p_lines[0][1], to_mpa(ref.p_s))
     y_lines = [(x, y) for x, y, lab in captured[name] if lab.startswith("main opening") and len(x) == len(r.t)]
-    assert np.array_equal(y_lines[0][1], ref.y * 1e3)
+    assert np.array_equal(y_lines[0][1], to_mm(ref.y))
 
 
+@pytest.mark.slow
 def test_section_fig15_data_is_the_ramp(section):
     _, ctx, _, captured = section
     ramps = ctx.cache["simulation"]["ramps"]
     lines = captured["fig15_pq_characteristic.png"]
-    assert np.array_equal(lines[0][0], ramps["original"].flow * 60e3)
-    assert np.array_equal(lines[1][1], ramps["contrast"].p_s * 1e-6)
+    assert np.array_equal(lines[0][0], to_lpm(ramps["original"].flow))
+    assert np.array_equal(lines[1][1], to_mpa(ramps["contrast"].p_s))
 
 
+@pytest.mark.slow
 def test_section_verdicts_quote_computed_numbers(section):
     _, ctx, sec, _ = section
     v = {x.item: x for x in sec.verdicts}

@@ -11,9 +11,7 @@ from __future__ import annotations
 import math
 
 from .common import resolve, emit_json, emit_table, CLIError, parse_flow
-from ..units import to_si
-
-L_PER_MIN = 60e3
+from ..units import to_si, to_lpm, to_mpa
 
 
 def _time(text, name):
@@ -101,28 +99,29 @@ def _flow_initial(args):
 def cmd_step(args):
     from ..simulation import simulate_step
     params, flow = resolve(args)
-    res = simulate_step(params, args.model, flow, t_step=_time(args.t_step, "--t-step"),
+    res = simulate_step(params, model=args.model, flow=flow, t_step=_time(args.t_step, "--t-step"),
                         t_end=_time(args.t_end, "--t-end"), flow_initial=_flow_initial(args), **_solver_kwargs(args))
-    return _emit(args, res, f"Step {_flow_initial(args) * L_PER_MIN:.4g} -> {flow * L_PER_MIN:.4g} L/min at "
+    return _emit(args, res, f"Step {to_lpm(_flow_initial(args)):.4g} -> {to_lpm(flow):.4g} L/min at "
                             f"{res.t_step * 1e3:.4g} ms, {args.model} valve")
 
 
 def cmd_ramp(args):
     from ..simulation import simulate_ramp
     params, flow = resolve(args)
-    res = simulate_ramp(params, args.model, flow, t_ramp=_time(args.t_ramp, "--t-ramp") or _bad_zero("--t-ramp"),
+    res = simulate_ramp(params, model=args.model, flow=flow, t_ramp=_time(args.t_ramp, "--t-ramp") or _bad_zero("--t-ramp"),
                         t_hold=_time(args.t_hold, "--t-hold"), flow_initial=_flow_initial(args),
                         **_solver_kwargs(args))
-    return _emit(args, res, f"Ramp {_flow_initial(args) * L_PER_MIN:.4g} -> {flow * L_PER_MIN:.4g} L/min over "
+    return _emit(args, res, f"Ramp {to_lpm(_flow_initial(args)):.4g} -> {to_lpm(flow):.4g} L/min over "
                             f"{(res.profile.times[2] - res.profile.times[1]):.4g} s, {args.model} valve")
 
 
-_UNITS = {"final_p_s": ("Pa", 1e-6, "MPa"), "reach_time": ("s", 1e3, "ms"), "settling_time": ("s", 1e3, "ms"),
-          "overshoot": ("-", 100.0, "%"), "peak_p_s": ("Pa", 1e-6, "MPa"), "ripple": ("Pa", 1e-6, "MPa"),
-          "oscillation_frequency": ("rad/s", 1 / (2 * math.pi), "Hz"), "min_pressure": ("Pa", 1e-6, "MPa")}
+_ENGINEERING = {"Pa": (to_mpa, "MPa"), "s": (lambda v: v * 1e3, "ms"), "-": (lambda v: 100.0 * v, "%"),
+                "rad/s": (lambda v: v / (2 * math.pi), "Hz")}
+"""Engineering display of a metric by its SI unit (the units come from the library's METRIC_UNITS)."""
 
 
 def _emit(args, res, title):
+    from ..simulation import METRIC_UNITS
     if args.csv:
         res.to_csv(args.csv)
     if args.json:
@@ -130,8 +129,9 @@ def _emit(args, res, title):
         return 0
     rows = []
     for k, v in res.metrics.items():
-        si, f, u = _UNITS.get(k, ("", 1.0, ""))
-        rows.append([k, f"{v:.6g}", si, f"{v * f:.4g} {u}" if math.isfinite(v) else "n/a"])
+        si = METRIC_UNITS.get(k, "")
+        conv, u = _ENGINEERING.get(si, (lambda x: x, ""))
+        rows.append([k, f"{v:.6g}", si, f"{conv(v):.4g} {u}" if math.isfinite(v) else "n/a"])
     emit_table(rows, ["metric", "SI value", "SI unit", "engineering"], title=title)
     s = res.solver
     tol = f"dt = {s['dt']:g} s" if "dt" in s else f"rtol = {s['rtol']:g}, atol = {s['atol']:g}"

@@ -1,22 +1,27 @@
 """Time responses of the nonlinear simulation: step responses (Figs. 17-21) and the
-ramp p-Q characteristic (Fig. 15)."""
+ramp p-Q characteristic (Fig. 15).
+
+The quantities' labels and display units come from the result objects drawn
+(``SimulationResult.LABELS`` and ``DISPLAY_UNITS``); the conversions from SI are
+those of :mod:`reliefvalve_lti.units`.  No analysis module is imported here.
+"""
 from __future__ import annotations
 
 import numpy as np
 import matplotlib.pyplot as plt
 
 from ._util import axes
+from ..units import to_lpm, to_mm, to_mpa
 
-L_PER_MIN = 60e3
+_FROM_SI = {"MPa": to_mpa, "mm": to_mm, "L/min": to_lpm, "ms": lambda t: t * 1e3, "m/s": lambda v: v}
+"""SI -> display unit of the plotted quantities (time in ms: the paper's axes)."""
 
-_QUANTITY = {
-    "p_s": (1e-6, "inlet pressure $p_s$ [MPa]"),
-    "p_b": (1e-6, "chamber B pressure $p_b$ [MPa]"),
-    "p_c": (1e-6, "chamber C pressure $p_c$ [MPa]"),
-    "x": (1e3, "pilot opening $x$ [mm]"),
-    "y": (1e3, "main opening $y$ [mm]"),
-    "flow": (L_PER_MIN, "flow $Q_p - Q_L$ [L/min]"),
-}
+
+def _display(result, q):
+    """``(values in the display unit, axis label)`` of quantity ``q`` of ``result``."""
+    data = result.t if q == "t" else result.flow if q == "flow" else getattr(result, q)
+    unit = result.DISPLAY_UNITS[q]
+    return _FROM_SI[unit](data), f"{result.LABELS[q]} [{unit}]"
 
 
 def _axes_list(ax, n, figsize):
@@ -42,7 +47,8 @@ def plot_time_response(result, ax=None, quantities=("p_s", "x", "y"), label=None
         One axes per quantity (a single Axes draws only the first quantity); default
         a new figure with one panel per quantity, sharing the time axis.
     quantities : sequence of str
-        From ``p_s, p_b, p_c, x, y, flow``; plotted in MPa, mm, L/min.
+        From ``p_s, p_b, p_c, x, y, v_x, v_y, flow``; plotted in the result's display
+        units (MPa, mm, m/s, L/min).
     label : str, optional
         Legend label of the traces.
     t_range : (float, float), optional
@@ -59,15 +65,14 @@ def plot_time_response(result, ax=None, quantities=("p_s", "x", "y"), label=None
     """
     fig, axs = _axes_list(ax, len(quantities), figsize)
     quantities = list(quantities)[:len(axs)]
-    t_ms = result.t * 1e3
+    t_ms, t_label = _display(result, "t")
     lines = {}
     for a, q in zip(axs, quantities):
-        scale, ylabel = _QUANTITY[q]
-        data = result.flow if q == "flow" else getattr(result, q)
-        (lines[q],) = a.plot(t_ms, data * scale, label=label, **kw)
+        data, ylabel = _display(result, q)
+        (lines[q],) = a.plot(t_ms, data, label=label, **kw)
         a.set_ylabel(ylabel)
         a.grid(True, alpha=0.3)
-    axs[-1].set_xlabel("time $t$ [ms]")
+    axs[-1].set_xlabel(t_label)
     if t_range is not None:
         axs[-1].set_xlim(t_range[0] * 1e3, t_range[1] * 1e3)
     if "p_s" in quantities:
@@ -81,10 +86,11 @@ def plot_time_response(result, ax=None, quantities=("p_s", "x", "y"), label=None
                        rotation=90, va="center")
             if np.isfinite(m.get("reach_time", np.nan)):
                 tr = (result.t_step + m["reach_time"]) * 1e3
-                a.axhline(0.98 * m["final_p_s"] * 1e-6, color="0.6", lw=0.7, ls="--")
-                a.plot([tr], [0.98 * m["final_p_s"] * 1e-6], "o", color=color, ms=5, mfc="none")
+                p98 = to_mpa(0.98 * m["final_p_s"])
+                a.axhline(p98, color="0.6", lw=0.7, ls="--")
+                a.plot([tr], [p98], "o", color=color, ms=5, mfc="none")
                 a.annotate(f"98 % reached {m['reach_time'] * 1e3:.1f} ms after the step",
-                           (tr, 0.98 * m["final_p_s"] * 1e-6), xytext=(8, -16), textcoords="offset points",
+                           (tr, p98), xytext=(8, -16), textcoords="offset points",
                            fontsize=8, color=color)
         if paper_reach_time is not None:
             tp = (result.t_step + paper_reach_time) * 1e3
@@ -96,38 +102,43 @@ def plot_time_response(result, ax=None, quantities=("p_s", "x", "y"), label=None
     return lines
 
 
-def plot_pq_ramp(results, static=None, ax=None, labels=None, flow_range=None, p_range=None, **kw):
+def plot_pq_ramp(results, static=None, ax=None, labels=None, flow_range=None, p_range=None, figsize=(6.4, 4.4),
+                 **kw):
     """p-Q characteristic from flow ramps (Fig. 15): ``p_s`` [MPa] against ``Q(t)`` [L/min].
 
     Parameters
     ----------
     results : sequence of SimulationResult
-        Ramp simulations.
+        Ramp simulations (at least one; its labels and units label the axes).
     static : StaticCharacteristic, optional
-        Overlaid as a dashed line (the static Eqs. 1-7).
+        Overlaid as a dashed line (the static Eqs. 1-7), ``flow`` [m^3/s] and ``p_s`` [Pa].
     ax : Axes, optional
     labels : sequence of str, optional
         Legend labels (default the model names).
     flow_range, p_range : (float, float), optional
         Axis limits [L/min], [MPa].
+    figsize : (float, float)
+        Size of the new figure when ``ax`` is None [in].
 
     Returns
     -------
     list of Line2D
         The ramp traces, then the static curve if drawn.
     """
-    fig, ax = axes(ax, figsize=(6.4, 4.4))
+    fig, ax = axes(ax, figsize=figsize)
     labels = labels or [f"{r.model} valve, ramp (nonlinear)" for r in results]
     drawn = []
     for r, lab in zip(results, labels):
-        (line,) = ax.plot(r.flow * L_PER_MIN, r.p_s * 1e-6, label=lab, **kw)
+        (line,) = ax.plot(_display(r, "flow")[0], _display(r, "p_s")[0], label=lab, **kw)
         drawn.append(line)
+    first = results[0]
+    to_flow, to_p = _FROM_SI[first.DISPLAY_UNITS["flow"]], _FROM_SI[first.DISPLAY_UNITS["p_s"]]
     if static is not None:
-        (line,) = ax.plot(static.flow * L_PER_MIN, static.p_s * 1e-6, "k--", lw=1.0,
+        (line,) = ax.plot(to_flow(static.flow), to_p(static.p_s), "k--", lw=1.0,
                           label="static, Eqs. (1)-(7)")
         drawn.append(line)
-    ax.set_xlabel("flow $Q_p - Q_L$ [L/min]")
-    ax.set_ylabel("inlet pressure $p_s$ [MPa]")
+    ax.set_xlabel(_display(first, "flow")[1])
+    ax.set_ylabel(_display(first, "p_s")[1])
     if flow_range is not None:
         ax.set_xlim(*flow_range)
     if p_range is not None:
@@ -147,7 +158,7 @@ def plot_responses(results, labels, ax=None, quantities=("p_s",), t_range=None, 
     ax : Axes or sequence of Axes, optional
         One per quantity; default a new figure with stacked panels.
     quantities : sequence of str
-        From ``p_s, p_b, p_c, x, y, flow``.
+        From ``p_s, p_b, p_c, x, y, v_x, v_y, flow``.
     t_range : (float, float), optional
         Time range [s]; the value axes are scaled to the data inside it.
 
@@ -160,12 +171,11 @@ def plot_responses(results, labels, ax=None, quantities=("p_s",), t_range=None, 
     quantities = list(quantities)[:len(axs)]
     drawn = {}
     for a, q in zip(axs, quantities):
-        scale, ylabel = _QUANTITY[q]
         drawn[q] = []
         lo, hi = np.inf, -np.inf
         for r, lab in zip(results, labels):
-            data = (r.flow if q == "flow" else getattr(r, q)) * scale
-            (line,) = a.plot(r.t * 1e3, data, label=lab, **kw)
+            data, ylabel = _display(r, q)
+            (line,) = a.plot(_display(r, "t")[0], data, label=lab, **kw)
             drawn[q].append(line)
             sel = np.ones(len(r.t), bool) if t_range is None else (r.t >= t_range[0]) & (r.t <= t_range[1])
             if np.any(sel):
@@ -175,7 +185,7 @@ def plot_responses(results, labels, ax=None, quantities=("p_s",), t_range=None, 
             a.set_ylim(lo - pad, hi + pad)
         a.set_ylabel(ylabel)
         a.grid(True, alpha=0.3)
-    axs[-1].set_xlabel("time $t$ [ms]")
+    axs[-1].set_xlabel(_display(results[0], "t")[1])
     if t_range is not None:
         axs[-1].set_xlim(t_range[0] * 1e3, t_range[1] * 1e3)
     axs[0].legend(fontsize=8)

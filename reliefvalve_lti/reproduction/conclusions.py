@@ -70,8 +70,8 @@ def build(ctx) -> Section:
                                            f"falls {100 * (z_con - z_small) / z_con:.0f} % below the contrast valve's"))
 
     # (3) and (4): nonlinear -------------------------------------------------------------------------------------
-    r_con = simulate_step(p, "contrast", flow)
-    r_08 = simulate_step(p.replace(d_r2=0.8e-3), "original", flow)
+    r_con = simulate_step(p, model="contrast", flow=flow)
+    r_08 = simulate_step(p.replace(d_r2=0.8e-3), model="original", flow=flow)
     t_con, t_08 = r_con.metrics["reach_time"], r_08.metrics["reach_time"]
     ok3 = t_08 > 1.1 * t_con
     txt3 = f"reach time d_r2 = 0.8 mm: {t_08 * 1e3:.2f} ms vs contrast {t_con * 1e3:.2f} ms (paper 31.6 vs 9.9 ms)"

@@ -104,7 +104,7 @@ def build(ctx) -> Section:
     k_sat = int(np.argmax(bw_T >= 0.99 * np.nanmax(bw_T)))
     quiet = ripple_w < RIPPLE_OSCILLATING
     k_quiet = next((k for k in range(quiet.size) if quiet[k:].all()), None)
-    charge = float(charging_time_bound(p, tr.flows[i_rated]))
+    charge = float(charging_time_bound(p, flow=tr.flows[i_rated]))
     k_imm = int(np.nanargmax(imm_T))
     body += ["Beyond the paper: the design rule of Sec. 6 (\"R2 small enough for stability, as large as possible "
              "for speed\") evaluated for the Table 3 valve over its operating range "

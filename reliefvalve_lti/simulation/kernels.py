@@ -1,7 +1,7 @@
 """Compiled (numba) kernels of the nonlinear simulation, Eqs. (8)-(18).
 
-Nothing here is public API: :mod:`reliefvalve_lti.simulation` packs the parameters,
-calls these kernels and turns their raw arrays into result objects.  The kernels
+Nothing here is public API: :mod:`reliefvalve_lti.simulation.solvers` packs the
+parameters, calls these kernels and turns their raw arrays into result objects.  The kernels
 are compiled on first use and cached on disk (``cache=True``), so the compile cost
 (about 10-20 s on a 2-core machine) is paid once per installation.
 
@@ -17,13 +17,16 @@ Contents
   Equations II*, 2nd ed., Sec. IV.7; coefficients of their code ``rodas.f``),
   with event location for the seat contacts, run over many parameter sets in
   parallel (``numba.prange``).
-* :func:`integrate_fixed_many` -- the paper's approach for reference (Sec. 5.1:
+* :func:`integrate_fixed` -- the paper's approach for reference (Sec. 5.1:
   "ode45 ... Runge-Kutta method ... fixed time step 1e-6 s"): the explicit
-  Dormand-Prince 5(4) formula of ode45 at a fixed step, with the seat contacts
+  Dormand-Prince 5(4) formula of ode45 at a fixed step (tableau in
+  :mod:`reliefvalve_lti.simulation.dormand_prince`), with the seat contacts
   applied by projection at the end of each step.
+* :func:`metrics_kernel` -- the step metrics of one ``p_s`` trace (definitions in
+  :mod:`reliefvalve_lti.simulation.metrics`).
 
 Layout of the constants vector ``c`` (per parameter set, SI): see the ``I_*``
-indices below and :func:`reliefvalve_lti.simulation.kernel_constants`.
+indices below and :func:`reliefvalve_lti.simulation.solvers.kernel_constants`.
 """
 from __future__ import annotations
 
@@ -31,6 +34,8 @@ import math
 
 import numpy as np
 from numba import njit, prange
+
+from .dormand_prince import DP_A, DP_B, DP_C      # the one Dormand-Prince tableau (frozen as constants)
 
 # -- constants vector layout ---------------------------------------------------------------
 I_EVA, I_EVB, I_EVC, I_EVBC = 0, 1, 2, 3          # E/V_A, E/V_B, E/V_C, E/(V_B+V_C) [Pa/m^3]
@@ -560,15 +565,6 @@ def integrate_many(C, model, Z0, SEAT0, knots_t, knots_q, t_out, rtol, atol, sc_
 
 
 # -- the paper's approach: fixed-step Dormand-Prince (ode45's formula) ---------------------------
-DP_A = ((0.2, 0.0, 0.0, 0.0, 0.0),
-        (3.0 / 40.0, 9.0 / 40.0, 0.0, 0.0, 0.0),
-        (44.0 / 45.0, -56.0 / 15.0, 32.0 / 9.0, 0.0, 0.0),
-        (19372.0 / 6561.0, -25360.0 / 2187.0, 64448.0 / 6561.0, -212.0 / 729.0, 0.0),
-        (9017.0 / 3168.0, -355.0 / 33.0, 46732.0 / 5247.0, 49.0 / 176.0, -5103.0 / 18656.0))
-DP_B = (35.0 / 384.0, 0.0, 500.0 / 1113.0, 125.0 / 192.0, -2187.0 / 6784.0, 11.0 / 84.0)
-DP_C = (0.0, 0.2, 0.3, 0.8, 8.0 / 9.0, 1.0)
-
-
 @njit(cache=True)
 def integrate_fixed(c, model, z0, seat0, knots_t, knots_q, t_out, dt, out, stats, zf):
     """Fixed-step Dormand-Prince 5 (the paper's Sec. 5.1 approach) with seat projection.
@@ -680,7 +676,7 @@ def integrate_fixed(c, model, z0, seat0, knots_t, knots_q, t_out, dt, out, stats
     return status
 
 
-# -- response metrics (definitions in reliefvalve_lti.simulation) ---------------------------------
+# -- step metrics (definitions in reliefvalve_lti.simulation.metrics) -----------------------------
 M_FINAL, M_REACH, M_SETTLE, M_OVERSHOOT, M_PEAK, M_RIPPLE, M_FREQ = range(7)
 NM = 7
 METRIC_KEYS = ("final_p_s", "reach_time", "settling_time", "overshoot", "peak_p_s", "ripple",
@@ -692,7 +688,7 @@ def metrics_kernel(t, p, t0, window, out):
     """Metrics of one ``p_s`` trace ``p`` [Pa] at times ``t`` [s] into ``out`` (NM,).
 
     ``t0``: time of the step [s]; ``window``: length of the final window [s].  See
-    :func:`reliefvalve_lti.simulation.response_metrics` for the definitions."""
+    :func:`reliefvalve_lti.simulation.metrics.step_metrics` for the definitions."""
     n = t.shape[0]
     w0 = 0
     while w0 < n - 1 and t[w0] < t[n - 1] - window - 1e-12:

@@ -1,0 +1,71 @@
+"""Nonlinear time-domain simulation of the valve, Eqs. (8)-(18): scenarios, metrics, batches, checks.
+
+The model is :mod:`reliefvalve_lti.nonlinear_model` (both valves, seat contact as a
+hybrid model with located events).  This package integrates it for the paper's
+scenarios (Sec. 5):
+
+* :func:`simulate_step` -- the flow stepped from 0 to 90 L/min at ``t = 50 ms`` from
+  rest (Figs. 17-21), or from an equilibrium at ``flow_initial`` (small-step
+  linear-vs-nonlinear checks);
+* :func:`simulate_ramp` -- the flow ramped from 0 to 90 L/min (Fig. 15, p-Q
+  characteristic), compared with the static curve of
+  :func:`reliefvalve_lti.steady_state.static_characteristic`;
+* :func:`simulate` -- any piecewise-linear flow :class:`FlowProfile`;
+* :func:`simulate_batch` -- many parameter sets in one call, in parallel over the
+  cores, optionally metrics only (no traces stored), for design sweeps;
+* :func:`step_metrics` -- the time-domain metrics of a step response (reach time,
+  settling time, overshoot, ripple, ...);
+* :func:`linear_step_comparison`, :func:`charging_time_bound`,
+  :func:`stiffness_report` -- checks against the linear model and bounds.
+
+The comparison with the paper's numbers (verdicts) is
+:func:`reliefvalve_lti.reproduction.simulation.paper_comparison`.
+
+Modules
+-------
+``scenarios``
+    :func:`simulate`, :func:`simulate_step`, :func:`simulate_ramp`.
+``batch``
+    :func:`simulate_batch`, :class:`BatchResult`.
+``result``
+    :class:`SimulationResult`.
+``profile``
+    :class:`FlowProfile`, the flow input.
+``metrics``
+    :func:`step_metrics` and the metric definitions.
+``solvers``
+    The solver routes (compiled RODAS4, scipy ``solve_ivp``, fixed-step RK), their
+    tolerances and the packing of the parameters for the kernels.
+``kernels``
+    The numba kernels (RODAS4, fixed-step Dormand-Prince, metrics), compiled once and
+    cached on disk (``cache=True``); not public API.
+``dormand_prince``
+    The Dormand-Prince tableau (one copy) and its stability function.
+``checks``
+    Linear-step comparison, charging-time bound, stiffness report.
+
+Solver: see :mod:`reliefvalve_lti.simulation.solvers`.  Every run checks the solver
+status: a run that cannot be completed (step size underflow, too many steps,
+non-finite or diverging state) raises :class:`~reliefvalve_lti.errors.SimulationError`
+naming the parameter set.
+
+Examples
+--------
+>>> from reliefvalve_lti.simulation import simulate_step
+>>> r = simulate_step(model="contrast")                # 0 -> 90 L/min at 50 ms, Table 3
+>>> round(r.metrics["final_p_s"] / 1e6, 2), r.metrics["reach_time"] > charging_time_bound()
+(23.12, True)
+"""
+from .profile import FlowProfile
+from .solvers import METHODS, DEFAULT_RTOL, DEFAULT_ATOL, DEFAULT_DT_FIXED, STATE_SCALE, kernel_constants, warm_up
+from .metrics import step_metrics, METRIC_NAMES, METRIC_UNITS, WINDOW
+from .result import SimulationResult
+from .scenarios import simulate, simulate_step, simulate_ramp
+from .batch import simulate_batch, BatchResult
+from .checks import linear_step_comparison, charging_time_bound, stiffness_report
+from .dormand_prince import DP_REAL_STABILITY
+
+__all__ = ["simulate", "simulate_step", "simulate_ramp", "simulate_batch", "SimulationResult",
+           "BatchResult", "FlowProfile", "step_metrics", "METHODS", "DEFAULT_RTOL", "DEFAULT_ATOL",
+           "DEFAULT_DT_FIXED", "STATE_SCALE", "METRIC_NAMES", "METRIC_UNITS", "WINDOW", "charging_time_bound",
+           "kernel_constants", "linear_step_comparison", "stiffness_report", "warm_up", "DP_REAL_STABILITY"]

@@ -1,0 +1,113 @@
+"""Step metrics of a simulated inlet-pressure response (time domain, SI units).
+
+Not to be confused with the closed-loop frequency-domain metrics of
+:mod:`reliefvalve_lti.margins`.  One implementation of the definitions below, the
+compiled :func:`reliefvalve_lti.simulation.kernels.metrics_kernel`, serves single runs
+(:func:`step_metrics`), stored traces (:func:`metrics_arrays`) and metrics-only batches.
+
+Definitions
+-----------
+With ``t_0`` the time of the step (ramp: its start), ``W`` the window (default
+the last 20 ms of the run):
+
+``final_p_s`` [Pa]
+    Mean of ``p_s`` over the last ``W`` (the set value the valve settles at).
+``reach_time`` [s]
+    From ``t_0`` until ``p_s`` first reaches 98 % of ``final_p_s`` (linear
+    interpolation between samples); NaN if it never does.  The paper's "response
+    time" (Sec. 5.4).
+``settling_time`` [s]
+    From ``t_0`` until ``p_s`` enters the band ``final_p_s +- 2 %`` for the last time
+    (0 if it never leaves it after ``t_0``).
+``overshoot`` [-]
+    ``(max p_s after t_0 - final_p_s) / final_p_s``, 0 if there is none.
+``peak_p_s`` [Pa]
+    ``max p_s`` after ``t_0``.
+``ripple`` [Pa]
+    Peak-to-peak of ``p_s`` over the last ``W``: the paper's "pressure fluctuation
+    amplitude" (Sec. 5.3).
+``oscillation_frequency`` [rad/s]
+    Of a sustained oscillation of ``p_s`` in the last ``W``, from the crossings of its
+    mean; NaN when there is none (ripple below ``1e-3 final_p_s``, or the second half
+    of the window has less than half the ripple of the first, i.e. a decaying
+    transient).
+``min_pressure`` [Pa]
+    Lowest chamber pressure over the run (the model has no cavitation; negative
+    values flag a transient outside its validity).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import SimulationError
+
+__all__ = ["step_metrics", "metrics_arrays", "METRIC_NAMES", "METRIC_UNITS", "WINDOW"]
+
+METRIC_NAMES = ("final_p_s", "reach_time", "settling_time", "overshoot", "peak_p_s", "ripple",
+                "oscillation_frequency", "min_pressure")
+"""Keys of ``SimulationResult.metrics`` (definitions in the module docstring); the first seven
+are computed from the ``p_s`` trace, ``min_pressure`` by the solver."""
+
+METRIC_UNITS = {"final_p_s": "Pa", "reach_time": "s", "settling_time": "s", "overshoot": "-", "peak_p_s": "Pa",
+                "ripple": "Pa", "oscillation_frequency": "rad/s", "min_pressure": "Pa"}
+"""SI unit of each metric."""
+
+WINDOW = 0.02
+"""Default metrics window: the last 20 ms of a run [s]."""
+
+
+def metrics_arrays(t, P, t0, window=WINDOW):
+    """Metrics of many ``p_s`` traces ``P`` (m, len(t)) on the common grid ``t``; dict of (m,) arrays.
+
+    Computed by the compiled :func:`reliefvalve_lti.simulation.kernels.metrics_kernel` (the one
+    implementation of the definitions in the module docstring), in parallel over rows.
+    Keys: :data:`METRIC_NAMES` but ``min_pressure``."""
+    from . import kernels as K
+    t = np.ascontiguousarray(t, dtype=float)
+    P = np.ascontiguousarray(np.atleast_2d(P), dtype=float)
+    out = np.zeros((P.shape[0], K.NM))
+    if P.shape[0] == 1:
+        K.metrics_kernel(t, P[0], float(t0), float(window), out[0])
+    else:
+        K.metrics_many(t, P, float(t0), float(window), out)
+    return {k: out[:, i] for i, k in enumerate(K.METRIC_KEYS)}
+
+
+def step_metrics(t, p_s, *, t_step=0.05, window=WINDOW) -> dict:
+    """Metrics of one inlet-pressure response (definitions in the module docstring).
+
+    Parameters
+    ----------
+    t : array_like
+        Sample times [s], increasing, uniform or not.
+    p_s : array_like
+        Inlet pressure [Pa] at ``t``.
+    t_step : float
+        Time of the step (ramp: start of the ramp) [s].
+    window : float
+        Length of the final window for ``final_p_s``, ``ripple`` and the oscillation
+        frequency [s]; default 20 ms.
+
+    Returns
+    -------
+    dict
+        ``final_p_s`` [Pa], ``reach_time`` [s], ``settling_time`` [s], ``overshoot`` [-],
+        ``peak_p_s`` [Pa], ``ripple`` [Pa], ``oscillation_frequency`` [rad/s].
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> t = np.linspace(0, 0.1, 10001)
+    >>> p = 2e7 * (1 - np.exp(-np.maximum(t - 0.05, 0) / 2e-3))
+    >>> m = step_metrics(t, p, t_step=0.05)
+    >>> round(m["reach_time"] / 2e-3, 2)       # -ln(0.02) time constants
+    3.91
+    """
+    t = np.asarray(t, float)
+    p_s = np.asarray(p_s, float)
+    if t.ndim != 1 or t.shape != p_s.shape or len(t) < 4:
+        raise SimulationError("step_metrics: t and p_s must be 1-D arrays of equal length (>= 4)")
+    if not t[-1] - t[0] > window:
+        raise SimulationError(f"step_metrics: the run ({t[-1] - t[0]:g} s) must be longer than the window {window:g} s")
+    m = metrics_arrays(t, p_s[None, :], t_step, window)
+    return {k: float(v[0]) for k, v in m.items()}

@@ -1,0 +1,219 @@
+"""Simulating the nonlinear model, Eqs. (8)-(18), for a flow input: :func:`simulate`, and the
+paper's scenarios (Sec. 5) :func:`simulate_step` (Figs. 17-21) and :func:`simulate_ramp` (Fig. 15).
+
+Solver routes: :mod:`reliefvalve_lti.simulation.solvers`; metrics:
+:mod:`reliefvalve_lti.simulation.metrics`; many parameter sets at once:
+:mod:`reliefvalve_lti.simulation.batch`.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from ..errors import SimulationError
+from ..linear_model import check_model, STATE_NAMES
+from ..nonlinear_model import EVENT_TIME_TOL, STATE_INDEX, equilibrium_state, seat_forces
+from ..parameters import resolve_params
+from ..steady_state import operating_point, resolve_flow
+from .metrics import WINDOW, step_metrics
+from .profile import FlowProfile, check_flow, output_times
+from .result import SimulationResult
+from .solvers import (DEFAULT_RTOL, DEFAULT_ATOL, DEFAULT_DT_FIXED, check_solver_args, kernel_constants,
+                      warm_up, run_compiled, run_fixed, run_scipy, raise_failure, solver_info)
+
+__all__ = ["simulate", "simulate_step", "simulate_ramp"]
+
+
+def _initial(params, model, flow0):
+    """Initial state and seat modes: rest (zero pressure, both seated) for ``flow0 = 0``,
+    else the equilibrium at ``flow0`` (main seated below the main-stage opening flow)."""
+    n = len(STATE_NAMES[model])
+    if flow0 == 0.0:
+        return np.zeros(n), np.array([1, 1], dtype=np.int64)
+    op = operating_point(params, flow=flow0, warn=False)
+    z0 = equilibrium_state(params, flow=flow0, model=model, op=op)
+    return z0, np.array([0 if op.main_open else 1, 0 if op.pilot_open else 1], dtype=np.int64)
+
+
+def _result(t_out, out, profile, model, scenario, t0, stats, solver, params, window):
+    from . import kernels as K
+    metrics = step_metrics(t_out, out[:, 0], t_step=t0, window=window)
+    metrics["min_pressure"] = float(stats[K.S_PMIN])
+    return SimulationResult(t=t_out, states=out, model=model, scenario=scenario,
+                            t_step=t0, metrics=metrics, solver=solver, params=params, profile=profile)
+
+
+def simulate(params=None, *, model: str = "original", profile: FlowProfile | None = None,
+             z0=None, seated=None, scenario: str = "custom", t_metrics: float | None = None,
+             method: str = "rodas4", rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL,
+             dt: float = DEFAULT_DT_FIXED, dt_out: float = 1e-5, window: float = WINDOW,
+             max_steps: int = 2_000_000, h_max: float = 1e-2, event_tol: float = EVENT_TIME_TOL) -> SimulationResult:
+    """Simulate the nonlinear model for a piecewise-linear flow input.
+
+    Parameters
+    ----------
+    params : ValveParameters, optional
+        Default Table 3 (:func:`reliefvalve_lti.parameters.resolve_params`).
+    model : {"original", "contrast"}
+    profile : FlowProfile
+        The flow ``Q(t)`` [m^3/s]; default the step 0 -> the default operating flow
+        (90 L/min) at 50 ms.
+    z0 : array_like, optional
+        Initial state [SI]; default rest (zero flow at the start) or the equilibrium at
+        the initial flow.
+    seated : (bool, bool), optional
+        Initial seat modes of (main, pilot); default from ``z0`` (seated where the
+        opening is 0 and the net force holds the poppet).
+    scenario : str
+        Name stored in the result.
+    t_metrics : float, optional
+        Origin of the time metrics [s]; default the first change of the flow.
+    method : {"rodas4", "LSODA", "Radau", "BDF", "fixed-rk"}
+        See :mod:`reliefvalve_lti.simulation.solvers`.
+    rtol, atol : float
+        Tolerances of the adaptive methods [-] (``atol`` relative to
+        :data:`~reliefvalve_lti.simulation.solvers.STATE_SCALE`).
+    dt : float
+        Step of ``"fixed-rk"`` [s]; default 1e-6 s (the paper's).
+    dt_out : float
+        Output sampling interval [s]; default 10 us.
+    window : float
+        Metrics window [s]; default 20 ms.
+    max_steps : int
+        Limit on attempted steps (compiled solver) [-].
+    h_max : float
+        Largest step [s].
+    event_tol : float
+        Time tolerance of the seat-event location [s].
+
+    Returns
+    -------
+    SimulationResult
+
+    Raises
+    ------
+    SimulationError
+        For invalid solver settings, or when the solver cannot complete the run (the
+        message names the parameter set and the time of failure).
+    """
+    check_model(model)
+    p = resolve_params(params)
+    profile = FlowProfile.step(resolve_flow(p, None)) if profile is None else profile
+    check_solver_args(method, rtol, atol, dt_out)
+    if method == "fixed-rk" and not (math.isfinite(dt) and dt > 0):
+        raise SimulationError(f"dt: value {dt!r} must be a positive step in s")
+    t_out = output_times(profile, dt_out)
+    q0 = float(profile.flows[0])
+    zi, si = _initial(p, model, q0)
+    if z0 is not None:
+        zi = np.asarray(z0, float)
+        if zi.shape != (len(STATE_NAMES[model]),) or not np.all(np.isfinite(zi)):
+            raise SimulationError(f"z0: expected {len(STATE_NAMES[model])} finite values for the {model} valve")
+        if seated is None:
+            F_y, F_x = seat_forces(z=zi, params=p, model=model)
+            idx = STATE_INDEX[model]
+            si = np.array([zi[idx["y"]] <= 0 and F_y <= 0, zi[idx["x"]] <= 0 and F_x <= 0], dtype=np.int64)
+    if seated is not None:
+        si = np.array([bool(seated[0]), bool(seated[1])], dtype=np.int64)
+    if t_metrics is None:
+        qk = np.asarray(profile.flows)
+        tk = np.asarray(profile.times)
+        ch = np.nonzero(qk != qk[0])[0]
+        t_metrics = float(tk[ch[0] - 1]) if len(ch) else float(tk[0])
+    if method in ("rodas4", "fixed-rk"):
+        warm_up(method)
+    start = time.perf_counter()
+    if method == "rodas4":
+        C = kernel_constants(p)[None, :]
+        OUT, STATS, ZF = run_compiled(C, model, zi[None, :], si[None, :], profile, t_out, rtol, atol,
+                                       len(zi), max_steps, h_max, event_tol)
+        out, stats = OUT[0], STATS[0]
+    elif method == "fixed-rk":
+        out, stats, _ = run_fixed(kernel_constants(p), model, zi, si, profile, t_out, dt, len(zi))
+    else:
+        out, stats, _ = run_scipy(p, model, zi, si, profile, t_out, method, rtol, atol)
+    wall = time.perf_counter() - start
+    if stats[0] != 0:
+        raise_failure(stats, p, model, f"{scenario}, method {method}")
+    return _result(t_out, out, profile, model, scenario, t_metrics,
+                   stats, solver_info(method, rtol, atol, dt, stats, wall), p, window)
+
+
+def simulate_step(params=None, *, model: str = "original", flow: float | None = None,
+                  t_step: float = 0.05, t_end: float = 0.15, flow_initial: float = 0.0, **solver) -> SimulationResult:
+    """Response to a flow step ``flow_initial -> flow`` at ``t_step`` (Figs. 17-21).
+
+    Parameters
+    ----------
+    params : ValveParameters, optional
+        Default Table 3.
+    model : {"original", "contrast"}
+    flow : float, optional
+        Flow after the step [m^3/s]; default the operating flow
+        (:func:`reliefvalve_lti.steady_state.resolve_flow`, 90 L/min).
+    t_step : float
+        Time of the step [s]; default 50 ms (Sec. 5.4).
+    t_end : float
+        End of the run [s]; default 150 ms.
+    flow_initial : float
+        Flow before the step [m^3/s]; 0 (default) starts from rest (zero pressure, both
+        poppets seated), a positive flow from the equilibrium at that flow.
+    **solver
+        ``method, rtol, atol, dt, dt_out, window, max_steps, h_max, event_tol`` of :func:`simulate`.
+
+    Returns
+    -------
+    SimulationResult
+        Traces and :data:`~reliefvalve_lti.simulation.metrics.METRIC_NAMES` metrics (reach
+        time etc. from ``t_step``).
+
+    Examples
+    --------
+    >>> r = simulate_step(model="contrast")
+    >>> round(r.metrics["final_p_s"] / 1e6, 2)     # the static operating point at 90 L/min
+    23.12
+    """
+    p = resolve_params(params)
+    flow = resolve_flow(p, flow)
+    check_flow(flow, "flow")
+    check_flow(flow_initial, "flow_initial", allow_zero=True)
+    profile = FlowProfile.step(flow, t_step=t_step, t_end=t_end, flow_initial=flow_initial)
+    return simulate(p, model=model, profile=profile, scenario="step", t_metrics=t_step, **solver)
+
+
+def simulate_ramp(params=None, *, model: str = "original", flow: float | None = None,
+                  t_ramp: float = 1.0, t_hold: float = 0.05, flow_initial: float = 0.0, t_start: float = 0.0,
+                  **solver) -> SimulationResult:
+    """Response to a flow ramp ``flow_initial -> flow`` over ``t_ramp`` (Fig. 15, p-Q characteristic).
+
+    The flow is held at ``flow_initial`` until ``t_start``, rises linearly to ``flow``
+    at ``t_start + t_ramp`` and is held for ``t_hold``; the metrics window (last 20 ms)
+    then lies at the final flow, so ``metrics["ripple"]`` is the fluctuation amplitude
+    near the rated point.  The paper does not give its ramp rate ("gradually
+    increased"); the default 1 s ramp (90 L/min per second) is slow against every
+    time constant of the valve (chamber A: ``V_A / (E dQ/dp_s)`` = 48 ms at 90 L/min,
+    Table 3), so that away from the pilot cracking transient the response follows
+    the static curve (see :meth:`SimulationResult.static_deviation`).
+
+    Parameters
+    ----------
+    params, model, flow, flow_initial :
+        As :func:`simulate_step` [m^3/s].
+    t_ramp : float
+        Duration of the ramp [s]; default 1 s.
+    t_hold : float
+        Hold at ``flow`` after the ramp [s]; default 50 ms.
+    t_start : float
+        Start of the ramp [s]; default 0.
+    **solver
+        As :func:`simulate`.
+    """
+    p = resolve_params(params)
+    flow = resolve_flow(p, flow)
+    check_flow(flow, "flow")
+    check_flow(flow_initial, "flow_initial", allow_zero=True)
+    profile = FlowProfile.ramp(flow, t_ramp=t_ramp, t_hold=t_hold, flow_initial=flow_initial, t_start=t_start)
+    return simulate(p, model=model, profile=profile, scenario="ramp", t_metrics=t_start, **solver)
+

@@ -1,0 +1,379 @@
+"""Solver routes of the nonlinear simulation: compiled RODAS4, compiled fixed-step RK, scipy ``solve_ivp``.
+
+Internal to :mod:`reliefvalve_lti.simulation`: the scenario functions
+(:mod:`~reliefvalve_lti.simulation.scenarios`, :mod:`~reliefvalve_lti.simulation.batch`)
+pack the parameters with :func:`kernel_constants`, call a route and turn its raw
+arrays into results.  The compiled kernels (:mod:`reliefvalve_lti.simulation.kernels`)
+are imported inside the functions: loading numba costs about a second, which
+``import reliefvalve_lti`` does not pay.
+
+Routes
+------
+The system is stiff: the pressure equalisation of chambers B and C through R2 is a
+real pole near ``-E G_r (1/V_B + 1/V_C)`` (-1.3e6 rad/s at Table 3, growing as
+``d_r2^4``: -2e7 rad/s at 1.6 mm), chamber C alone has microsecond time constants,
+while a run spans 0.15 s and the interesting dynamics are the poppets' (1e3 to 2e4
+rad/s) and chamber A's (20 rad/s).  Explicit methods are limited by stability, not
+accuracy, to steps of ``~2.8/|lambda_max|``; the default method is therefore
+implicit:
+
+``method="rodas4"`` (default)
+    RODAS4 (Hairer & Wanner), an L-stable, stiffly accurate Rosenbrock method of
+    order 4 with an embedded order-3 error estimate and order-3 dense output,
+    with the analytic Jacobian of Eqs. (8)-(18), compiled with numba
+    (:mod:`reliefvalve_lti.simulation.kernels`, ``cache=True``).  Rosenbrock methods need no
+    Newton iteration (one LU of a 7 x 7 matrix per step, six right-hand sides),
+    which suits a small system with a cheap exact Jacobian and frequent restarts at
+    the seat events.  Batches run in parallel over the cores (``numba.prange``).
+    Why numba: the right-hand side is ~60 flops, so a Python-level solver spends
+    >99 % of its time in interpreter overhead; compiling the whole integrator
+    removes it (see ``bench/bench_simulation.py``).  The compile takes ~10-20 s once
+    and is cached on disk.
+``method="LSODA" | "Radau" | "BDF"``
+    ``scipy.integrate.solve_ivp`` on the plain-Python right-hand side
+    :class:`reliefvalve_lti.nonlinear_model.PlainRHS`, with the seat contacts as
+    terminal events: an independent route (used to test the compiled solver) and
+    the benchmark baseline.
+``method="fixed-rk"``
+    The paper's approach (Sec. 5.1): the Dormand-Prince formula of ode45 at a fixed
+    step ``dt`` (default 1e-6 s), seat contact by projection after each step.  It is
+    stable only while ``dt |lambda_max| <~ 3.3``; when it blows up a
+    :class:`~reliefvalve_lti.errors.SimulationError` is raised (never a bad trace).
+
+Tolerances: ``rtol`` is relative; ``atol`` is relative to the state scales
+:data:`STATE_SCALE` (10 MPa for pressures, 1 mm for openings, 1 m/s for
+velocities), i.e. the absolute tolerance of a pressure is ``atol * 1e7`` Pa.  The
+defaults meet an error of 0.1 % of the final ``p_s`` with a wide margin (measured
+in ``tests/test_simulation.py`` against a reference at ``rtol = 1e-11``).
+
+Every run checks the solver status: a run that cannot be completed (step size
+underflow, too many steps, non-finite or diverging state) raises
+:class:`~reliefvalve_lti.errors.SimulationError` naming the parameter set.
+
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from ..errors import SimulationError
+from ..linear_model import STATE_NAMES
+from ..nonlinear_model import PlainRHS, DP_REG
+from ..parameters import ValveParameters, ParameterBatch
+from ..steady_state import flow_force_coefficients
+from .profile import FlowProfile
+
+__all__ = ["METHODS", "DEFAULT_RTOL", "DEFAULT_ATOL", "DEFAULT_DT_FIXED", "STATE_SCALE", "kernel_constants",
+           "as_batch", "state_scales", "describe_params", "check_solver_args", "warm_up", "run_compiled",
+           "run_compiled_metrics", "run_fixed", "run_scipy", "raise_failure", "solver_info"]
+
+METHODS = ("rodas4", "LSODA", "Radau", "BDF", "fixed-rk")
+"""Integration methods (see the module docstring)."""
+
+DEFAULT_RTOL = 1e-6
+"""Default relative tolerance of the adaptive methods."""
+
+DEFAULT_ATOL = 1e-6
+"""Default absolute tolerance, relative to :data:`STATE_SCALE`."""
+
+DEFAULT_DT_FIXED = 1e-6
+"""Step of ``method="fixed-rk"``, the paper's 1e-6 s (Sec. 5.1) [s]."""
+
+STATE_SCALE = {"p": 1e7, "y": 1e-3, "v": 1.0}
+"""Scales of pressures [Pa], openings [m] and velocities [m/s] for ``atol`` and the solver."""
+
+
+# -------------------------------------------------------------------------------------------
+# packing for the kernels
+# -------------------------------------------------------------------------------------------
+def kernel_constants(params) -> np.ndarray:
+    """Constants vector(s) of :mod:`reliefvalve_lti.simulation.kernels` for a parameter set or batch.
+
+    Returns shape ``(NC,)`` for a :class:`ValveParameters`, ``(m, NC)`` for a
+    :class:`ParameterBatch` or a sequence of sets.
+    """
+    from . import kernels as K
+    p = as_batch(params) if not isinstance(params, ValveParameters) else params
+    K_D, K_G = flow_force_coefficients(p)
+    rq = np.sqrt(2.0 / np.asarray(p.rho, float))
+    cols = {
+        K.I_EVA: p.E / p.V_A, K.I_EVB: p.E / p.V_B, K.I_EVC: p.E / p.V_C, K.I_EVBC: p.E / (p.V_B + p.V_C),
+        K.I_A1: p.A_1, K.I_A2: p.A_2,
+        K.I_CY: p.C_d1 * np.pi * p.d_1 * np.sin(p.alpha) * rq,                      # Eq. (3)
+        K.I_CR1: p.C_r1 * np.pi * p.d_r1 ** 2 / 4 * rq,                              # Eq. (4)
+        K.I_CX: p.C_d2 * np.pi * p.d_2 * np.sin(p.beta) * rq,                        # Eq. (7)
+        K.I_GR: p.G_r,                                                               # Eq. (6)
+        K.I_K1: p.k_1, K.I_Y0: p.y_0, K.I_K2: p.k_2, K.I_X0: p.x_0, K.I_KD: K_D, K.I_KG: K_G,
+        K.I_M1: p.m_1, K.I_M2: p.m_2,
+        K.I_FM1: p.mu * p.A_m / p.delta_1,                                           # Eq. (11)
+        K.I_FT1: p.C_d1 * np.pi * p.d_1 * p.l_1 * np.sin(p.alpha) * np.sqrt(2 * np.asarray(p.rho, float)),  # Eq. (12)
+        K.I_FM2: p.mu * p.A_p / p.delta_2,                                           # Eq. (17)
+        K.I_FT2: p.C_d2 * np.pi * p.d_2 * p.l_2 * np.sin(p.beta) * np.sqrt(2 * np.asarray(p.rho, float)),   # Eq. (18)
+        K.I_REG: DP_REG,
+    }
+    shape = np.shape(p.E)
+    c = np.zeros(shape + (K.NC,))
+    for i, v in cols.items():
+        c[..., i] = v
+    return c.reshape(-1, K.NC) if shape else c
+
+
+def as_batch(params) -> ParameterBatch:
+    """A :class:`ParameterBatch` from a batch, one set or a sequence of sets."""
+    if isinstance(params, ParameterBatch):
+        return params
+    if isinstance(params, ValveParameters):
+        return ParameterBatch.stack([params])
+    sets = list(params)
+    if not sets:
+        raise SimulationError("params: empty list of parameter sets")
+    for i, s in enumerate(sets):
+        if not isinstance(s, ValveParameters):
+            raise SimulationError(f"params[{i}]: expected a ValveParameters, got {type(s).__name__}")
+    return ParameterBatch.stack(sets)
+
+
+def state_scales(model):
+    """Scale of each state of ``model`` (:data:`STATE_SCALE`): pressures, openings, velocities [SI]."""
+    names = STATE_NAMES[model]
+    return np.array([STATE_SCALE["p"] if n.startswith("p") else
+                     (STATE_SCALE["v"] if n.startswith("d") else STATE_SCALE["y"]) for n in names])
+
+
+def describe_params(params) -> str:
+    """Name a parameter set by its differences from Table 3 (SI)."""
+    try:
+        diffs = params.differences()
+    except AttributeError:
+        return "a parameter set"
+    if not diffs:
+        return "Table 3 parameters"
+    return "parameters " + ", ".join(f"{k}={v[0]:.6g}" for k, v in diffs.items()) + " (SI; others Table 3)"
+
+
+def check_solver_args(method, rtol, atol, dt_out):
+    """Raise :class:`SimulationError` for an unknown method or a non-positive tolerance or ``dt_out``."""
+    if method not in METHODS:
+        raise SimulationError(f"method: {method!r} is not one of {', '.join(METHODS)}")
+    for name, v in (("rtol", rtol), ("atol", atol), ("dt_out", dt_out)):
+        if not (isinstance(v, (int, float, np.floating)) and math.isfinite(v) and v > 0):
+            raise SimulationError(f"{name}: value {v!r} must be a positive number")
+    if rtol < 1e-13:
+        raise SimulationError(f"rtol: value {rtol!r} is below 1e-13, beyond double precision")
+
+
+# -------------------------------------------------------------------------------------------
+# runners: compiled RODAS4, compiled fixed-step RK, scipy solve_ivp
+# -------------------------------------------------------------------------------------------
+_WARM = set()
+
+
+def warm_up(kind: str = "rodas4") -> float:
+    """Load (or compile, the first time on this machine) a compiled kernel; return the seconds taken.
+
+    Called before the first timed run, so ``solver["wall_time"]`` measures the
+    integration alone.  ``kind``: ``"rodas4"`` or ``"fixed-rk"``.
+    """
+    if kind in _WARM:
+        return 0.0
+    from . import kernels as K
+    start = time.perf_counter()
+    p = ValveParameters()
+    prof = FlowProfile((0.0, 1e-6), (0.0, 0.0))
+    t_out = np.array([0.0, 1e-6])
+    z0 = np.zeros(7)
+    seat = np.ones(2, dtype=np.int64)
+    if kind == "rodas4":
+        C = kernel_constants(p)[None, :]
+        t4 = np.linspace(0.0, 1.0, 4)
+        K.metrics_many(t4, np.zeros((1, 4)), 0.0, 0.5, np.zeros((1, K.NM)))
+        K.metrics_kernel(t4, np.zeros(4), 0.0, 0.5, np.zeros(K.NM))
+        K.integrate_rodas(kernel_constants(p), 0, z0, seat, np.asarray(prof.times), np.asarray(prof.flows), t_out,
+                          1e-6, 1e-6, state_scales("original"), 1e-7, 1e-3, 100, 1e-9, np.zeros((2, 1)),
+                          np.zeros(K.NSTAT), np.zeros(7))
+        K.integrate_many_metrics(C, 0, z0[None, :], seat[None, :], np.asarray(prof.times), np.asarray(prof.flows),
+                                 t_out, 1e-6, 1e-6, state_scales("original")[None, :], 1e-7, 1e-3, 100, 1e-9, 0.0, 0.5,
+                                 np.zeros((1, K.NM)), np.zeros((1, K.NSTAT)), np.zeros((1, 7)))
+        K.integrate_many(C, 0, z0[None, :], seat[None, :], np.asarray(prof.times), np.asarray(prof.flows), t_out,
+                         1e-6, 1e-6, state_scales("original")[None, :], 1e-7, 1e-3, 100, 1e-9,
+                         np.zeros((1, 2, 1)), np.zeros((1, K.NSTAT)), np.zeros((1, 7)))
+    else:
+        K.integrate_fixed(kernel_constants(p), 0, z0, seat, np.asarray(prof.times), np.asarray(prof.flows), t_out,
+                          1e-6, np.zeros((2, 1)), np.zeros(K.NSTAT), np.zeros(7))
+    _WARM.add(kind)
+    return time.perf_counter() - start
+
+
+def run_compiled(C, model, Z0, SEAT0, profile, t_out, rtol, atol, n_store, max_steps, h_max, evt_tol):
+    """Compiled RODAS4 for ``m`` runs (rows of ``C``, ``Z0``, ``SEAT0``); returns ``OUT, STATS, ZF``."""
+    from . import kernels as K
+    m, n = Z0.shape
+    sc = np.broadcast_to(state_scales(model), (m, n)).copy()
+    OUT = np.zeros((m, len(t_out), n_store))
+    STATS = np.zeros((m, K.NSTAT))
+    ZF = np.zeros((m, n))
+    if m == 1:      # one run: the serial kernel (a parallel launch costs more than it saves)
+        K.integrate_rodas(np.ascontiguousarray(C[0]), 0 if model == "original" else 1, np.ascontiguousarray(Z0[0]),
+                          np.ascontiguousarray(SEAT0[0], dtype=np.int64), np.asarray(profile.times, float),
+                          np.asarray(profile.flows, float), t_out, float(rtol), float(atol), sc[0], 1e-7,
+                          float(h_max), int(max_steps), float(evt_tol), OUT[0], STATS[0], ZF[0])
+        return OUT, STATS, ZF
+    K.integrate_many(np.ascontiguousarray(C), 0 if model == "original" else 1, np.ascontiguousarray(Z0),
+                     np.ascontiguousarray(SEAT0, dtype=np.int64), np.asarray(profile.times, float),
+                     np.asarray(profile.flows, float), t_out, float(rtol), float(atol), sc, 1e-7, float(h_max),
+                     int(max_steps), float(evt_tol), OUT, STATS, ZF)
+    return OUT, STATS, ZF
+
+
+def run_compiled_metrics(C, model, Z0, SEAT0, profile, t_out, rtol, atol, max_steps, h_max, evt_tol, t0, window):
+    """Compiled RODAS4 then the step metrics per run, no traces kept; returns ``STATS, {metric: (m,)}``."""
+    from . import kernels as K
+    m, n = Z0.shape
+    sc = np.broadcast_to(state_scales(model), (m, n)).copy()
+    METRICS = np.zeros((m, K.NM))
+    STATS = np.zeros((m, K.NSTAT))
+    ZF = np.zeros((m, n))
+    K.integrate_many_metrics(np.ascontiguousarray(C), 0 if model == "original" else 1, np.ascontiguousarray(Z0),
+                             np.ascontiguousarray(SEAT0, dtype=np.int64), np.asarray(profile.times, float),
+                             np.asarray(profile.flows, float), t_out, float(rtol), float(atol), sc, 1e-7,
+                             float(h_max), int(max_steps), float(evt_tol), float(t0), float(window), METRICS,
+                             STATS, ZF)
+    return STATS, {k: METRICS[:, i] for i, k in enumerate(K.METRIC_KEYS)}
+
+
+def run_fixed(c, model, z0, seat0, profile, t_out, dt, n_store):
+    """Compiled fixed-step Dormand-Prince for one run; returns ``out, stats, zf``."""
+    from . import kernels as K
+    n = len(z0)
+    out = np.zeros((len(t_out), n_store))
+    stats = np.zeros(K.NSTAT)
+    zf = np.zeros(n)
+    K.integrate_fixed(c, 0 if model == "original" else 1, z0.astype(float), seat0.astype(np.int64),
+                      np.asarray(profile.times, float), np.asarray(profile.flows, float), t_out, float(dt),
+                      out, stats, zf)
+    return out, stats, zf
+
+
+def run_scipy(params, model, z0, seat0, profile, t_out, method, rtol, atol, max_events=100000):
+    """Hybrid integration with ``solve_ivp``: the seat contacts are terminal events."""
+    from scipy.integrate import solve_ivp
+    from . import kernels as K
+    f = PlainRHS(params, model=model)
+    f.seat_y, f.seat_x = bool(seat0[0]), bool(seat0[1])
+    n = len(z0)
+    iy, ix = f.iy, f.ix
+    atol_v = atol * state_scales(model)
+    out = np.zeros((len(t_out), n))
+    stats = np.zeros(K.NSTAT)
+    z = np.array(z0, float)
+    ko = 0
+    t = float(profile.times[0])
+    while ko < len(t_out) and t_out[ko] <= t:
+        out[ko] = z
+        ko += 1
+    pmin = min(z[0], z[1], z[2] if model == "original" else z[1])
+    tk, qk = profile.times, profile.flows
+    n_events = 0
+
+    # thresholds a hair beyond zero, so that an event function is never exactly 0 at the
+    # start of a segment (just after an impact or a lift-off), where scipy's root
+    # bracketing would otherwise fail
+    y_eps, f_eps = 1e-15, 1e-12     # [m], [N]
+
+    def ev_y(t, z):
+        return z[iy] + y_eps
+
+    def ev_fy(t, z):
+        return f.force_y(z) - f_eps
+
+    def ev_x(t, z):
+        return z[ix] + y_eps
+
+    def ev_fx(t, z):
+        return f.force_x(z) - f_eps
+
+    for e, d in ((ev_y, -1), (ev_fy, 1), (ev_x, -1), (ev_fx, 1)):
+        e.terminal = True
+        e.direction = d
+    status = 0
+    for seg in range(len(tk) - 1):
+        ta, tb = float(tk[seg]), float(tk[seg + 1])
+        if tb <= ta:
+            continue
+        f.q0, f.t0 = float(qk[seg]), ta
+        f.dq = (float(qk[seg + 1]) - float(qk[seg])) / (tb - ta)
+        t = ta
+        while t < tb:
+            events = [ev_fy if f.seat_y else ev_y, ev_fx if f.seat_x else ev_x]
+            try:
+                sol = solve_ivp(f, (t, tb), z, method=method, rtol=rtol, atol=atol_v, events=events,
+                                dense_output=True)
+            except ValueError:        # scipy's event bracketing failed
+                status = K.EVENT_FAILED
+                break
+            stats[K.S_STEPS] += len(sol.t) - 1
+            if sol.status == -1 or not np.all(np.isfinite(sol.y)):
+                status = K.STEP_UNDERFLOW
+                t = float(sol.t[-1])
+                break
+            t_new = float(sol.t[-1])
+            k1 = int(np.searchsorted(t_out, t_new, side="right"))
+            if k1 > ko:
+                out[ko:k1] = sol.sol(t_out[ko:k1]).T
+                ko = k1
+            pmin = min(pmin, float(np.min(sol.y[:3 if model == "original" else 2])))
+            z = sol.y[:, -1].copy()
+            t = t_new
+            if sol.status == 1:
+                n_events += 1
+                if n_events > max_events:
+                    status = K.MAX_STEPS
+                    break
+                if len(sol.t_events[0]):
+                    if f.seat_y:
+                        f.seat_y = False
+                    else:
+                        z[iy] = z[iy + 1] = 0.0
+                        f.seat_y = f.force_y(z) <= 0.0
+                if len(sol.t_events[1]):
+                    if f.seat_x:
+                        f.seat_x = False
+                    else:
+                        z[ix] = z[ix + 1] = 0.0
+                        f.seat_x = f.force_x(z) <= 0.0
+        if status:
+            break
+    stats[K.S_STATUS] = status
+    stats[K.S_FEV] = f.nfev
+    stats[K.S_EVENTS] = n_events
+    stats[K.S_TLAST] = t
+    stats[K.S_PMIN] = pmin
+    stats[K.S_SEATY], stats[K.S_SEATX] = float(f.seat_y), float(f.seat_x)
+    return out, stats, z
+
+
+def raise_failure(stats, params, model, scenario, index=None, n_runs=None):
+    """Raise the :class:`SimulationError` of a failed run, naming the parameter set, time and cause."""
+    from . import kernels as K
+    status = int(stats[K.S_STATUS])
+    where = f"run {index} of {n_runs}: " if index is not None else ""
+    raise SimulationError(
+        f"{where}simulation of the {model} valve ({scenario}) failed at t = {stats[K.S_TLAST]:.6g} s for "
+        f"{describe_params(params)}: {K.STATUS_TEXT.get(status, 'solver failure')} after "
+        f"{int(stats[K.S_STEPS])} steps")
+
+
+def solver_info(method, rtol, atol, dt, stats, wall):
+    """The ``solver`` dict of a result: method, tolerances or step, statistics, wall time [s]."""
+    from . import kernels as K
+    info = {"method": method, "n_steps": int(stats[K.S_STEPS]), "n_accepted": int(stats[K.S_ACCEPT]),
+            "n_rejected": int(stats[K.S_REJECT]), "n_fev": int(stats[K.S_FEV]), "n_jev": int(stats[K.S_JEV]),
+            "n_events": int(stats[K.S_EVENTS]), "wall_time": wall}
+    if method == "fixed-rk":
+        info["dt"] = dt
+    else:
+        info["rtol"], info["atol"] = rtol, atol
+    return info
+
