@@ -17,6 +17,7 @@ from . import Section, Verdict
 from .. import simulation as sim
 from ..errors import SimulationError
 from ..linear_model import poles
+from ..lti import damping_ratio
 from ..paper_values import RESPONSE_TIMES, FLUCTUATION_AMPLITUDES
 from ..parameters import resolve_params
 from ..steady_state import static_characteristic, cracking_pressures, resolve_flow
@@ -359,7 +360,7 @@ def paper_comparison(params=None, *, flow=None, results: dict | None = None,
         r = results["original" if key == "original" else "contrast"]
         pl = poles(p, flow=flow, model=model)
         slowest = float(np.max(pl.real))
-        damping = float(np.min(-pl.real / np.abs(pl)))
+        damping = float(np.min(damping_ratio(pl)))          # zeta = -Re(p)/|p|, 0 at the origin
         ours = r.metrics["ripple"]
         ok = abs(ours - paper) <= amplitude_tol
         t_settle = r.profile.t_end - sim.WINDOW - r.t_step
