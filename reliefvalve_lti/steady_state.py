@@ -51,7 +51,8 @@ def resolve_flow(params=None, flow=None):
     Returns
     -------
     float or ndarray
-        ``flow`` itself, or the valve's rated flow [m^3/s].
+        ``flow`` itself, or the valve's rated flow [m^3/s]: a float for one valve and for a
+        batch whose designs share one rating, an array (one flow per design) otherwise.
 
     Examples
     --------
@@ -61,7 +62,12 @@ def resolve_flow(params=None, flow=None):
     >>> resolve_flow(None, 1e-3)
     0.001
     """
-    return resolve_params(params).rated_flow if flow is None else flow
+    if flow is not None:
+        return flow
+    rated = resolve_params(params).rated_flow
+    if np.ndim(rated) and np.all(np.asarray(rated) == np.ravel(rated)[0]):
+        return float(np.ravel(rated)[0])      # a batch of one rating: one flow, as for one valve
+    return rated
 
 
 FLOW_RANGE_LPM_AT_RATED = (10.0, 120.0)
