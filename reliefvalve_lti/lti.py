@@ -123,8 +123,8 @@ def damping_ratio(poles) -> np.ndarray:
     return np.where(nonzero, -p.real / np.where(nonzero, wn, 1), 0.0)
 
 
-def _bisect(f, lo, hi, n, at_lo, midpoint):
-    if np.ndim(lo) == 0 and np.ndim(hi) == 0:
+def _bisect(f, lo, hi, n, at_lo, midpoint, until_resolution=False):
+    if np.ndim(lo) == 0 and np.ndim(hi) == 0 and not until_resolution:
         f_lo = bool(f(lo)) if at_lo is None else bool(at_lo)
         for _ in range(int(n)):
             mid = midpoint(lo, hi)
@@ -137,13 +137,15 @@ def _bisect(f, lo, hi, n, at_lo, midpoint):
     f_lo = np.asarray(f(lo) if at_lo is None else at_lo, dtype=bool)
     for _ in range(int(n)):
         mid = midpoint(lo, hi)
+        if until_resolution and np.all((mid == lo) | (mid == hi)):
+            break            # every bracket is down to adjacent floating-point numbers
         same = np.asarray(f(mid), dtype=bool) == f_lo
         lo = np.where(same, mid, lo)
         hi = np.where(same, hi, mid)
     return lo, hi
 
 
-def bisect(f, lo, hi, *, n: int, at_lo=None):
+def bisect(f, lo, hi, *, n: int, at_lo=None, until_resolution: bool = False):
     """Bracket the change of a boolean predicate by ``n`` halvings (arithmetic midpoints).
 
     ``f`` is true at one end of ``[lo, hi]`` and false at the other.  Each step evaluates
@@ -163,6 +165,9 @@ def bisect(f, lo, hi, *, n: int, at_lo=None):
         Number of halvings.
     at_lo : bool or array_like of bool, optional
         ``f(lo)`` when it is known (saves that evaluation); evaluated when omitted.
+    until_resolution : bool
+        Stop before ``n`` halvings once every bracket is down to adjacent floating-point
+        numbers (the midpoint equals an end); further halvings could not move it.
 
     Returns
     -------
@@ -175,7 +180,7 @@ def bisect(f, lo, hi, *, n: int, at_lo=None):
     >>> round(0.5 * (lo + hi), 12)
     1.414213562373
     """
-    return _bisect(f, lo, hi, n, at_lo, lambda a, b: 0.5 * (a + b))
+    return _bisect(f, lo, hi, n, at_lo, lambda a, b: 0.5 * (a + b), until_resolution)
 
 
 def log_bisect(f, lo, hi, *, n: int, at_lo=None):

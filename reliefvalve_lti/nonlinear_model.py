@@ -71,8 +71,8 @@ import math
 
 import numpy as np
 
-from .parameters import ValveParameters
-from .steady_state import flow_force_coefficients, operating_point, RATED_FLOW
+from .parameters import ValveParameters, resolve_params
+from .steady_state import flow_force_coefficients, operating_point, resolve_flow
 from .linear_model import check_model
 
 __all__ = ["rhs", "equilibrium_state", "equilibrium", "jacobian", "seat_forces", "ssqrt", "rsqrt",
@@ -126,7 +126,7 @@ def _unpack(z, model):
     return p_s, p_b, p_c, y, v_y, x, v_x
 
 
-def rhs(z, params: ValveParameters | None = None, flow=RATED_FLOW, model: str = "original",
+def rhs(z, params: ValveParameters | None = None, *, flow=None, model: str = "original",
         seated=(False, False)):
     """Time derivative of the state, Eqs. (8)-(18).
 
@@ -148,7 +148,8 @@ def rhs(z, params: ValveParameters | None = None, flow=RATED_FLOW, model: str = 
         ``dz/dt`` [Pa/s, m/s, m/s^2].
     """
     check_model(model)
-    p = ValveParameters() if params is None else params
+    p = resolve_params(params)
+    flow = resolve_flow(p, flow)
     K_D, K_G = flow_force_coefficients(p)
     A_1, A_2 = p.A_1, p.A_2
     p_s, p_b, p_c, y, v_y, x, v_x = _unpack(z, model)
@@ -182,7 +183,7 @@ def seat_forces(z, params: ValveParameters | None = None, model: str = "original
     poppet lifts off when it becomes positive.
     """
     check_model(model)
-    p = ValveParameters() if params is None else params
+    p = resolve_params(params)
     K_D, K_G = flow_force_coefficients(p)
     p_s, p_b, p_c, y, v_y, x, v_x = _unpack(z, model)
     ye, xe = np.maximum(y, 0.0), np.maximum(x, 0.0)
@@ -191,17 +192,17 @@ def seat_forces(z, params: ValveParameters | None = None, model: str = "original
     return F_y, F_x
 
 
-def equilibrium_state(params=None, flow=RATED_FLOW, model: str = "original", op=None) -> np.ndarray:
+def equilibrium_state(params=None, *, flow=None, model: str = "original", op=None) -> np.ndarray:
     """State vector of the operating point (Eqs. 1-7) in the layout of :func:`rhs`."""
     check_model(model)
     if op is None:
-        op = operating_point(params, flow)
+        op = operating_point(params, flow=resolve_flow(params, flow))
     if model == "original":
         return np.array([op.p_s, op.p_b, op.p_c, op.y, 0.0, op.x, 0.0])
     return np.array([op.p_s, op.p_c, op.y, 0.0, op.x, 0.0])
 
 
-def equilibrium(params=None, flow=RATED_FLOW, model: str = "original", guess=None) -> np.ndarray:
+def equilibrium(params=None, *, flow=None, model: str = "original", guess=None) -> np.ndarray:
     """Equilibrium of the dynamic model: the root of :func:`rhs` found by Newton iteration.
 
     An independent route to :func:`reliefvalve_lti.steady_state.operating_point` (which
@@ -223,7 +224,8 @@ def equilibrium(params=None, flow=RATED_FLOW, model: str = "original", guess=Non
     from scipy.optimize import root
     from .errors import OperatingPointError
     check_model(model)
-    p = ValveParameters() if params is None else params
+    p = resolve_params(params)
+    flow = resolve_flow(p, flow)
     p_crack = p.k_2 * p.x_0 / p.A_2
     if guess is None:
         g = {"p_s": 1.1 * p_crack, "p_b": p_crack, "p_c": p_crack, "y": 1e-4, "v_y": 0.0,
@@ -237,7 +239,7 @@ def equilibrium(params=None, flow=RATED_FLOW, model: str = "original", guess=Non
                       for k in _names(model)])
 
     def F(u):
-        return rhs(u * scale, p, flow, model) / _residual_scale(p, model, flow)
+        return rhs(u * scale, p, flow=flow, model=model) / _residual_scale(p, model, flow)
 
     sol = root(F, np.asarray(guess, float) / scale, method="hybr", options={"xtol": 1e-13})
     z = sol.x * scale
@@ -260,7 +262,7 @@ def _residual_scale(p, model, flow):
     return np.array([out[k] for k in _names(model)])
 
 
-def jacobian(params=None, flow=RATED_FLOW, model: str = "original", rel_step: float = 1e-4):
+def jacobian(params=None, *, flow=None, model: str = "original", rel_step: float = 1e-4):
     """Numeric Jacobian ``(A, B)`` of :func:`rhs` at the operating point.
 
     Central differences with Richardson extrapolation (steps ``h`` and ``h/2``), the
@@ -274,10 +276,11 @@ def jacobian(params=None, flow=RATED_FLOW, model: str = "original", rel_step: fl
     A : ndarray (n, n)
     B : ndarray (n, 1)
     """
-    p = ValveParameters() if params is None else params
-    op = operating_point(p, flow)
+    p = resolve_params(params)
+    flow = resolve_flow(p, flow)
+    op = operating_point(p, flow=flow)
     op.require_main_open("the numeric Jacobian")
-    z0 = equilibrium_state(p, flow, model, op)
+    z0 = equilibrium_state(p, flow=flow, model=model, op=op)
     w = np.sqrt(p.k_1 / p.m_1)
     if model == "original":
         scale = np.array([op.p_s, op.p_s, op.p_s, op.y, op.y * w, op.x, op.x * w])
@@ -293,11 +296,11 @@ def jacobian(params=None, flow=RATED_FLOW, model: str = "original", rel_step: fl
         def f(h, j=j):
             z = z0.copy()
             z[j] += h
-            return rhs(z, p, flow, model)
+            return rhs(z, p, flow=flow, model=model)
         h = rel_step * scale[j]
         A[:, j] = (4 * d(f, h / 2) - d(f, h)) / 3
     hq = rel_step * flow
-    fq = lambda h: rhs(z0, p, flow + h, model)
+    fq = lambda h: rhs(z0, p, flow=flow + h, model=model)
     B = ((4 * d(fq, hq / 2) - d(fq, hq)) / 3).reshape(n, 1)
     return A, B
 

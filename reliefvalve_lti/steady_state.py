@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from .errors import OperatingPointError, MainStageClosedError, ParameterError
+from .lti import bisect
 from .parameters import ValveParameters, ParameterBatch, resolve_params
 from .units import to_lpm, from_lpm, to_mm, to_mpa, to_si
 
@@ -150,17 +151,10 @@ def _x_max(p):
 
 
 def _bisect(fun, lo, hi, n=200):
-    """Vectorised bisection of ``fun(x) = 0`` with ``fun(lo) < 0 < fun(hi)``."""
-    lo = np.array(lo, dtype=float, copy=True)
-    hi = np.array(hi, dtype=float, copy=True)
-    for _ in range(n):
-        mid = 0.5 * (lo + hi)
-        done = (mid == lo) | (mid == hi)
-        if np.all(done):
-            break
-        neg = fun(mid) < 0
-        lo = np.where(neg & ~done, mid, lo)
-        hi = np.where(~neg & ~done, mid, hi)
+    """Vectorised bisection of ``fun(x) = 0`` with ``fun(lo) < 0 < fun(hi)`` (:func:`lti.bisect`
+    down to floating-point resolution); returns the final midpoint."""
+    lo, hi = bisect(lambda x: fun(x) < 0, np.array(lo, dtype=float, copy=True),
+                    np.array(hi, dtype=float, copy=True), n=n, at_lo=True, until_resolution=True)
     return 0.5 * (lo + hi)
 
 

@@ -53,7 +53,7 @@ def test_three_rhs_implementations_agree(table3, model, near_zero, seated):
     plain.seat_y, plain.seat_x = seated
     plain.q0 = 1.2e-3
     for z in _random_states(model, rng, near_zero=near_zero):
-        ref = rhs(z, table3, 1.2e-3, model, seated=seated)
+        ref = rhs(z, table3, flow=1.2e-3, model=model, seated=seated)
         f, _ = _kernel_rhs(c, model, z, 1.2e-3, seated)
         scale = np.abs(ref) + 1e-300
         assert np.all(np.abs(f - ref) <= 1e-12 * np.maximum(scale, np.max(np.abs(ref)) * 1e-3))
@@ -77,7 +77,7 @@ def test_analytic_jacobian_vs_finite_differences(table3, model):
             zp, zm = z.copy(), z.copy()
             zp[j] += h
             zm[j] -= h
-            Jn[:, j] = (rhs(zp, table3, RATED_FLOW, model) - rhs(zm, table3, RATED_FLOW, model)) / (2 * h)
+            Jn[:, j] = (rhs(zp, table3, flow=RATED_FLOW, model=model) - rhs(zm, table3, flow=RATED_FLOW, model=model)) / (2 * h)
         rowscale = np.max(np.abs(Jn) * np.abs(np.where(z == 0, 1, z))[None, :], axis=1, keepdims=True)
         err = np.abs(J - Jn) * np.abs(np.where(z == 0, 1, z))[None, :] / rowscale
         assert np.max(err) < 1e-6
@@ -131,7 +131,7 @@ def test_regularised_roots_are_c1_and_sign_correct():
 def test_newton_equilibrium_equals_static_operating_point(table3, model, flow_l_min):
     """Independent routes: Newton on rhs(z) = 0 vs bisection on the static Eqs. (1)-(7)."""
     q = flow_l_min / 60e3
-    z = equilibrium(table3, q, model)
+    z = equilibrium(table3, flow=q, model=model)
     op = operating_point(table3, q, warn=False)
     idx = STATE_INDEX[model]
     for k in ("p_s", "p_c", "x", "y"):
@@ -171,5 +171,5 @@ def test_analytic_jacobian_in_the_regularised_zone(table3, model):
             zp, zm = z.copy(), z.copy()
             zp[j] += h
             zm[j] -= h
-            col = (rhs(zp, table3, 1e-4, model) - rhs(zm, table3, 1e-4, model)) / (2 * h)
+            col = (rhs(zp, table3, flow=1e-4, model=model) - rhs(zm, table3, flow=1e-4, model=model)) / (2 * h)
             assert np.allclose(J[:, j], col, rtol=1e-5, atol=1e-6 * np.max(np.abs(col)))
