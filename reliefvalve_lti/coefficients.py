@@ -1,7 +1,9 @@
 """Numeric linearised coefficients (Tables 1 and 2) at an operating point.
 
 Values come from the symbolic expressions of :mod:`reliefvalve_lti.symbolic`
-through its single lambdify place, vectorised over parameter batches and flows.
+through its single lambdify place, written out once as
+:mod:`reliefvalve_lti.generated_expressions` (no sympy at run time), vectorised over
+parameter batches and flows.
 """
 from __future__ import annotations
 
@@ -9,7 +11,7 @@ from typing import Mapping
 
 import numpy as np
 
-from . import symbolic
+from . import generated_expressions
 from .parameters import ValveParameters
 from .steady_state import operating_point, OperatingPoint, RATED_FLOW
 
@@ -54,7 +56,7 @@ class Coefficients(Mapping):
         """SI unit of a coefficient."""
         if name in COEFFICIENT_UNITS:
             return COEFFICIENT_UNITS[name]
-        return symbolic.table2_entries()[name].unit
+        return generated_expressions.TABLE2_UNITS[name]
 
     def to_dict(self) -> dict:
         return {k: (float(v) if np.ndim(v) == 0 else np.asarray(v).tolist()) for k, v in self._values.items()}
@@ -98,10 +100,10 @@ def coefficients(params=None, flow=RATED_FLOW, op: OperatingPoint | None = None)
     if op is None:
         op = operating_point(p, flow)
     op.require_main_open("the linearised coefficients")
-    exprs = symbolic.coefficient_expressions()
-    vals = symbolic.numeric(tuple(exprs.values()), p, op)
+    vals = generated_expressions.evaluate("coefficients", p, op)
     shape = np.broadcast(np.asarray(op.p_s), np.asarray(p.d_r2)).shape
-    out = {k: (np.broadcast_to(v, shape).copy() if shape else float(v)) for k, v in zip(exprs, vals)}
+    out = {k: (np.broadcast_to(v, shape).copy() if shape else float(v))
+           for k, v in zip(generated_expressions.COEFFICIENT_NAMES, vals)}
     return Coefficients(out, op)
 
 

@@ -39,12 +39,11 @@ Dask cluster with ``client=``; resumable with ``results_file=``).
 """
 from __future__ import annotations
 
-import functools
 import threading
 from dataclasses import dataclass, field
 import numpy as np
 
-from . import symbolic
+from . import generated_expressions
 from .errors import ReliefValveError, ParameterError, OperatingPointError
 from .linear_model import check_model, state_matrices
 from .parameters import ValveParameters, ParameterBatch
@@ -96,11 +95,6 @@ METRIC_INFO = {
 
 # -- frequency-domain metrics, vectorised ----------------------------------------------------
 _MINUS_3DB = 10.0 ** (-3.0 / 20.0)
-
-@functools.lru_cache(maxsize=None)
-def _loop_polys():
-    return symbolic.loop_polynomials()
-
 
 def _horner(coeffs, s):
     """Polynomial (coefficients (N,), descending powers) at ``s`` of shape (N, k)."""
@@ -159,19 +153,19 @@ def loop_margins(params=None, flow=RATED_FLOW, loop: str = "main-original", op=N
         (``inf`` without a gain crossing), ``phase_crossover`` and ``gain_crossover``
         [rad/s] (NaN where absent).
     """
-    polys = _loop_polys()
-    if loop not in polys:
-        raise ReliefValveError(f"loop: {loop!r} is not one of {', '.join(polys)}")
+    index = generated_expressions.LOOP_INDEX
+    if loop not in index:
+        raise ReliefValveError(f"loop: {loop!r} is not one of {', '.join(index)}")
     p = ValveParameters() if params is None else params
     if op is None:
         op = operating_point(p, flow, warn=False)
     op.require_main_open("the loop margins")
     w = DEFAULT_OMEGA if omega is None else np.asarray(omega, dtype=float)
-    num_e, den_e = polys[loop]
-    vals = symbolic.numeric(tuple(num_e) + tuple(den_e), p, op)
+    _, n_num, _ = index[loop]
+    vals = generated_expressions.evaluate(f"loop:{loop}", p, op)
     shape = np.broadcast(np.asarray(op.p_s), np.asarray(p.d_r2)).shape
     vals = [np.broadcast_to(np.asarray(v, dtype=float), shape).ravel() for v in vals]
-    num, den = vals[:len(num_e)], vals[len(num_e):]
+    num, den = vals[:n_num], vals[n_num:]
     N = vals[0].size
     W = np.broadcast_to(w, (N, w.size))
     L = _eval_loop(num, den, W)

@@ -8,7 +8,8 @@ chamber), states ``p_s, p_c, y, dy/dt, x, dx/dt``.  Input ``Q = Q_p - Q_L``
 All signals are deviations from the operating point.
 
 The matrices come from :func:`reliefvalve_lti.symbolic.state_matrices` through the
-one lambdify place, vectorised over batches; the independent route is the numeric
+one lambdify place (written out as :mod:`reliefvalve_lti.generated_expressions`, so no
+sympy at run time), vectorised over batches; the independent route is the numeric
 Jacobian of the nonlinear model, :func:`reliefvalve_lti.nonlinear_model.jacobian`.
 """
 from __future__ import annotations
@@ -18,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import symbolic
+from . import generated_expressions
 from .parameters import ValveParameters
 from .steady_state import operating_point, OperatingPoint, RATED_FLOW
 
@@ -44,6 +45,7 @@ def check_model(model: str) -> str:
 
 @functools.lru_cache(maxsize=None)
 def _flat_A(model):
+    from . import symbolic  # sympy: only for callers that want the expressions (bench/)
     A, B, C, D = symbolic.state_matrices(model)
     n = A.shape[0]
     entries = [(i, j) for i in range(n) for j in range(n) if A[i, j] != 0]
@@ -88,8 +90,9 @@ def state_matrices(params=None, flow=RATED_FLOW, model: str = "original",
     if op is None:
         op = operating_point(p, flow)
     op.require_main_open("the linear model")
-    n, entries, Bentries, exprs, C = _flat_A(model)
-    vals = symbolic.numeric(exprs, p, op)
+    n, entries, Bentries, C = generated_expressions.STATE_MATRIX_LAYOUT[model]
+    C = np.array(C, dtype=float)
+    vals = generated_expressions.evaluate(f"state_matrix:{model}", p, op)
     shape = np.broadcast(np.asarray(op.p_s), np.asarray(p.d_r2)).shape
     A = np.zeros(shape + (n, n))
     B = np.zeros(shape + (n, 1))

@@ -6,7 +6,8 @@ Exact loops
 The four loops of Sec. 4 are solved from the linearised Eqs. (19)-(27) in
 :func:`reliefvalve_lti.symbolic.loop_transfer_functions` (read its docstring for
 where each loop is opened) and evaluated here through the toolkit's one lambdify
-place, :func:`reliefvalve_lti.symbolic.numeric`:
+place, :func:`reliefvalve_lti.symbolic.numeric` (written out as
+:mod:`reliefvalve_lti.generated_expressions`, so no sympy at run time):
 
 ========================  ===========  ============================================
 name                      equation     loop
@@ -43,12 +44,11 @@ effect of zeta_1") as numbers at the operating point.
 """
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass, field, asdict
 
 import numpy as np
 
-from . import symbolic
+from . import generated_expressions
 from .coefficients import coefficients
 from .errors import ReliefValveError
 from .parameters import ValveParameters
@@ -92,17 +92,6 @@ def _op(params, flow, op):
     return p, op
 
 
-@functools.lru_cache(maxsize=None)
-def _loop_exprs():
-    polys = symbolic.loop_polynomials()
-    exprs, index = [], {}
-    for name in LOOP_NAMES:
-        num, den = polys[name]
-        index[name] = (len(exprs), len(num), len(den))
-        exprs += list(num) + list(den)
-    return tuple(exprs), index
-
-
 def loop_coefficients(params=None, flow=RATED_FLOW, op: OperatingPoint | None = None) -> dict:
     """Numerator and denominator coefficients of the exact loops, vectorised.
 
@@ -124,8 +113,8 @@ def loop_coefficients(params=None, flow=RATED_FLOW, op: OperatingPoint | None = 
         dimensionless).
     """
     p, op = _op(params, flow, op)
-    exprs, index = _loop_exprs()
-    vals = symbolic.numeric(exprs, p, op)
+    index = generated_expressions.LOOP_INDEX
+    vals = generated_expressions.evaluate("loops", p, op)
     shape = np.broadcast(np.asarray(op.p_s), np.asarray(p.d_r2)).shape
     vals = [np.broadcast_to(np.asarray(v, dtype=float), shape) for v in vals]
     out = {}

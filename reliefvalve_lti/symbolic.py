@@ -3,6 +3,11 @@
 Everything numeric in the toolkit that depends on the linearised coefficients comes
 from the expressions derived here, through :func:`numeric` (the one ``lambdify``
 place), which evaluates them over arrays of parameter sets and operating points.
+The tuples of expressions the toolkit evaluates at run time (:func:`numeric_groups`)
+are lambdified once and their source written to
+:mod:`reliefvalve_lti.generated_expressions` by ``python -m reliefvalve_lti.symbolic --write``,
+so that no command except those that show symbolic expressions imports sympy; a test
+regenerates that module and compares the source.
 
 Derivation
 ----------
@@ -28,7 +33,7 @@ import sympy as sp
 __all__ = ["S", "flow_laws", "table1", "table1_printed", "table2", "table2_entries", "damping",
            "loop_transfer_functions", "paper_loop_forms", "state_matrices", "numeric",
            "coefficient_expressions", "table2_markdown", "table2_latex", "normalisation_equations",
-           "PARAM_SYMBOLS", "OP_SYMBOLS"]
+           "PARAM_SYMBOLS", "OP_SYMBOLS", "numeric_groups", "generated_source", "GENERATED_MODULE"]
 
 _PARAM_NAMES = ("m_1 m_2 k_1 k_2 x_0 y_0 d_1 d_2 alpha beta A_m A_p d_r1 C_r1 delta_1 delta_2 "
                 "V_A V_B V_C C_d1 C_d2 C_v1 C_v2 E rho mu l_1 l_2 d_r2 l_r2").split()
@@ -408,14 +413,18 @@ def _compiled(exprs: tuple):
 def numeric(exprs, params, op) -> list:
     """Evaluate sympy expressions numerically (the toolkit's single ``lambdify`` place).
 
+    The run-time models do not call this: they call the functions it generates for
+    :func:`numeric_groups`, written out in :mod:`reliefvalve_lti.generated_expressions`.
+    It serves any other expression (the printed Table 1, studies, tests).
+
     Parameters
     ----------
     exprs : sequence of sympy expressions
-        In the parameter symbols and the operating-point symbols ``p_sx p_cx x_x y_x``.
+        In the parameter symbols and the operating-point symbols ``p_sx p_cx x_x y_x`` [SI].
     params : ValveParameters or ParameterBatch
-        Parameter set(s); arrays broadcast.
+        Parameter set(s) [SI]; arrays broadcast.
     op : OperatingPoint
-        Operating point(s), broadcast against ``params``.
+        Operating point(s) [Pa, m], broadcast against ``params``.
 
     Returns
     -------
@@ -427,6 +436,213 @@ def numeric(exprs, params, op) -> list:
     vals = [np.asarray(getattr(params, n), dtype=float) for n in _PARAM_NAMES]
     vals += [np.asarray(op.p_s, float), np.asarray(op.p_c, float), np.asarray(op.x, float), np.asarray(op.y, float)]
     return f(*vals)
+
+
+# -- the run-time expressions, written out once: generated_expressions.py ----------------------
+
+GENERATED_MODULE = "reliefvalve_lti.generated_expressions"
+"""The module that :func:`generated_source` writes (``python -m reliefvalve_lti.symbolic --write``)."""
+
+_LOOP_ORDER = ("pilot-original", "pilot-contrast", "main-original", "main-contrast")  # = loops.LOOP_NAMES
+
+
+@functools.lru_cache(maxsize=None)
+def _state_matrix_layout(model):
+    """Non-zero entries of A and B of :func:`state_matrices` (row-major), C, and the entries' expressions."""
+    A, B, C, _ = state_matrices(model)
+    n = A.shape[0]
+    entries = tuple((i, j) for i in range(n) for j in range(n) if A[i, j] != 0)
+    b_entries = tuple((i, 0) for i in range(n) if B[i, 0] != 0)
+    exprs = tuple(A[i, j] for i, j in entries) + tuple(B[i, 0] for i, _ in b_entries)
+    c_rows = tuple(tuple(float(v) for v in row) for row in C.tolist())
+    return (n, entries, b_entries, c_rows), exprs
+
+
+@functools.lru_cache(maxsize=None)
+def _loop_layout():
+    """``{loop: (first index, numerator length, denominator length)}`` and the expressions of
+    every loop's coefficients, concatenated in the order of ``loops.LOOP_NAMES``."""
+    polys = loop_polynomials()
+    exprs, index = [], {}
+    for name in _LOOP_ORDER:
+        num, den = polys[name]
+        index[name] = (len(exprs), len(num), len(den))
+        exprs += list(num) + list(den)
+    return index, tuple(exprs)
+
+
+def numeric_groups() -> dict:
+    """Every tuple of expressions that the toolkit evaluates at run time, by name.
+
+    Each tuple is lambdified as one function (common subexpressions shared), exactly as
+    :func:`numeric` does for it, so the generated functions give the same numbers bit for bit.
+
+    Returns
+    -------
+    dict
+        ``{name: (expressions, description)}`` with the names ``"coefficients"``
+        (:func:`coefficient_expressions`), ``"state_matrix:original"`` and
+        ``"state_matrix:contrast"`` (the non-zero entries of A, then of B, of
+        :func:`state_matrices`), ``"loops"`` (the coefficients of every loop of
+        :func:`loop_polynomials`) and ``"loop:<name>"`` (one loop: numerator, then denominator).
+    """
+    out = {"coefficients": (tuple(coefficient_expressions().values()),
+                            "Table 1, f_1, f_2 (Eqs. 10, 16) and the reconstructed Table 2, "
+                            "in the order of COEFFICIENT_NAMES.")}
+    for model in ("original", "contrast"):
+        out[f"state_matrix:{model}"] = (_state_matrix_layout(model)[1],
+                                        f"Non-zero entries of A, then of B, of the {model} valve's linear "
+                                        f"model (Eqs. 19-27), as in STATE_MATRIX_LAYOUT[{model!r}].")
+    out["loops"] = (_loop_layout()[1], "Numerator and denominator coefficients of every exact loop, as in LOOP_INDEX.")
+    polys = loop_polynomials()
+    for name in _LOOP_ORDER:
+        num, den = polys[name]
+        out[f"loop:{name}"] = (tuple(num) + tuple(den),
+                               f"Numerator, then denominator coefficients of the {name} loop "
+                               f"(descending powers of s).")
+    return out
+
+
+def _function_name(group: str) -> str:
+    return group.replace(":", "_").replace("-", "_")
+
+
+def _pformat(obj) -> str:
+    import pprint
+    return pprint.pformat(obj, width=110, compact=True, sort_dicts=False)
+
+
+_GENERATED_HEADER = '''"""Numeric functions of the symbolic layer: GENERATED, do not edit.
+
+Generated by ``python -m reliefvalve_lti.symbolic --write`` from the sympy expressions of
+:mod:`reliefvalve_lti.symbolic`.  Each function is the source that the toolkit's one
+``lambdify`` place (:func:`reliefvalve_lti.symbolic.numeric`) produces for one named tuple of
+expressions (:func:`reliefvalve_lti.symbolic.numeric_groups`), written out once so that
+evaluating the linearised model needs neither sympy nor a derivation at run time; the
+numbers are the same bit for bit.  ``tests/test_symbolic.py`` regenerates this module and
+compares the source: after changing an expression (or upgrading sympy), run the command above.
+
+Arguments of every function: the parameters (:data:`PARAMETER_ARGUMENTS`, SI) and the
+operating point ``p_sx, p_cx, x_x, y_x`` [Pa, Pa, m, m]; :func:`evaluate` passes them.
+"""'''
+
+_EVALUATE = '''
+
+def evaluate(name, params, op) -> list:
+    """Evaluate the function ``name`` of :data:`FUNCTIONS` over parameter sets and operating points.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`FUNCTIONS`, e.g. ``"coefficients"`` or ``"state_matrix:original"`` [-].
+    params : ValveParameters or ParameterBatch
+        Parameter set(s) [SI]; arrays broadcast.
+    op : OperatingPoint
+        Operating point(s) ``p_s, p_c, x, y`` [Pa, Pa, m, m], broadcast against ``params``.
+
+    Returns
+    -------
+    list
+        One value (float or ndarray, SI) per expression of the group.
+    """
+    args = [numpy.asarray(getattr(params, n), dtype=float) for n in PARAMETER_ARGUMENTS]
+    args += [numpy.asarray(op.p_s, float), numpy.asarray(op.p_c, float), numpy.asarray(op.x, float),
+             numpy.asarray(op.y, float)]
+    return FUNCTIONS[name](*args)
+'''
+
+
+def generated_source() -> str:
+    """The source of :mod:`reliefvalve_lti.generated_expressions`, generated from the expressions.
+
+    Every function body is the source of :func:`numeric`'s lambdified function for one group
+    of :func:`numeric_groups`; the names it takes from numpy are imported from numpy (checked
+    to be the very objects that lambdify used).
+
+    Returns
+    -------
+    str
+        Python source.
+    """
+    import ast
+    import inspect
+    functions, used_numpy = [], set()
+    for group, (exprs, description) in numeric_groups().items():
+        f = _compiled(tuple(exprs))
+        head, sep, body = inspect.getsource(f).partition("\n")
+        if not head.startswith("def _lambdifygenerated("):
+            raise RuntimeError(f"unexpected lambdify source for {group!r}: {head[:60]!r}")
+        src = head.replace("_lambdifygenerated", _function_name(group), 1) + sep + f'    """{description}"""\n' + body
+        fn = ast.parse(src).body[0]
+        bound = {a.arg for a in fn.args.args}
+        bound |= {t.id for node in ast.walk(fn) if isinstance(node, ast.Assign) for t in node.targets
+                  if isinstance(t, ast.Name)}
+        free = {n.id for n in ast.walk(fn) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Load)} - bound
+        for name in free:
+            if f.__globals__.get(name) is not getattr(np, name, None):
+                raise RuntimeError(f"lambdify source for {group!r} uses {name!r}, which is not numpy.{name}")
+        used_numpy |= free
+        functions.append((group, src.rstrip("\n")))
+    layout = {m: _state_matrix_layout(m)[0] for m in ("original", "contrast")}
+    parts = [
+        _GENERATED_HEADER,
+        "import numpy",
+        f"from numpy import {', '.join(sorted(used_numpy))}",
+        "",
+        "PARAMETER_ARGUMENTS = " + _pformat(tuple(str(a) for a in PARAM_SYMBOLS)),
+        '"""Parameter names in the order of the functions\' first arguments (SI)."""',
+        "",
+        "COEFFICIENT_NAMES = " + _pformat(tuple(coefficient_expressions())),
+        '"""Names of the values of :func:`coefficients`, in order."""',
+        "",
+        "TABLE2_UNITS = " + _pformat({k: e.unit for k, e in _table2_entries().items()}),
+        '"""SI unit of each reconstructed Table 2 symbol."""',
+        "",
+        "STATE_MATRIX_LAYOUT = " + _pformat(layout),
+        '"""``{model: (n, A entries (i, j), B entries (i, 0), C rows)}`` of the values of ``state_matrix_<model>``."""',
+        "",
+        "LOOP_INDEX = " + _pformat(_loop_layout()[0]),
+        '"""``{loop: (first index, numerator length, denominator length)}`` in the values of :func:`loops`."""',
+        "",
+    ]
+    for _, src in functions:
+        parts += ["", src, ""]
+    parts += ["", "FUNCTIONS = {", *[f"    {g!r}: {_function_name(g)}," for g, _ in functions], "}",
+              '"""Every generated function by its group name (:func:`reliefvalve_lti.symbolic.numeric_groups`)."""']
+    return "\n".join(parts) + "\n" + _EVALUATE
+
+
+def _generated_path() -> str:
+    import os
+    return os.path.join(os.path.dirname(os.path.abspath(__file__)), "generated_expressions.py")
+
+
+def _main(argv=None) -> int:
+    """``python -m reliefvalve_lti.symbolic --write | --check``."""
+    import argparse
+    import os
+    ap = argparse.ArgumentParser(prog="python -m reliefvalve_lti.symbolic",
+                                 description="Write (or check) reliefvalve_lti/generated_expressions.py, the "
+                                             "numeric functions generated from the symbolic expressions.")
+    g = ap.add_mutually_exclusive_group(required=True)
+    g.add_argument("--write", action="store_true", help="regenerate the module")
+    g.add_argument("--check", action="store_true", help="exit 1 if the module differs from a regeneration")
+    args = ap.parse_args(argv)
+    path = _generated_path()
+    src = generated_source()
+    if args.write:
+        from .export import atomic_write_text
+        atomic_write_text(path, src)
+        os.chmod(path, 0o644)  # a source file like the others (the atomic write creates it 0600)
+        print(f"wrote {path}")
+        return 0
+    try:
+        with open(path, encoding="utf-8") as fh:
+            same = fh.read() == src
+    except FileNotFoundError:
+        same = False
+    print(f"{path}: {'up to date' if same else 'out of date; run python -m reliefvalve_lti.symbolic --write'}")
+    return 0 if same else 1
 
 
 def _latex(expr):
@@ -458,3 +674,8 @@ def table2_latex(values: dict | None = None) -> str:
         lines.append(line + r" \\")
     lines += [r"\hline", r"\end{tabular}"]
     return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":  # pragma: no cover
+    import sys
+    sys.exit(_main())

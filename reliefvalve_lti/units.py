@@ -3,17 +3,21 @@
 Inside the toolkit every number is SI (Pa, m, m^3, m^3/s, kg, N/m, rad, Pa s).
 User strings such as ``"0.8 mm"``, ``"1.5 L"``, ``"90 L/min"`` or ``"30 deg"`` are
 converted here, and only here.  Strings are parsed by pint's unit grammar, never
-evaluated as Python code.
+evaluated as Python code.  pint is imported on first use (a string with a unit to parse
+or a quantity to format in another unit), not with the toolkit: bare SI numbers and the
+display conversions below never load it.
 """
 from __future__ import annotations
 
 import functools
 import math
 import re
-
-import pint
+from typing import TYPE_CHECKING
 
 from .errors import UnitError, ParameterError
+
+if TYPE_CHECKING:  # pragma: no cover
+    import pint
 
 __all__ = ["ureg", "to_si", "format_quantity", "to_lpm", "from_lpm", "to_mm", "from_mm", "to_mpa", "from_mpa",
            "LPM_PER_M3S", "MM_PER_M", "MPA_PER_PA"]
@@ -63,6 +67,7 @@ def from_mpa(p):
 
 @functools.lru_cache(maxsize=1)
 def _registry() -> pint.UnitRegistry:
+    import pint  # on first use only: pint takes longer to import than the rest of the toolkit
     return pint.UnitRegistry(autoconvert_offset_to_baseunit=True)
 
 

@@ -123,3 +123,49 @@ def test_table2_exports():
         assert f"`{k}`" in md
     assert tex.startswith("\\begin{tabular}") and tex.count("\\\\") >= 20
     assert "4400.5" in md  # omega_1 at Table 3 [rad/s], regression
+
+
+# -- the generated module: the run-time face of the symbolic layer ------------------------------
+
+def test_generated_module_is_regenerated_from_the_expressions():
+    """reliefvalve_lti/generated_expressions.py is exactly what the symbolic layer generates now
+    (if this fails: python -m reliefvalve_lti.symbolic --write)."""
+    import reliefvalve_lti.generated_expressions as gen
+    with open(gen.__file__, encoding="utf-8") as fh:
+        committed = fh.read()
+    assert committed == symbolic.generated_source()
+    assert symbolic._main(["--check"]) == 0
+
+
+@pytest.mark.parametrize("group", list(symbolic.numeric_groups()))
+def test_generated_functions_equal_lambdify_bit_for_bit(group, table3):
+    """Each generated function gives the numbers of symbolic.numeric on its expressions, exactly,
+    for Table 3 at 90 L/min and for a batch of designs at several flows."""
+    from reliefvalve_lti import generated_expressions as gen
+    exprs, _ = symbolic.numeric_groups()[group]
+    batch = ValveParameters.batch(d_r2=np.array([0.5e-3, 0.8e-3, 1.6e-3]), V_B=np.array([1e-6, 1.905e-6, 3e-6]))
+    for params, flow in ((table3, 90 / 60e3), (batch, np.array([30, 90, 150]) / 60e3)):
+        op = operating_point(params, flow)
+        new = gen.evaluate(group, params, op)
+        old = symbolic.numeric(exprs, params, op)
+        assert len(new) == len(old) == len(exprs)
+        for a, b in zip(new, old):
+            np.testing.assert_array_equal(a, b)
+
+
+def test_generated_layouts_match_the_symbolic_model():
+    """Names, units and layouts written into the generated module agree with the sympy layer
+    and with the loop order of the loops module."""
+    from reliefvalve_lti import generated_expressions as gen
+    from reliefvalve_lti.loops import LOOP_NAMES
+    assert gen.COEFFICIENT_NAMES == tuple(symbolic.coefficient_expressions())
+    assert gen.TABLE2_UNITS == {k: e.unit for k, e in symbolic.table2_entries().items()}
+    assert tuple(gen.LOOP_INDEX) == LOOP_NAMES
+    assert gen.PARAMETER_ARGUMENTS == tuple(str(s) for s in symbolic.PARAM_SYMBOLS)
+    for model, n_states in (("original", 7), ("contrast", 6)):
+        n, a_entries, b_entries, c_rows = gen.STATE_MATRIX_LAYOUT[model]
+        A, B, C, _ = symbolic.state_matrices(model)
+        assert n == n_states == A.shape[0]
+        assert a_entries == tuple((i, j) for i in range(n) for j in range(n) if A[i, j] != 0)
+        assert b_entries == ((0, 0),)  # the flow enters chamber A only, Eq. (23)
+        assert np.array_equal(np.array(c_rows), np.array(C.tolist(), dtype=float))

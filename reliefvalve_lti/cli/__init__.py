@@ -3,10 +3,17 @@
 Every subcommand lives in a module of this package that exposes
 ``register(subparsers, common)``; ``main(argv=None) -> int`` returns the exit
 status: 0 on success, 2 on bad input (one line on stderr, nothing on stdout).
+
+Start-up: a command line that names a subcommand registers only the module that
+defines it (:data:`COMMANDS`), and each handler imports the library modules it needs,
+so ``reliefvalve poles`` loads neither the simulation nor the design studies.  A
+command line without a known subcommand (``--help``, ``--version``, a typo) builds the
+whole parser.
 """
 from __future__ import annotations
 
 import argparse
+import importlib
 import signal
 import sys
 import warnings
@@ -15,7 +22,20 @@ from .. import __version__
 from ..errors import ReliefValveError
 from .common import common_parser
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "COMMANDS"]
+
+MODULES = ("core", "frequency", "simulation", "design")
+"""The modules of this package that register subcommands, in the order of ``--help``."""
+
+COMMANDS = {
+    "params": "core", "operating-point": "core", "coefficients": "core", "poles": "core", "static": "core",
+    "figures": "core",
+    "loops": "frequency", "margins": "frequency", "condition": "frequency", "locus": "frequency",
+    "simulate": "simulation",
+    "sweep": "design", "map": "design", "uncertainty": "design", "recommend": "design",
+}
+"""Subcommand -> the module of :data:`MODULES` that registers it (a test checks the table
+against the registrations; a command missing here still works, through the whole parser)."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -29,12 +49,22 @@ class _UsageError(Exception):
     pass
 
 
-def _modules():
-    from . import core, frequency, simulation, design  # noqa: F401  (each registers subcommands)
-    return [core, frequency, simulation, design]
+def _modules(names=MODULES):
+    return [importlib.import_module(f"{__name__}.{name}") for name in names]
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The whole ``reliefvalve`` parser, every subcommand registered."""
+    return _build_parser(MODULES)
+
+
+def _parser_for(argv) -> argparse.ArgumentParser:
+    """The parser for one command line: only the module of its subcommand, if it names a known one."""
+    command = argv[0] if argv else None
+    return _build_parser((COMMANDS[command],) if command in COMMANDS else MODULES)
+
+
+def _build_parser(modules) -> argparse.ArgumentParser:
     parser = _Parser(prog="reliefvalve",
                      description="Dynamics and stability of a pilot-operated relief valve with a dynamic "
                                  "pressure feedback orifice (Yin et al.): steady state, linearisation, "
@@ -44,14 +74,15 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     common = common_parser()
-    for mod in _modules():
+    for mod in _modules(modules):
         mod.register(sub, common)
     return parser
 
 
 def main(argv=None) -> int:
     """Run the CLI; return the exit status (0 ok, 2 bad input, 130 interrupted)."""
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = _parser_for(argv)
     try:
         args = parser.parse_args(argv)
     except _UsageError as exc:
