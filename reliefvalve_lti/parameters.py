@@ -245,6 +245,7 @@ class ValveParameters:
 
 
 PARAMETER_NAMES: tuple[str, ...] = tuple(f.name for f in fields(ValveParameters))
+"""Names of the fields of :class:`ValveParameters` (the paper's symbols), in Table 3's order."""
 _FIELD_META = {f.name: f.metadata for f in fields(ValveParameters)}
 
 
