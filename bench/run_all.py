@@ -19,6 +19,7 @@ BENCHES = [
     ("Operating point + linear model for 10^4 designs (issue 2)", "bench_core.py"),
     ("Nonlinear simulation: one step and a batch of 1000 (issue 4)", "bench_simulation.py"),
     ("Linear stability map 100 x 100 and nonlinear ripple map 20 x 20 (issue 6)", "bench_stability_map.py"),
+    ("Start-up of the command line and of the import, as whole processes", "bench_startup.py"),
 ]
 BEGIN = "<!-- BEGIN GENERATED: python bench/run_all.py --readme README.md -->"
 END = "<!-- END GENERATED BENCH -->"

@@ -29,7 +29,7 @@ def _loaded_after(code):
 def test_every_public_name_resolves():
     """Each name of __all__ loads from its submodule and is that submodule's object."""
     import importlib
-    assert len(__import__("reliefvalve_lti").__all__) == len(set(reliefvalve_lti.__all__))
+    assert len(reliefvalve_lti.__all__) == len(set(reliefvalve_lti.__all__)), "a name is listed twice"
     for name in reliefvalve_lti.__all__:
         module = importlib.import_module(f"reliefvalve_lti.{reliefvalve_lti._WHERE[name]}")
         assert getattr(reliefvalve_lti, name) is getattr(module, name), name
