@@ -291,7 +291,7 @@ def pole_modes(poles, *, imag_tol: float = 1e-9) -> list:
     poles : array_like of complex
         Poles [rad/s].
     imag_tol : float
-        A pole with ``|Im p| <= imag_tol |p|`` is real.
+        A pole with ``|Im p| <= imag_tol |p|`` is real [-].
 
     Returns
     -------

@@ -69,7 +69,7 @@ def participation_factors(A):
     Parameters
     ----------
     A : array_like
-        State matrices, shape ``(..., n, n)``.
+        State matrices, shape ``(..., n, n)`` [1/s, mixed SI units per state pair].
 
     Returns
     -------

@@ -133,7 +133,7 @@ def rhs(z, params: ValveParameters | None = None, *, flow=None, model: str = "or
     Parameters
     ----------
     z : array_like, shape (n,)
-        State (see module docstring), SI.
+        State (see module docstring) [Pa, m, m/s].
     params : ValveParameters, optional
         Default Table 3.
     flow : float

@@ -113,7 +113,7 @@ def normalised_roots(R, K, zeta_1=0.0):
     K : array_like
         ``K_h1/K_m1`` [-] (``omega_7 = K omega_c``).
     zeta_1 : array_like
-        0 for Eq. (35); the actual ``zeta_1`` for the full denominator of Eq. (32).
+        0 for Eq. (35); the actual ``zeta_1`` for the full denominator of Eq. (32) [-].
 
     Returns
     -------
@@ -404,7 +404,7 @@ def condition_thresholds(K, *, tol: float = DEFAULT_TOLERANCE, scan=(1e-4, 1e4),
     scan : (float, float)
         Range of ``omega_c/omega_1`` scanned [-].
     zeta_1 : float
-        0 for the cubic Eq. (35) (default).
+        0 for the cubic Eq. (35) (default) [-].
 
     Returns
     -------
@@ -703,7 +703,7 @@ def normalisation_curves(params=None, *, flow=None, n: int = 800, ratios=None,
         Points along each curve.
     ratios : array_like, optional
         ``omega_c/omega_1`` values of the exact-root sweep; default 60 log-spaced
-        from 1e-2 to 1e2 plus 5 inside the three-real-root band.
+        from 1e-2 to 1e2 plus 5 inside the three-real-root band [-].
     designs : dict, optional
         Extra design points ``{label: ValveParameters}`` to mark.
     """

@@ -158,7 +158,7 @@ def linear_stability_map(params=None, *, x=("d_r2", None), y=(AXIS_FLOW, None), 
         Base parameter set, default Table 3.
     x, y : (str, array_like)
         Axis name (a parameter or ``"flow"``) and its values (SI numbers or strings with
-        units).  ``None`` values give the defaults: ``d_r2`` 0.2-2.0 mm and flow 10-120 L/min,
+        units) [SI unit of the axis' parameter].  ``None`` values give the defaults: ``d_r2`` 0.2-2.0 mm and flow 10-120 L/min,
         40 points each.
     model : {"original", "contrast"}
     flow : float, optional
@@ -294,7 +294,7 @@ def nonlinear_stability_map(params=None, *, x=("d_r2", None), y=(AXIS_FLOW, None
     params : ValveParameters, optional
         Base parameter set, default Table 3.
     x, y : (str, array_like)
-        Axes, as :func:`linear_stability_map`.
+        Axes, as :func:`linear_stability_map` [SI unit of the axis' parameter].
     model : {"original", "contrast"}
     flow : float, optional
         Final flow of the step [m^3/s] when neither axis is the flow; default the operating flow.

@@ -131,8 +131,8 @@ def parameter_sweep(params=None, *, name: str = "d_r2", values=None, flows=None,
     name : str
         The swept parameter (a field of :class:`ValveParameters`).
     values : array_like, optional
-        Its values (SI numbers or strings with units); default for ``d_r2``: 0.2-2.0 mm,
-        37 points.
+        Its values (SI numbers or strings with units) [SI unit of the parameter]; default
+        for ``d_r2``: 0.2-2.0 mm, 37 points.
     flows : array_like, optional
         Flows [m^3/s]; default 12 flows over :func:`~reliefvalve_lti.study.default_flow_range`.
     model : {"original", "contrast"}

@@ -17,11 +17,8 @@ DOCS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
 
 # Gaps in the docstrings of the modules of other parts, to be closed there: the tests fail when
 # a new gap appears, and when a gap listed here is closed (then remove it from the list).
-KNOWN_NUMERIC_PARAMETERS_WITHOUT_UNITS = {
-    ("rhs", "z"), ("simulate", "rtol, atol"), ("pole_modes", "imag_tol"), ("condition_thresholds", "zeta_1"),
-    ("normalisation_curves", "ratios"), ("linear_stability_map", "x, y"), ("parameter_sweep", "values"),
-}
-KNOWN_CONSTANTS_WITHOUT_DOCSTRING = {"MODELS"}
+KNOWN_NUMERIC_PARAMETERS_WITHOUT_UNITS = set()
+KNOWN_CONSTANTS_WITHOUT_DOCSTRING = set()
 
 _NUMERIC = re.compile(r"\b(float|array_like|array-like|ndarray|complex)\b")
 _UNIT = re.compile(r"\[[^\]]+\]")
