@@ -177,7 +177,7 @@ def all_margins(sys) -> LoopMargins:
 
     A thin wrapper over ``control.stability_margins(sys, returnall=True)`` (python-control
     finds the crossings as the real roots of polynomials in ``w``), with each kind of
-    crossing sorted by frequency and kept in a :class:`LoopMargins`.
+    crossing sorted by frequency and kept in a :class:`~reliefvalve_lti.margins.LoopMargins`.
 
     Parameters
     ----------

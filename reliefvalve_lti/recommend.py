@@ -17,7 +17,8 @@ from .errors import ReliefValveError, OperatingPointError
 from .export import write_csv
 from .parameters import ParameterBatch, resolve_params
 from .steady_state import cracking_pressures
-from .study import D_R2_RANGE, default_flow_range
+from .steady_state import default_flow_range
+from .study import D_R2_RANGE
 from .units import to_lpm, to_mm, to_mpa
 
 __all__ = ["recommend", "Recommendation"]
@@ -178,7 +179,7 @@ def recommend(params=None, *, min_damping: float | None = None, max_ripple: floa
     max_ripple : float, optional
         Largest allowed ripple [Pa] (needs the nonlinear simulator).
     flow_range : (float, float), optional
-        [m^3/s]; default :func:`default_flow_range`.
+        [m^3/s]; default :func:`~reliefvalve_lti.steady_state.default_flow_range`.
     n_flows : int
         Flows sampled evenly over the range, ends included.
     d_r2_range : (float, float)

@@ -41,10 +41,10 @@ from .units import from_lpm  # noqa: F401  (used by the docstring example)
 __all__ = ["linear_stability_map", "LinearStabilityMap", "nonlinear_stability_map", "NonlinearStabilityMap"]
 
 
-def _axes(x, y, model):
+def _axes(x, y, model, params=None):
     """Validated axes ``(xa, ya)`` of a map; the contrast valve has no R2 to put on an axis."""
-    xa = axis_spec(default_axis(x), "x")
-    ya = axis_spec(default_axis(y), "y")
+    xa = axis_spec(default_axis(x, params), "x")
+    ya = axis_spec(default_axis(y, params), "y")
     if model == "contrast" and {"d_r2", "l_r2"} & {xa[0], ya[0]}:
         raise ReliefValveError("model: the contrast valve has no orifice R2; an axis over d_r2 or l_r2 needs "
                                "model='original'")
@@ -186,7 +186,7 @@ def linear_stability_map(params=None, *, x=("d_r2", None), y=(AXIS_FLOW, None), 
     check_model(model)
     base = resolve_params(params)
     flow = resolve_flow(base, flow)
-    xa, ya = _axes(x, y, model)
+    xa, ya = _axes(x, y, model, params)
     fields, flows, shape = grid_points(base, [ya, xa], flow=flow)
     study = study_description("linear_stability_map", base, [ya, xa], flow=flow, model=model)
     res = run_points(base, fields=fields, flows=flows, task="linear", model=model, executor=executor, client=client,
@@ -313,7 +313,7 @@ def nonlinear_stability_map(params=None, *, x=("d_r2", None), y=(AXIS_FLOW, None
     check_model(model)
     base = resolve_params(params)
     flow = resolve_flow(base, flow)
-    xa, ya = _axes(x, y, model)
+    xa, ya = _axes(x, y, model, params)
     fields, flows, shape = grid_points(base, [ya, xa], flow=flow)
     options = {"t_end": t_end, "sim_options": dict(sim_options or {})}
     study = study_description("nonlinear_stability_map", base, [ya, xa], flow=flow, model=model)

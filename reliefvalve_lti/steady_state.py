@@ -30,7 +30,7 @@ from .units import to_lpm, from_lpm, to_mm, to_mpa, to_si
 
 __all__ = ["OperatingPoint", "operating_point", "static_characteristic", "StaticCharacteristic",
            "cracking_pressures", "CrackingPressures", "SmallOpeningWarning", "RATED_FLOW",
-           "flow_force_coefficients", "static_residuals", "resolve_flow", "default_flow_range",
+           "flow_force_coefficients", "static_residuals", "resolve_flow", "default_flow_range", "default_flows",
            "FLOW_RANGE_LPM_AT_RATED", "FLOW_LIMIT_FACTOR", "P_S_LIMIT", "SMALL_OPENING_LIMIT",
            "plausibility_problems", "check_plausible", "set_cracking_pressure", "static_flows", "small_opening_mask"]
 
@@ -82,7 +82,8 @@ def default_flow_range(params=None):
     For the paper's valve (rated 90 L/min) this is the 10-120 L/min of its figures; any
     other valve gets the same range relative to its own ``rated_flow``.  The ends are
     computed as ``(10, 120) L/min * rated_flow / (90 L/min)``, so that for Table 3 they are
-    exactly the paper's numbers.
+    exactly the paper's numbers.  The low end is raised to 1.5 times the flow at which the
+    main stage opens when that is higher (below it the main-stage analyses do not apply).
 
     Parameters
     ----------
@@ -102,9 +103,31 @@ def default_flow_range(params=None):
     >>> [round(to_lpm(q), 9) for q in default_flow_range(ValveParameters().replace(rated_flow="45 L/min"))]
     [5.0, 60.0]
     """
+    p = resolve_params(params)
+    scale = _rating_scale(p)
+    lo, hi = FLOW_RANGE_LPM_AT_RATED
+    return max(from_lpm(lo) * scale, 1.5 * float(cracking_pressures(p).main_flow)), from_lpm(hi) * scale
+
+
+def default_flows(params=None, n: int = 40):
+    """``n`` evenly spaced flows over the valve's default range (the flow axis of a map).
+
+    Parameters
+    ----------
+    params : ValveParameters, optional
+        The valve, default Table 3.
+    n : int
+        Number of flows [-].
+
+    Returns
+    -------
+    ndarray
+        Flows [m^3/s]: 10-120 L/min for Table 3, scaled with the rating otherwise
+        (the same range as :func:`default_flow_range`, without its main-stage guard).
+    """
     scale = _rating_scale(params)
     lo, hi = FLOW_RANGE_LPM_AT_RATED
-    return from_lpm(lo) * scale, from_lpm(hi) * scale
+    return from_lpm(np.linspace(lo * scale, hi * scale, n))
 
 
 def _rating_scale(params):

@@ -22,12 +22,12 @@ from . import batch
 from .errors import ParameterError
 from .parallel import run_tasks, chunk_slices
 from .parameters import ParameterBatch, resolve_name, parameter_info, resolve_params
-from .steady_state import cracking_pressures, resolve_flow
-from .units import to_si, from_lpm
+from .steady_state import default_flows, resolve_flow
+from .units import to_si
 
-__all__ = ["AXIS_FLOW", "FLOW_UNIT", "D_R2_RANGE", "FLOW_RANGE", "LINEAR_CHUNK", "DESIGN_CHUNK", "NONLINEAR_CHUNK",
+__all__ = ["AXIS_FLOW", "FLOW_UNIT", "D_R2_RANGE", "LINEAR_CHUNK", "DESIGN_CHUNK", "NONLINEAR_CHUNK",
            "TASKS", "axis_unit", "axis_values", "axis_spec", "check_axis_values", "default_axis",
-           "default_flow_range", "grid_points", "study_description", "run_points"]
+           "grid_points", "study_description", "run_points"]
 
 AXIS_FLOW = "flow"
 """Name of the flow axis of a study (``Q_p - Q_L`` [m^3/s])."""
@@ -37,9 +37,6 @@ FLOW_UNIT = "m**3/s"
 
 D_R2_RANGE = (0.2e-3, 2.0e-3)
 """Default range of the orifice diameter ``d_r2`` of the design studies [m]."""
-
-FLOW_RANGE = (from_lpm(10.0), from_lpm(120.0))
-"""Default flow axis of a map, 10-120 L/min [m^3/s]."""
 
 MAX_PLAUSIBLE_FLOW = 1.0
 """A flow above this is taken for a unit mistake (a value without a unit is m^3/s) [m^3/s]."""
@@ -153,15 +150,16 @@ def check_axis_values(name: str, values, *, option: str, allow_implausible: bool
         raise ParameterError(f"{option}: {name} must lie in (0, 1]")
 
 
-def default_axis(axis, n: int = 40):
+def default_axis(axis, params=None, n: int = 40):
     """An axis ``(name, values)``; ``values`` None gives the default for ``d_r2``
-    (:data:`D_R2_RANGE`) or the flow (:data:`FLOW_RANGE`), ``n`` evenly spaced points."""
+    (:data:`D_R2_RANGE`) or the flow (the valve's default range,
+    :func:`~reliefvalve_lti.steady_state.default_flows`), ``n`` evenly spaced points."""
     if isinstance(axis, (tuple, list)) and len(axis) == 2 and axis[1] is None:
         name = axis[0]
         if name == "d_r2":
             return (name, np.linspace(*D_R2_RANGE, n))
         if name == AXIS_FLOW:
-            return (name, from_lpm(np.linspace(10.0, 120.0, n)))
+            return (name, default_flows(params, n))
         raise ParameterError(f"axis {name!r}: give its values, e.g. ({name!r}, values)")
     return axis
 
@@ -173,25 +171,6 @@ def axis_spec(axis, option: str) -> tuple[str, np.ndarray]:
     except (TypeError, ValueError):
         raise ParameterError(f"{option}: expected (name, values), e.g. ('d_r2', [0.5e-3, 1e-3]), got {axis!r}") from None
     return axis_values(name, values, option)
-
-
-def default_flow_range(params=None) -> tuple[float, float]:
-    """The operating range used by default [m^3/s]: 10 L/min (or 1.5 x the main-stage
-    opening flow, if higher) to 120 L/min.
-
-    Parameters
-    ----------
-    params : ValveParameters, optional
-        Default Table 3.
-
-    Returns
-    -------
-    (float, float)
-        Low and high flow [m^3/s].
-    """
-    p = resolve_params(params)
-    lo = max(FLOW_RANGE[0], 1.5 * float(cracking_pressures(p).main_flow))
-    return lo, FLOW_RANGE[1]
 
 
 def grid_points(base, axes: Sequence[tuple[str, np.ndarray]], *, flow=None):

@@ -21,9 +21,8 @@ from .errors import ReliefValveError, ParameterError
 from .export import write_csv
 from .linear_model import check_model
 from .parameters import ValveParameters, resolve_params
-from .study import (AXIS_FLOW, D_R2_RANGE, axis_unit, axis_values, default_flow_range, run_points,
-                    study_description)
-from .steady_state import resolve_flow
+from .study import AXIS_FLOW, D_R2_RANGE, axis_unit, axis_values, run_points, study_description
+from .steady_state import default_flow_range, resolve_flow
 
 __all__ = ["parameter_sweep", "orifice_tradeoff", "SweepResult", "SWEEP_POINTS", "SWEEP_FLOWS"]
 
@@ -31,7 +30,7 @@ SWEEP_POINTS = 37
 """Values of ``d_r2`` of the default sweep (over :data:`reliefvalve_lti.study.D_R2_RANGE`)."""
 
 SWEEP_FLOWS = 12
-"""Flows of the default sweep (over :func:`reliefvalve_lti.study.default_flow_range`)."""
+"""Flows of the default sweep (over :func:`reliefvalve_lti.steady_state.default_flow_range`)."""
 
 
 @dataclass
@@ -47,8 +46,8 @@ class SweepResult:
     flows : ndarray, shape (m,)
         Flows [m^3/s].
     metrics : dict of ndarray, shape (m, n)
-        :data:`LINEAR_METRICS` (and :data:`NONLINEAR_METRICS` with the simulator), SI
-        units as :data:`METRIC_INFO`; NaN where the main poppet is seated.
+        :data:`~reliefvalve_lti.batch.LINEAR_METRICS` (and :data:`~reliefvalve_lti.batch.NONLINEAR_METRICS` with the simulator), SI
+        units as :data:`~reliefvalve_lti.batch.METRIC_INFO`; NaN where the main poppet is seated.
     main_open : ndarray of bool, shape (m, n)
     model : str
     params : ValveParameters
@@ -67,7 +66,7 @@ class SweepResult:
     flow_immunity_band: tuple = FLOW_IMMUNITY_BAND
 
     def worst(self, metric: str) -> np.ndarray:
-        """Worst case of ``metric`` over the flows (direction from :data:`METRIC_INFO`), shape (n,)."""
+        """Worst case of ``metric`` over the flows (direction from :data:`~reliefvalve_lti.batch.METRIC_INFO`), shape (n,)."""
         how = METRIC_INFO[metric][2]
         v = self.metrics[metric]
         with np.errstate(all="ignore"):
@@ -134,7 +133,7 @@ def parameter_sweep(params=None, *, name: str = "d_r2", values=None, flows=None,
         Its values (SI numbers or strings with units) [SI unit of the parameter]; default
         for ``d_r2``: 0.2-2.0 mm, 37 points.
     flows : array_like, optional
-        Flows [m^3/s]; default 12 flows over :func:`~reliefvalve_lti.study.default_flow_range`.
+        Flows [m^3/s]; default 12 flows over :func:`~reliefvalve_lti.steady_state.default_flow_range`.
     model : {"original", "contrast"}
     nonlinear : bool
         Also simulate every (value, flow) step response (``reach_time``,

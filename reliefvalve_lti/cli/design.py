@@ -18,7 +18,8 @@ import numpy as np
 
 from .common import resolve, emit_json, emit_table, CLIError, parse_range
 from ..parameters import parameter_info, resolve_name
-from ..study import AXIS_FLOW, axis_unit, check_axis_values, default_flow_range
+from ..steady_state import default_flow_range
+from ..study import AXIS_FLOW, axis_unit, check_axis_values
 from ..units import to_si, to_lpm, to_mm, to_mpa
 
 _NUM = re.compile(r"^\s*[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?\s*$")

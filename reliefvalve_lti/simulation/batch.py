@@ -30,7 +30,7 @@ class BatchResult:
     Attributes
     ----------
     metrics : dict
-        ``{name: ndarray (m,)}``, names :data:`~reliefvalve_lti.simulation.metrics.METRIC_NAMES`
+        ``{name: ndarray (m,)}``, names :data:`~reliefvalve_lti.simulation.METRIC_NAMES`
         (NaN for failed runs).
     ok : ndarray of bool
         Whether each run completed.
@@ -122,7 +122,7 @@ def simulate_batch(params=None, *, model: str = "original", scenario: str = "ste
         Final flow [m^3/s]; default the operating flow
         (:func:`reliefvalve_lti.steady_state.resolve_flow`, 90 L/min).
     rtol, atol, dt_out, window, max_steps, h_max, event_tol :
-        As :func:`~reliefvalve_lti.simulation.scenarios.simulate` [-, -, s, s, -, s, s].
+        As :func:`~reliefvalve_lti.simulate` [-, -, s, s, -, s, s].
     progress : callable, optional
         ``progress(iterable, desc=..., total=...)`` wrapper (e.g. tqdm) over the chunks.
 

@@ -40,7 +40,7 @@ def linear_step_comparison(params=None, *, model: str = "original", flow: float 
     t_end : float
         Length of the run [s].
     **solver
-        As :func:`~reliefvalve_lti.simulation.scenarios.simulate`.
+        As :func:`~reliefvalve_lti.simulate`.
 
     Returns
     -------

@@ -33,7 +33,7 @@ class SimulationResult:
     t_step : float
         Time of the step (ramp: start) [s], the origin of the time metrics.
     metrics : dict
-        ``{name: value}`` in SI (:data:`~reliefvalve_lti.simulation.metrics.METRIC_NAMES`,
+        ``{name: value}`` in SI (:data:`~reliefvalve_lti.simulation.METRIC_NAMES`,
         definitions in :mod:`reliefvalve_lti.simulation.metrics`).
     solver : dict
         Method, tolerances and statistics (steps, rejections, events, wall time [s]).

@@ -74,7 +74,7 @@ def simulate(params=None, *, model: str = "original", profile: FlowProfile | Non
         See :mod:`reliefvalve_lti.simulation.solvers`.
     rtol, atol : float
         Tolerances of the adaptive methods [-] (``atol`` relative to
-        :data:`~reliefvalve_lti.simulation.solvers.STATE_SCALE`).
+        :data:`~reliefvalve_lti.simulation.STATE_SCALE`).
     dt : float
         Step of ``"fixed-rk"`` [s]; default 1e-6 s (the paper's).
     dt_out : float
@@ -166,7 +166,7 @@ def simulate_step(params=None, *, model: str = "original", flow: float | None = 
     Returns
     -------
     SimulationResult
-        Traces and :data:`~reliefvalve_lti.simulation.metrics.METRIC_NAMES` metrics (reach
+        Traces and :data:`~reliefvalve_lti.simulation.METRIC_NAMES` metrics (reach
         time etc. from ``t_step``).
 
     Examples
