@@ -74,7 +74,7 @@ def lean_design(p, q):
 
 def control_design(p, q):
     """One python-control model per design (its own operating point), then its poles."""
-    return control.poles(state_space(p, q))
+    return control.poles(state_space(p, flow=q))
 
 
 def median_time(fn, repeats):

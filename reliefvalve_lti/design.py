@@ -238,7 +238,7 @@ def pressure_loop_response(params=None, flow=RATED_FLOW, model: str = "original"
     ndarray, complex, shape ``batch + (len(omega),)``
     """
     p = ValveParameters() if params is None else params
-    m = state_matrices(p, flow, model, op)
+    m = state_matrices(p, flow=flow, model=model, op=op)
     shape = m.A.shape[:-2]
     A = m.A.reshape((-1,) + m.A.shape[-2:])
     B = m.B.reshape((-1,) + m.B.shape[-2:])
@@ -867,7 +867,7 @@ def _direct_min_damping(params, d, flows):
     p = params.replace(d_r2=d, allow_implausible=True)
     z = []
     for q in flows:
-        pl = poles(p, float(q))
+        pl = poles(p, flow=float(q))
         z.append(float(np.min(-pl.real / np.abs(pl))))
     return min(z)
 

@@ -1,4 +1,4 @@
-"""Full coupled linear models of the original and contrast valves, Eqs. (19)-(27).
+"""Full coupled linear models of the original and contrast valves, Eqs. (19)-(27), alone or in a circuit.
 
 Original valve (with R2), states ``p_s, p_b, p_c, y, dy/dt, x, dx/dt``; contrast
 valve (no R2), chambers B and C merged into one of volume ``V_B + V_C`` (a toolkit
@@ -10,6 +10,12 @@ All signals are deviations from the operating point.
 The matrices come from :func:`reliefvalve_lti.symbolic.state_matrices` through the
 one lambdify place, vectorised over batches; the independent route is the numeric
 Jacobian of the nonlinear model, :func:`reliefvalve_lti.nonlinear_model.jacobian`.
+
+With ``circuit=`` (:class:`reliefvalve_lti.circuit.Circuit`) the valve is fed through an inlet
+line: ``V_A`` is then the valve's own inlet chamber, the pump (flow ``q_p``) feeds the line's
+upstream end through the source volume, and the line's modal model
+(:func:`reliefvalve_lti.line.modal_line`) is connected to chamber A.  ``circuit=None`` is the
+isolated valve, with results unchanged.
 """
 from __future__ import annotations
 
@@ -19,8 +25,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import symbolic
-from .parameters import ValveParameters
-from .steady_state import operating_point, OperatingPoint, RATED_FLOW
+from .circuit import Circuit
+from .parameters import ValveParameters, resolve_params
+from .steady_state import operating_point, OperatingPoint, resolve_flow
 
 __all__ = ["MODELS", "STATE_NAMES", "OUTPUT_NAMES", "state_matrices", "state_space", "poles",
            "LinearMatrices", "check_model"]
@@ -65,7 +72,7 @@ class LinearMatrices:
     op: OperatingPoint
 
 
-def state_matrices(params=None, flow=RATED_FLOW, model: str = "original",
+def state_matrices(params=None, *, flow=None, model: str = "original",
                    op: OperatingPoint | None = None) -> LinearMatrices:
     """Linear state matrices of the full coupled model, vectorised.
 
@@ -73,8 +80,8 @@ def state_matrices(params=None, flow=RATED_FLOW, model: str = "original",
     ----------
     params : ValveParameters or ParameterBatch, optional
         Default Table 3.
-    flow : float or array_like
-        Flow ``Q_p - Q_L`` [m^3/s]; default 90 L/min.
+    flow : float or array_like, optional
+        Flow ``Q_p - Q_L`` [m^3/s]; default the valve's operating flow (90 L/min).
     model : {"original", "contrast"}
     op : OperatingPoint, optional
         Precomputed operating point (``flow`` is then ignored).
@@ -84,9 +91,9 @@ def state_matrices(params=None, flow=RATED_FLOW, model: str = "original",
     LinearMatrices
     """
     check_model(model)
-    p = ValveParameters() if params is None else params
+    p = resolve_params(params)
     if op is None:
-        op = operating_point(p, flow)
+        op = operating_point(p, flow=resolve_flow(p, flow))
     op.require_main_open("the linear model")
     n, entries, Bentries, exprs, C = _flat_A(model)
     vals = symbolic.numeric(exprs, p, op)
@@ -101,43 +108,168 @@ def state_matrices(params=None, flow=RATED_FLOW, model: str = "original",
     return LinearMatrices(A=A, B=B, C=C, D=D, model=model, op=op)
 
 
-def state_space(params=None, flow=RATED_FLOW, model: str = "original", op: OperatingPoint | None = None):
+def _valve_with_port_compliance(m: LinearMatrices, p, C_res):
+    """Valve matrices with the extra compliance ``C_res`` [m^3/Pa] at chamber A (row ``p_s`` scaled).
+
+    The ``p_s`` row of Eq. (19) is ``(V_A/E) dp_s/dt = Q - ...``: adding a compliance scales the
+    whole row (and ``B``) by ``(V_A/E) / (V_A/E + C_res)``."""
+    cap = np.asarray(p.V_A) / np.asarray(p.E)
+    f = cap / (cap + np.asarray(C_res))
+    A = np.array(m.A * np.ones(np.shape(f) + (1, 1)))
+    B = np.array(m.B * np.ones(np.shape(f) + (1, 1)))
+    A[..., 0, :] *= np.asarray(f)[..., None]
+    B[..., 0, :] *= np.asarray(f)[..., None]
+    return A, B
+
+
+def _coupled(Av, Bv, Cv, Al, Bl, Cl, Dl):
+    """Valve (input Q, state 0 = p_s) and modal line (inputs q_p, p_2; outputs p_1, Q_2) coupled by
+    ``Q = Q_2``, ``p_2 = p_s``; input ``q_p``; outputs the valve's, ``p_1`` and ``Q_2``.  Batched."""
+    nv, nl = Av.shape[-1], Al.shape[-1]
+    batch = np.broadcast_shapes(Av.shape[:-2], Al.shape[:-2])
+    n = nv + nl
+    A = np.zeros(batch + (n, n))
+    A[..., :nv, :nv] = Av
+    A[..., :nv, 0] += Bv[..., :, 0] * Dl[..., None, 1, 1]
+    A[..., :nv, nv:] = Bv[..., :, 0:1] * Cl[..., None, 1, :]
+    A[..., nv:, 0] = Bl[..., :, 1]
+    A[..., nv:, nv:] = Al
+    B = np.zeros(batch + (n, 1))
+    B[..., :nv, 0] = Bv[..., :, 0] * Dl[..., None, 1, 0]
+    B[..., nv:, 0] = Bl[..., :, 0]
+    no = Cv.shape[0]
+    C = np.zeros(batch + (no + 2, n))
+    C[..., :no, :nv] = Cv
+    C[..., no, 0] = Dl[..., 0, 1]
+    C[..., no, nv:] = Cl[..., 0, :]
+    C[..., no + 1, 0] = Dl[..., 1, 1]
+    C[..., no + 1, nv:] = Cl[..., 1, :]
+    D = np.zeros(batch + (no + 2, 1))
+    D[..., no, 0] = Dl[..., 0, 0]
+    D[..., no + 1, 0] = Dl[..., 1, 0]
+    return A, B, C, D
+
+
+def state_space(params=None, *, flow=None, model: str = "original", op: OperatingPoint | None = None,
+                circuit=None, **line_options):
     """The full coupled linear model as a ``control.StateSpace`` with named signals.
 
     Parameters
     ----------
     params : ValveParameters, optional
         Default Table 3.
-    flow : float
-        Flow [m^3/s], default 90 L/min.
+    flow : float, optional
+        Flow [m^3/s]; default the valve's operating flow (90 L/min).
     model : {"original", "contrast"}
+    op : OperatingPoint, optional
+        Precomputed operating point.
+    circuit : Circuit, optional
+        Pump, source volume and inlet line (:mod:`reliefvalve_lti.circuit`); None (default) for
+        the isolated valve of the paper.  With a circuit, ``params.V_A`` is the valve's own inlet
+        chamber and the model is the valve and the modal line model
+        (:func:`reliefvalve_lti.line.modal_line`) connected with ``control.interconnect``:
+        ``valve.Q = line.Q_2``, ``line.p_2 = valve.p_s``.  The line's residual compliance is
+        lumped into chamber A.
+    **line_options
+        ``order``, ``band``, ``tol`` of :func:`reliefvalve_lti.line.modal_line`.
 
     Returns
     -------
     control.StateSpace
-        Input ``Q`` [m^3/s]; outputs ``p_s p_b p_c y x`` [Pa, m] (contrast without
-        ``p_b``); states as :data:`STATE_NAMES`.
+        Isolated valve: input ``Q`` [m^3/s]; outputs ``p_s p_b p_c y x`` [Pa, m] (contrast
+        without ``p_b``); states as :data:`STATE_NAMES`.  With a circuit: input ``q_p`` (pump
+        flow) [m^3/s]; outputs the valve's, ``p_1`` (pump pressure) [Pa] and ``Q_2`` (flow
+        into the valve port) [m^3/s]; states ``valve_<state>`` and ``line_mode<k>_re/_im``.
 
     Examples
     --------
     >>> sys = state_space()
     >>> sys.nstates, sys.output_labels[0]
     (7, 'p_s')
+    >>> from reliefvalve_lti.circuit import Circuit
+    >>> cs = state_space(circuit=Circuit(line_length=2.0))
+    >>> cs.input_labels, cs.state_labels[0], cs.nstates
+    (['q_p'], 'valve_p_s', 27)
     """
     import control
-    m = state_matrices(params, flow, model, op)
+    p = resolve_params(params)
+    m = state_matrices(p, flow=flow, model=model, op=op)
     if m.A.ndim != 2:
         raise ValueError("state_space() takes one parameter set and one flow; use state_matrices() for batches")
-    return control.ss(m.A, m.B, m.C, m.D, inputs=INPUT_NAMES, outputs=OUTPUT_NAMES[model],
-                      states=STATE_NAMES[model], name=f"valve-{model}")
+    if circuit is None:
+        return control.ss(m.A, m.B, m.C, m.D, inputs=INPUT_NAMES, outputs=OUTPUT_NAMES[model],
+                          states=STATE_NAMES[model], name=f"valve-{model}")
+    from .line import modal_line
+    if circuit.shape != ():
+        raise ValueError("state_space() takes one circuit; use poles() for batches")
+    ml = modal_line(p, circuit=circuit, flow=m.op.flow, **line_options)
+    Av, Bv = _valve_with_port_compliance(m, p, ml.residual_compliance)
+    valve = control.ss(Av, Bv, m.C, m.D, inputs=INPUT_NAMES, outputs=OUTPUT_NAMES[model],
+                       states=STATE_NAMES[model], name="valve")
+    line = ml.uniform().state_space()
+    outputs = OUTPUT_NAMES[model]
+    sys = control.interconnect(
+        [valve, line], connections=[["valve.Q", "line.Q_2"], ["line.p_2", "valve.p_s"]],
+        inplist=["line.q_p"], inputs=["q_p"],
+        outlist=[f"valve.{o}" for o in outputs] + ["line.p_1", "line.Q_2"],
+        outputs=list(outputs) + ["p_1", "Q_2"], name=f"valve-{model}-in-circuit")
+    return sys
 
 
-def poles(params=None, flow=RATED_FLOW, model: str = "original", op: OperatingPoint | None = None) -> np.ndarray:
-    """Poles of the full coupled linear model [rad/s], sorted by frequency; batched.
-
-    Returns an array of shape ``(..., n)`` of complex poles.
-    """
-    m = state_matrices(params, flow, model, op)
-    ev = np.linalg.eigvals(m.A)
+def _sorted(ev):
     order = np.argsort(np.abs(ev) + 1e-9 * ev.imag, axis=-1)
     return np.take_along_axis(ev, order, axis=-1)
+
+
+def poles(params=None, *, flow=None, model: str = "original", op: OperatingPoint | None = None,
+          circuit=None, **line_options) -> np.ndarray:
+    """Poles of the full coupled linear model [rad/s], sorted by frequency; batched.
+
+    Returns an array of shape ``(..., n)`` of complex poles.  With a ``circuit`` (see
+    :func:`state_space`; its array fields broadcast against the parameter batch) each design
+    carries its own line order; designs with fewer states than the batch's largest are padded
+    with NaN (sorted last).
+    """
+    p = resolve_params(params)
+    m = state_matrices(p, flow=flow, model=model, op=op)
+    if circuit is None:
+        return _sorted(np.linalg.eigvals(m.A))
+    return _circuit_poles(p, m, circuit, line_options)
+
+
+def _circuit_poles(p, m: LinearMatrices, circuit, line_options):
+    from .line import modal_line
+    from .parameters import ParameterBatch
+    valve_shape = m.A.shape[:-2]
+    shape = np.broadcast_shapes(valve_shape, circuit.shape)
+    # the line depends on the fluid (E, rho, mu), the flow and the circuit only: one model per distinct line
+    cols = [p.E, p.rho, p.mu, m.op.flow, circuit.line_length, circuit.line_diameter, circuit.source_volume,
+            circuit.wall_thickness if circuit.is_hose else 0.0, circuit.wall_modulus if circuit.is_hose else 0.0]
+    keys = np.stack([np.broadcast_to(np.asarray(a, float), shape).ravel() for a in cols], -1)
+    uniq, inverse = np.unique(keys, axis=0, return_inverse=True)
+    inverse = inverse.ravel()
+    u = uniq.T
+    sub = Circuit(line_length=u[4], line_diameter=u[5], source_volume=u[6],
+                  wall_thickness=u[7] if circuit.is_hose else None, wall_modulus=u[8] if circuit.is_hose else None,
+                  line_model=circuit.line_model)
+    sub_fluid = ParameterBatch.from_base(ValveParameters(), E=u[0], rho=u[1], mu=u[2])
+    ml = modal_line(sub_fluid, circuit=sub, flow=u[3], **line_options)
+    nv = m.A.shape[-1]
+    A_all = np.broadcast_to(m.A, shape + (nv, nv)).reshape(-1, nv, nv)
+    B_all = np.broadcast_to(m.B, shape + (nv, 1)).reshape(-1, nv, 1)
+    cap = np.broadcast_to(np.asarray(p.V_A, float) / np.asarray(p.E, float), shape).ravel()
+    orders = ml.orders[inverse]
+    out = np.full((A_all.shape[0], nv + 2 * ml.order), np.nan + 1j * np.nan)
+    for n in np.unique(orders):
+        idx = np.nonzero(orders == n)[0]
+        line_idx = inverse[idx]
+        mlg = ml.take(line_idx).uniform(int(n))
+        Al, Bl, Cl, Dl = mlg.matrices()
+        f = cap[idx] / (cap[idx] + mlg.residual_compliance)
+        Av = A_all[idx].copy()
+        Bv = B_all[idx].copy()
+        Av[:, 0, :] *= f[:, None]
+        Bv[:, 0, :] *= f[:, None]
+        A, _, _, _ = _coupled(Av, Bv, m.C, Al, Bl, Cl, Dl)
+        out[idx, :nv + 2 * n] = np.linalg.eigvals(A)
+    return _sorted(out).reshape(shape + (out.shape[-1],))

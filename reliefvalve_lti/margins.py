@@ -596,7 +596,7 @@ def coupled_analysis(params=None, flow=RATED_FLOW, model: str = "original", op: 
         Immunity noise band [rad/s].
     """
     check_model(model)
-    sys = state_space(params, flow, model, op)[OUTPUT_NAMES[model].index("p_s"), 0]
+    sys = state_space(params, flow=flow, model=model, op=op)[OUTPUT_NAMES[model].index("p_s"), 0]
     poles = np.linalg.eigvals(sys.A)
     poles = poles[np.argsort(np.abs(poles))]
     zeros = transmission_zeros(sys)
@@ -707,7 +707,7 @@ class _Modal:
 def _modal(params, flow, model, op, output="p_s"):
     check_model(model)
     p = ValveParameters() if params is None else params
-    m = state_matrices(p, flow, model, op)
+    m = state_matrices(p, flow=flow, model=model, op=op)
     ev, V = np.linalg.eig(m.A)
     Vinv = np.linalg.inv(V)
     c = m.C[OUTPUT_NAMES[model].index(output)] @ V                 # (..., n)
@@ -850,7 +850,7 @@ def resonant_peak(params=None, flow=RATED_FLOW, model: str = "original", op: Ope
 
 def min_damping(params=None, flow=RATED_FLOW, model: str = "original", op: OperatingPoint | None = None):
     """Smallest damping ratio of the full coupled poles (stability) over a batch [-]."""
-    m = state_matrices(params, flow, model, op)
+    m = state_matrices(params, flow=flow, model=model, op=op)
     ev = np.linalg.eigvals(m.A)
     z = np.min(-ev.real / np.abs(ev), axis=-1)
     return z if np.ndim(z) else float(z)

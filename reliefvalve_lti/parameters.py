@@ -325,6 +325,7 @@ def load_parameter_file(path) -> tuple[dict, Any]:
         extra = {k: v for k, v in data.items() if k != "parameters"}
         data = {**data["parameters"], **extra}
     flow = data.pop("flow", None)
+    data.pop("circuit", None)   # the [circuit] table is read by reliefvalve_lti.circuit.load_circuit
     for key, value in data.items():
         if isinstance(value, dict):
             raise ParameterFileError(f"parameter file {path!r}: key {key!r} is a table, expected a value like '0.8 mm'")

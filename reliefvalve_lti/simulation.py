@@ -1085,7 +1085,7 @@ def linear_step_comparison(params: ValveParameters | None = None, model: str = "
     p = ValveParameters() if params is None else params
     dq = rel_step * flow
     res = simulate_step(p, model, flow + dq, t_step=0.0, t_end=t_end, flow_initial=flow, **solver)
-    sys = state_space(p, flow, model)
+    sys = state_space(p, flow=flow, model=model)
     resp = control.forced_response(sys, T=res.t, U=np.full(len(res.t), dq))
     op = operating_point(p, flow)
     out = {"t": res.t, "nonlinear": {}, "linear": {}, "rel_error": {}}
@@ -1135,7 +1135,7 @@ def stiffness_report(params: ValveParameters | None = None, flow: float = RATED_
     """
     from .linear_model import poles
     p = ValveParameters() if params is None else params
-    pl = poles(p, flow, model)
+    pl = poles(p, flow=flow, model=model)
     limits = np.array([_dp_ray_limit(lam) for lam in pl])
     k = int(np.argmin(limits))
     lam_max = pl[np.argmax(np.abs(pl))]
@@ -1264,7 +1264,7 @@ def paper_comparison(params: ValveParameters | None = None, flow: float = RATED_
     for key, paper in FLUCTUATION_AMPLITUDES.items():
         model = key
         r = results["original" if key == "original" else "contrast"]
-        pl = poles(p, flow, model)
+        pl = poles(p, flow=flow, model=model)
         slowest = float(np.max(pl.real))
         damping = float(np.min(-pl.real / np.abs(pl)))
         ours = r.metrics["ripple"]

@@ -31,7 +31,7 @@ CASES = [(ValveParameters(), 90e-3 / 60), (ValveParameters().replace(d_r2="0.3 m
 def diagram(request):
     model, k = request.param
     p, q = CASES[k]
-    return block_diagram(p, q, model), state_space(p, q, model), p, q
+    return block_diagram(p, q, model), state_space(p, flow=q, model=model), p, q
 
 
 def test_closed_loop_equals_state_space(diagram):

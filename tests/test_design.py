@@ -62,7 +62,7 @@ def test_pressure_loop_response_equals_state_space_frequency_response():
     T = design.pressure_loop_response(b, q, omega=w)
     for k, (d, flow) in enumerate(DESIGNS):
         p = ValveParameters().replace(d_r2=d)
-        G = state_space(p, flow)[0, 0](1j * w)
+        G = state_space(p, flow=flow)[0, 0](1j * w)
         np.testing.assert_allclose(T[k], 1 - 1j * w * p.V_A / p.E * G, rtol=1e-8, atol=1e-12)
 
 
@@ -73,7 +73,7 @@ def test_flow_bandwidth_equals_control_bandwidth_and_bandwidth_is_margins():
     np.testing.assert_array_equal(fm["immunity"], margins.immunity(b, q))
     for k, (d, flow) in enumerate(DESIGNS):
         p = ValveParameters().replace(d_r2=d)
-        G = state_space(p, flow)[0, 0]
+        G = state_space(p, flow=flow)[0, 0]
         T = control.minreal(1 - control.tf([p.V_A / p.E, 0.0], [1.0]) * G, verbose=False)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -99,7 +99,7 @@ def test_sweep_worst_case_and_per_design_values(sweep):
     z = np.empty((4, 10))
     for i, q in enumerate(sweep.flows):
         for j, d in enumerate(sweep.values):
-            pl = poles(ValveParameters().replace(d_r2=d), q)
+            pl = poles(ValveParameters().replace(d_r2=d), flow=q)
             z[i, j] = np.min(-pl.real / np.abs(pl))
     np.testing.assert_allclose(sweep.metrics["min_damping"], z, rtol=1e-9)
     np.testing.assert_allclose(sweep.worst("min_damping"), z.min(axis=0), rtol=1e-9)
@@ -157,7 +157,7 @@ FR = (10 / 60e3, 120 / 60e3)
 def _direct_worst_damping(p, d, flows):
     """Independent per-design route: one poles() call per flow."""
     q = p.replace(d_r2=d, allow_implausible=True)
-    return min(float(np.min(-pl.real / np.abs(pl))) for pl in (poles(q, f) for f in flows))
+    return min(float(np.min(-pl.real / np.abs(pl))) for pl in (poles(q, flow=f) for f in flows))
 
 
 def test_recommendation_checked_at_and_just_above():

@@ -49,7 +49,7 @@ def test_dc_gain_is_static_slope(table3):
     q, h = 1.5e-3, 1e-7
     slope = (operating_point(table3, q + h).p_s - operating_point(table3, q - h).p_s) / (2 * h)
     for model in ("original", "contrast"):
-        sys = state_space(table3, q, model)
+        sys = state_space(table3, flow=q, model=model)
         assert sys.dcgain()[0] == pytest.approx(slope, rel=1e-6)
 
 
@@ -66,15 +66,15 @@ def test_poles_table3_regression(table3):
 
 def test_batched_matrices_match_single(table3):
     b = ValveParameters.batch(d_r2=np.linspace(0.4e-3, 2e-3, 6))
-    m = state_matrices(b, 1.2e-3)
+    m = state_matrices(b, flow=1.2e-3)
     assert m.A.shape == (6, 7, 7)
     for i in range(6):
-        assert np.allclose(m.A[i], state_matrices(b[i], 1.2e-3).A, rtol=1e-13, atol=0)
+        assert np.allclose(m.A[i], state_matrices(b[i], flow=1.2e-3).A, rtol=1e-13, atol=0)
 
 
 def test_main_closed_is_a_clear_error(table3):
     with pytest.raises(MainStageClosedError, match="linear model needs the main stage open"):
-        state_space(table3, 1e-5)
+        state_space(table3, flow=1e-5)
 
 
 def test_bad_model_name(table3):

@@ -50,7 +50,7 @@ def test_linear_routes_agree(pf, model):
         if not op.main_open:
             return
         A_num, B_num = jacobian(params, flow, model)
-        A_sym = state_matrices(params, flow, model).A
+        A_sym = state_matrices(params, flow=flow, model=model).A
     mask = A_sym != 0
     rel = np.max(np.abs(A_num[mask] - A_sym[mask]) / np.abs(A_sym[mask]))
     assert rel < 1e-8

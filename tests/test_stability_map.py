@@ -17,7 +17,7 @@ FLOWS = np.array([0.5, 10.0, 60.0, 120.0]) / 60e3      # 0.5 L/min: main poppet 
 
 def _per_design(p, flow):
     """Per-design route: the core's poles() at one parameter set and flow."""
-    pl = poles(p, flow)
+    pl = poles(p, flow=flow)
     return pl.real.max(), np.min(-pl.real / np.abs(pl))
 
 
@@ -62,7 +62,7 @@ def test_seated_main_stage_is_nan_not_an_error(map_flow):
     assert not map_flow.main_open[0].any() and map_flow.main_open[1:].all()
     assert np.isnan(map_flow.min_damping[0]).all() and np.isfinite(map_flow.min_damping[1:]).all()
     with pytest.raises(OperatingPointError):            # the core route refuses the same point
-        poles(ValveParameters(), FLOWS[0])
+        poles(ValveParameters(), flow=FLOWS[0])
 
 
 def test_flow_map_matches_per_design(map_flow):
@@ -93,7 +93,7 @@ def test_the_orifice_stabilises_only_with_a_small_chamber_A(map_va):
     with Table 3's 1.5 L the smallest orifice is the unstable one."""
     i20, i15 = 1, 3
     assert map_va.stable[i20, 1] and not map_va.stable[i20, 4]
-    pc = poles(ValveParameters().replace(V_A=20e-6), rv.RATED_FLOW, "contrast")
+    pc = poles(ValveParameters().replace(V_A=20e-6), flow=rv.RATED_FLOW, model="contrast")
     assert pc.real.max() > 0
     assert not map_va.stable[i15, 0] and map_va.stable[i15, 1:].all()
 
@@ -125,7 +125,7 @@ def test_axis_errors_name_the_culprit():
 def test_contrast_map_over_volumes():
     m = linear_stability_map(x=("V_A", V_A), y=("flow", [90 / 60e3]), model="contrast", executor="serial")
     for j, va in enumerate(V_A):
-        pl = poles(ValveParameters().replace(V_A=va), 90 / 60e3, "contrast")
+        pl = poles(ValveParameters().replace(V_A=va), flow=90 / 60e3, model="contrast")
         assert m.max_real_part[0, j] == pytest.approx(pl.real.max(), rel=1e-9)
 
 

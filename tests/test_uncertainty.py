@@ -55,7 +55,7 @@ def test_probability_of_stability_matches_direct_evaluation(study):
         direct = []
         for i in range(study.n_samples):
             p = b[i].replace(d_r2=d, allow_implausible=True)
-            direct.append(all(poles(p, q).real.max() < 0 for q in study.flows))
+            direct.append(all(poles(p, flow=q).real.max() < 0 for q in study.flows))
         assert study.stable[k].tolist() == direct
     p, lo, hi = study.probability_stable()
     assert p[0] < 0.5 < p[2]                  # 0.2 mm mostly unstable, 0.8 mm stable
@@ -66,7 +66,7 @@ def test_worst_case_over_flows(study):
     b = apply_factors(ValveParameters(), study.names, study.factors[:3])
     for i in range(3):
         p = b[i].replace(d_r2=CANDS[2], allow_implausible=True)
-        z = min(float(np.min(-pl.real / np.abs(pl))) for pl in (poles(p, q) for q in study.flows))
+        z = min(float(np.min(-pl.real / np.abs(pl))) for pl in (poles(p, flow=q) for q in study.flows))
         assert study.metrics["min_damping"][2, i] == pytest.approx(z, rel=1e-9)
 
 

@@ -113,7 +113,7 @@ def cmd_coefficients(args):
 def cmd_poles(args):
     from ..linear_model import poles
     params, flow = resolve(args)
-    pl = poles(params, flow, args.model)
+    pl = poles(params, flow=flow, model=args.model)
     if args.csv:
         write_csv(args.csv, ["real_rad_s", "imag_rad_s", "natural_frequency_rad_s", "damping_ratio"],
                   [pl.real, pl.imag, np.abs(pl), -pl.real / np.abs(pl)])

@@ -80,7 +80,7 @@ def build(ctx) -> Section:
                             "" if ok3 else "the charging of chamber A (V_A/E) sets the rise for every variant, not R2"))
     rip_con, rip_o = r_con.metrics["ripple"], r_08.metrics["ripple"]
     ok4 = rip_con > max(0.1e6, 2 * rip_o)
-    re_con = float(np.max(poles(p, flow, "contrast").real))
+    re_con = float(np.max(poles(p, flow=flow, model="contrast").real))
     txt4 = (f"ripple contrast {rip_con:.3g} Pa vs original {rip_o:.3g} Pa (paper, experiment: 1.64 vs 0.39 MPa)")
     verdicts.append(Verdict("Conclusion (4): the orifice removes the fluctuations", "Sec. 6 (4)", txt4,
                             "reproduced" if ok4 else "differs",

@@ -95,12 +95,12 @@ def build(ctx) -> Section:
     verdicts.append(Verdict("Table 2 (missing)", "not printed", "reconstructed: omega_1..omega_10, zeta_1, zeta_2",
                             "reproduced", "Eqs. (28), (31), (32), (34) hold identically with the reconstruction"))
     # linear models and poles --------------------------------------------------------------------
-    pl = {m: poles(p, ctx.flow, m) for m in ("original", "contrast")}
+    pl = {m: poles(p, flow=ctx.flow, model=m) for m in ("original", "contrast")}
     ctx.cache["poles"] = pl
     agree = []
     for m in ("original", "contrast"):
         A_num, _ = jacobian(p, ctx.flow, m)
-        A_sym = state_matrices(p, ctx.flow, m).A
+        A_sym = state_matrices(p, flow=ctx.flow, model=m).A
         mask = A_sym != 0
         agree.append(float(np.max(np.abs(A_num[mask] - A_sym[mask]) / np.abs(A_sym[mask]))))
     body += ["### Full coupled linear models", "",

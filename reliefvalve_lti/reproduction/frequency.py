@@ -147,7 +147,7 @@ def make_pole_map(params, flow):
     from ..plotting.frequency import plot_pole_zero_map, panel_axes
     systems = {}
     for m, label in (("original", "original (with R2)"), ("contrast", "contrast (no R2)")):
-        sys = state_space(params, flow, m)[0, 0]
+        sys = state_space(params, flow=flow, model=m)[0, 0]
         systems[label] = (np.linalg.eigvals(sys.A), transmission_zeros(sys))
     fig, ax = panel_axes(2, (11.0, 4.8), (1.25, 1.0))
     plot_pole_zero_map(systems, ax=ax)

@@ -168,7 +168,7 @@ def build(ctx) -> Section:
                             f"{reach['d_r2=0.8mm'] * 1e3:.2f} ms", "differs",
                             f"all within {spread * 1e3:.2f} ms of each other: the charging of chamber A "
                             f"(>= {bound * 1e3:.1f} ms) dominates"))
-    pl_c = poles(p, flow, "contrast")
+    pl_c = poles(p, flow=flow, model="contrast")
     verdicts.append(Verdict("contrast valve unstable (Sec. 5.3 conclusion)", "unstable",
                             f"step settles, ripple {results['contrast'].metrics['ripple']:.2g} Pa", "differs",
                             f"linear poles all stable (largest real part {np.max(pl_c.real):.0f} rad/s) and the "
@@ -199,7 +199,7 @@ def build(ctx) -> Section:
             except SimulationError as exc:
                 body.append(f"| {V_A * 1e6:.0f} mL | {label} | failed: {exc} | | | |")
                 continue
-            pr = float(np.max(poles(pp, flow, model).real))
+            pr = float(np.max(poles(pp, flow=flow, model=model).real))
             osc = "-" if not np.isfinite(m["oscillation_frequency"]) else f"{m['oscillation_frequency'] / (2 * math.pi):.0f} Hz"
             alt_rows.append((V_A, label, m))
             body.append(f"| {V_A * 1e6:.0f} mL{f' ({pname})' if V_A == p.V_A else ''} | {label} | "
