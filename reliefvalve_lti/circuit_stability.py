@@ -213,7 +213,8 @@ def nyquist_verdict(params=None, *, circuit: Circuit, flow=None, model: str = "o
     w_all = np.concatenate([w, [w[-1] * 1e3]])
     L_all = np.concatenate([Lw, [0.0]])
     frd = control.FrequencyResponseData(L_all, w_all, name="minor-loop")
-    N = int(control.nyquist_response(frd, warn_encirclements=False).count)
+    with np.errstate(all="ignore"):                            # control's default-range helper takes log10(0)
+        N = int(control.nyquist_response(frd, warn_encirclements=False).count)
     valve_rhp = int(np.sum(lam.real > 0))
     roots = _modal_roots(g, max(1, int(np.ceil(w_c / spacing + 0.5))))[0]
     line_rhp = int(np.sum(roots.real > 0))
