@@ -271,5 +271,17 @@ def _circuit_poles(p, m: LinearMatrices, circuit, line_options):
         Av[:, 0, :] *= f[:, None]
         Bv[:, 0, :] *= f[:, None]
         A, _, _, _ = _coupled(Av, Bv, m.C, Al, Bl, Cl, Dl)
-        out[idx, :nv + 2 * n] = np.linalg.eigvals(A)
+        out[idx, :nv + 2 * n] = _eigvals_single_thread(A)
     return _sorted(out).reshape(shape + (out.shape[-1],))
+
+
+def _eigvals_single_thread(A):
+    """Stacked ``eigvals`` with one BLAS thread: for the ~100-state coupled models a threaded
+    OpenBLAS is many times slower (measured 8 ms single-threaded against 170 ms with 2 threads for
+    a 107 x 107 matrix on the 2-core development machine)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:                                     # optional: without it, BLAS decides
+        return np.linalg.eigvals(A)
+    with threadpool_limits(1, user_api="blas"):
+        return np.linalg.eigvals(A)
