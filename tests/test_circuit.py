@@ -232,3 +232,21 @@ def test_circuit_units_and_toml(tmp_path):
         circuit_from_mapping({"line_lenght": 1.0})
     with pytest.raises(ParameterError, match="line_diameter"):
         Circuit(line_length=1.0, line_diameter="3 kg")
+
+
+def test_cli_circuit_prints_both_verdicts(tmp_path, capsys):
+    """``reliefvalve circuit``: both verdicts per valve; the [circuit] table of --params is read;
+    bad input exits 2 with one line on stderr."""
+    from reliefvalve_lti.cli import main
+    f = tmp_path / "v.toml"
+    f.write_text('V_A = "20 mL"\n[circuit]\nline_length = "1 m"\n')
+    assert main(["circuit", "--params", str(f), "--json"]) == 0
+    import json
+    out = json.loads(capsys.readouterr().out)
+    r = circuit_stability(P.replace(V_A=20e-6), circuit=Circuit(line_length=1.0))
+    assert out["original"]["stable_eigen"] is r.stable_eigen is False
+    assert out["original"]["stable_nyquist"] is False
+    assert out["original"]["least_damping"] == pytest.approx(r.least_damping)
+    assert main(["circuit", "--line-length", "-1 m"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "line_length" in err
