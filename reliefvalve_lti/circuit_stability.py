@@ -174,7 +174,7 @@ def nyquist_verdict(params=None, *, circuit: Circuit, flow=None, model: str = "o
     NyquistVerdict
     """
     import control
-    from .line import line_data, source_admittance, _modal_roots
+    from .line import line_data, line_modes, source_admittance
     if circuit.line_model != "dissipative":
         raise ParameterError("circuit: the Nyquist route needs line_model='dissipative' (a lossless line has "
                              "its poles on the imaginary axis)")
@@ -216,7 +216,7 @@ def nyquist_verdict(params=None, *, circuit: Circuit, flow=None, model: str = "o
     with np.errstate(all="ignore"):                            # control's default-range helper takes log10(0)
         N = int(control.nyquist_response(frd, warn_encirclements=False).count)
     valve_rhp = int(np.sum(lam.real > 0))
-    roots = _modal_roots(g, max(1, int(np.ceil(w_c / spacing + 0.5))))[0]
+    roots = line_modes(p, circuit=circuit, flow=m.op.flow, n=max(1, int(np.ceil(w_c / spacing + 0.5))))
     line_rhp = int(np.sum(roots.real > 0))
     P = valve_rhp + 2 * line_rhp                                # line roots are listed in the upper half plane
     Z = N + P

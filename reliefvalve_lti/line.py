@@ -89,7 +89,8 @@ from .parameters import resolve_params
 
 __all__ = ["LAMINAR_RE", "DEFAULT_BAND", "DEFAULT_TOL", "LineData", "line_data", "series_impedance",
            "four_pole", "hybrid_matrix", "source_admittance", "blocked_input_impedance",
-           "turbulent_resistance", "frequency_response_data", "ModalLine", "modal_line", "modal_errors"]
+           "turbulent_resistance", "frequency_response_data", "ModalLine", "modal_line", "modal_errors",
+           "line_modes"]
 
 LAMINAR_RE = 2300.0
 """Largest Reynolds number taken as laminar [-]; above it the turbulent correction applies."""
@@ -409,6 +410,15 @@ def _modal_roots(g: LineData, n: int, *, iterations: int = 40):
     dD1 = (_D1(s + h, g) - _D1(s - h, g)) / (2.0 * h)
     _, Bm, _, _, _ = _entries(s, g)
     return s, Bm, dD1
+
+
+def line_modes(params=None, *, circuit: Circuit, flow=None, n: int = 10) -> np.ndarray:
+    """The first ``n`` modes of line and source volume (zeros of ``D_1``, upper half plane) [rad/s].
+
+    Shape ``batch + (n,)``; the modes of the line closed by the source volume at the pump end and
+    held at constant pressure at the valve end (module docstring).
+    """
+    return _modal_roots(line_data(params, circuit=circuit, flow=flow), int(n))[0]
 
 
 @dataclass(frozen=True)

@@ -24,6 +24,7 @@ EXPECTED = {
                    "fig19_step_dr2_1.2mm.png", "fig20_step_dr2_1.0mm.png", "fig21_step_dr2_0.8mm.png"],
     "design": ["stability_map_dr2_VA.png", "tradeoff_dr2.png", "uncertainty_dr2.png"],
     "conclusions": [],
+    "circuit": ["circuit_nyquist.png", "circuit_stability_map.png", "circuit_ripple.png"],
 }
 
 

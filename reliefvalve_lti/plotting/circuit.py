@@ -11,7 +11,7 @@ import numpy as np
 from ..units import to_mm, to_mpa
 from ._util import axes
 
-__all__ = ["plot_minor_loop", "plot_ripple", "plot_circuit_map"]
+__all__ = ["plot_minor_loop", "plot_ripple", "plot_circuit_map", "plot_damping_vs_length"]
 
 
 def plot_minor_loop(result, ax=None, *, zoom: float = 3.0, **kwargs):
@@ -116,4 +116,24 @@ def plot_circuit_map(line_length, d_r2, least_damping, ax=None, *, title=None, l
     fig.colorbar(cs, ax=ax, label="least damping ratio [-]")
     if title:
         ax.set_title(title, fontsize=10)
+    return ax
+
+
+def plot_damping_vs_length(line_length, least_damping, ax=None, *, label=None, **kwargs):
+    """Least damping ratio [-] against line length [m] (log axis), with the zero line.
+
+    Returns
+    -------
+    Axes
+    """
+    fig, ax = axes(ax)
+    style = dict(lw=1.4)
+    style.update(kwargs)
+    ax.plot(line_length, least_damping, label=label, **style)
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_xscale("log")
+    ax.set_xlabel("line length [m]")
+    ax.set_ylabel("least damping ratio [-]")
+    if label:
+        ax.legend(fontsize=8)
     return ax
