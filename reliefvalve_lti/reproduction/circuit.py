@@ -134,8 +134,10 @@ def build(ctx) -> Section:
              f"is stable for line lengths {_ranges(MAP_LENGTHS, z_c > 0)}; some d_r2 makes the original valve stable "
              f"where the contrast valve is not at {int(helps.sum())} of {len(MAP_LENGTHS)} line lengths "
              f"({_ranges(MAP_LENGTHS, helps)}). Least damping ratio over the map: "
-             f"{np.min(z_o):.4f} to {np.max(z_o):.4f} (a stable coupled valve keeps line modes damped by only "
-             f"0.001-0.003).", "", "![circuit stability map](circuit_stability_map.png)", ""]
+             f"{np.min(z_o):.4f} to {np.max(z_o):.4f}"
+             + (f"; where the valve is stable it is {np.min(z_o[stable_o]):.4f} to {np.max(z_o[stable_o]):.4f}"
+                if np.any(stable_o) else "") + ".", "",
+             "![circuit stability map](circuit_stability_map.png)", ""]
     # modal convergence -------------------------------------------------------------------------------------
     orders, err = modal_errors(p, circuit=c, flow=flow, max_order=120)
     show = [n for n in (10, 20, 30, 40, 60, 80, 120) if n <= len(err)]
@@ -162,11 +164,11 @@ def build(ctx) -> Section:
              f"{to_mpa(sp['contrast'].peak_to_peak):.3g} MPa (lumped 1.5 L, no line: "
              f"{to_mpa(sp_l['original'].peak_to_peak):.3g} / {to_mpa(sp_l['contrast'].peak_to_peak):.3g} MPa); the paper "
              f"measured {to_mpa(PAPER_FLUCTUATION['original']):.3g} MPa with R2 and "
-             f"{to_mpa(PAPER_FLUCTUATION['contrast']):.3g} MPa without.",
-             ("" if not unstable else
-              f" The forced response is not what a test rig would show for the {' and '.join(unstable)} valve: "
-              f"{'it is' if len(unstable) == 1 else 'they are'} unstable in this circuit, so "
-              f"{'its' if len(unstable) == 1 else 'their'} fluctuation is a self-excited limit cycle whose size "
-              "the linear model cannot give."), "", "![pump ripple spectra](circuit_ripple.png)", ""]
+             f"{to_mpa(PAPER_FLUCTUATION['contrast']):.3g} MPa without."
+             + ("" if not unstable else
+                f" The forced response is not what a test rig would show for the {' and '.join(unstable)} valve: "
+                f"{'it is' if len(unstable) == 1 else 'they are'} unstable in this circuit, so "
+                f"{'its' if len(unstable) == 1 else 'their'} fluctuation is a self-excited limit cycle whose size "
+                "the linear model cannot give."), "", "![pump ripple spectra](circuit_ripple.png)", ""]
     return Section("circuit", "The valve in its circuit", "\n".join(body),
                    figures=["circuit_nyquist.png", "circuit_stability_map.png", "circuit_ripple.png"])
