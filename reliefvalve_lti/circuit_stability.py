@@ -46,7 +46,7 @@ from .parameters import resolve_params
 from .steady_state import resolve_flow
 
 __all__ = ["CircuitStability", "NyquistVerdict", "circuit_stability", "nyquist_verdict", "minor_loop_gain",
-           "valve_input_impedance", "damping_ratio"]
+           "valve_input_impedance", "damping_ratio", "exact_root"]
 
 PHASE_STEP = 0.3
 """Largest phase change of ``1 + L`` between neighbouring grid frequencies [rad]."""
@@ -85,6 +85,26 @@ def minor_loop_gain(s, params=None, *, circuit: Circuit, flow=None, model="origi
     s = np.asarray(s, dtype=complex)
     Zv = np.sum(res / (s[..., None] - lam), axis=-1)
     return Zv * source_admittance(s, p, circuit=circuit, flow=m.op.flow)
+
+
+def exact_root(params=None, *, circuit: Circuit, guess, flow=None, model="original", op=None,
+               iterations: int = 40) -> complex:
+    """A zero of ``1 + L(s)`` (a pole of the valve on the exact line) near ``guess`` [rad/s], by Newton.
+
+    ``L`` is analytic off the negative real axis, so the exact line model can be continued to
+    complex ``s``; started at a pole of the modal coupled model this gives the exact pole it
+    approximates (the check of the modal model's accuracy on the coupled system).
+    """
+    s = complex(guess)
+    for _ in range(iterations):
+        f = 1.0 + minor_loop_gain(np.array([s]), params, circuit=circuit, flow=flow, model=model, op=op)[0]
+        h = 1e-7 * abs(s)
+        f1 = 1.0 + minor_loop_gain(np.array([s + h]), params, circuit=circuit, flow=flow, model=model, op=op)[0]
+        step = f * h / (f1 - f)
+        s -= step
+        if abs(step) <= 1e-13 * abs(s):
+            break
+    return s
 
 
 @dataclass(frozen=True)

@@ -250,3 +250,22 @@ def test_cli_circuit_prints_both_verdicts(tmp_path, capsys):
     assert main(["circuit", "--line-length", "-1 m"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "line_length" in err
+
+
+def test_modal_coupled_poles_match_the_exact_line():
+    """The least damped poles of the coupled modal model (81 states for 7.46 m) are zeros of the exact
+    1 + Z_v Y_o continued to complex s, to 1e-3 relative (Newton from each modal pole converges
+    next to it); their damping ratios agree to 1e-4. Explicit balancing does not move the eigenvalues."""
+    import scipy.linalg
+    from reliefvalve_lti.circuit_stability import exact_root
+    pv = P.replace(V_A=100e-6)
+    c = Circuit.equal_volume(1.5e-3)
+    A = state_space(pv, circuit=c).A
+    ev = np.linalg.eigvals(A)
+    evb = np.linalg.eigvals(scipy.linalg.matrix_balance(A)[0])
+    assert max(np.min(np.abs(evb - e)) / abs(e) for e in ev) < 1e-10
+    up = ev[ev.imag > 0]
+    for s0 in up[np.argsort(damping_ratio(up))[:3]]:
+        s = exact_root(pv, circuit=c, guess=s0)
+        assert abs(s - s0) / abs(s) < 1e-3
+        assert abs(damping_ratio(s) - damping_ratio(s0)) < 1e-4
