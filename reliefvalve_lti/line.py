@@ -77,7 +77,6 @@ power - Determination of the fluid-borne noise characteristics of components and
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
