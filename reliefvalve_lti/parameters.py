@@ -378,6 +378,7 @@ def load_parameter_file(path) -> dict:
                 f"parameter file {path!r} has both 'flow' and 'rated_flow'; keep only 'rated_flow' "
                 f"(the valve's rating, the default flow of every analysis)")
         data["rated_flow"] = data.pop(FLOW_ALIAS)
+    data.pop("circuit", None)   # the [circuit] table is read by reliefvalve_lti.circuit.load_circuit
     for key, value in data.items():
         if isinstance(value, dict):
             raise ParameterFileError(f"parameter file {path!r}: key {key!r} is a table, expected a value like '0.8 mm'")

@@ -24,7 +24,7 @@ from .common import common_parser
 
 __all__ = ["main", "build_parser", "COMMANDS"]
 
-MODULES = ("core", "frequency", "simulation", "design")
+MODULES = ("core", "frequency", "simulation", "design", "circuit")
 """The modules of this package that register subcommands, in the order of ``--help``."""
 
 COMMANDS = {
@@ -33,6 +33,7 @@ COMMANDS = {
     "loops": "frequency", "margins": "frequency", "condition": "frequency", "locus": "frequency",
     "simulate": "simulation",
     "sweep": "design", "map": "design", "uncertainty": "design", "recommend": "design",
+    "circuit": "circuit",
 }
 """Subcommand -> the module of :data:`MODULES` that registers it (a test checks the table
 against the registrations; a command missing here still works, through the whole parser)."""

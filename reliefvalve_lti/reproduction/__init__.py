@@ -25,7 +25,7 @@ from ..units import to_lpm
 
 __all__ = ["Context", "Section", "Verdict", "generate", "SECTIONS", "render_report"]
 
-SECTIONS = ["core", "frequency", "simulation", "design", "conclusions"]
+SECTIONS = ["core", "frequency", "simulation", "design", "conclusions", "circuit"]
 """Report sections in order; each is a module ``reliefvalve_lti.reproduction.<name>``."""
 
 
