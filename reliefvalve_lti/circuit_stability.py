@@ -41,23 +41,16 @@ import numpy as np
 
 from .circuit import Circuit
 from .errors import ParameterError
+from .lti import damping_ratio
 from .linear_model import state_matrices, state_space
 from .parameters import resolve_params
 from .steady_state import resolve_flow
 
 __all__ = ["CircuitStability", "NyquistVerdict", "circuit_stability", "nyquist_verdict", "minor_loop_gain",
-           "valve_input_impedance", "damping_ratio", "exact_root"]
+           "valve_input_impedance", "exact_root"]
 
 PHASE_STEP = 0.3
 """Largest phase change of ``1 + L`` between neighbouring grid frequencies [rad]."""
-
-
-def damping_ratio(p):
-    """``zeta = -Re(p)/|p|``; a pole at the origin has ``zeta = 0.0`` (one convention)."""
-    p = np.asarray(p, dtype=complex)
-    mag = np.abs(p)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(mag > 0, -p.real / np.where(mag > 0, mag, 1.0), 0.0)
 
 
 def _valve_modal(m):

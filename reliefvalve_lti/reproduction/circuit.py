@@ -15,7 +15,8 @@ import numpy as np
 
 from . import Section
 from ..circuit import Circuit
-from ..circuit_stability import circuit_stability, damping_ratio
+from ..circuit_stability import circuit_stability
+from ..lti import damping_ratio
 from ..line import DEFAULT_BAND, DEFAULT_TOL, modal_errors
 from ..linear_model import poles
 from ..parameters import ValveParameters
