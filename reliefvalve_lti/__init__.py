@@ -30,3 +30,5 @@ from .normalisation import normalisation_roots, classify, condition_thresholds, 
 from .stability_map import linear_stability_map, LinearStabilityMap, nonlinear_stability_map, NonlinearStabilityMap
 from .design import parameter_sweep, orifice_tradeoff, SweepResult, recommend, Recommendation
 from .uncertainty import uncertainty_study, UncertaintyResult
+from .traces import read_trace, Trace, TraceError
+from .calibration import calibrate, CalibrationResult, fit_metrics, MetricTarget, MetricFitResult, CalibrationWarning

@@ -23,6 +23,7 @@ SUBCOMMANDS = {
     "uncertainty": ["uncertainty", "--samples", "4"],
     "recommend": ["recommend", "--min-damping", "0.05", "--flow-range", "30:90L/min"],
     "figures": ["figures", "--only", "core"],
+    "fit": ["fit", "trace.csv", "--out", "fitted.toml"],
 }
 """Each subcommand with the smallest valid arguments."""
 

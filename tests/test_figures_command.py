@@ -23,6 +23,7 @@ EXPECTED = {
     "simulation": ["fig15_pq_characteristic.png", "fig17_step_contrast.png", "fig18_step_dr2_1.6mm.png",
                    "fig19_step_dr2_1.2mm.png", "fig20_step_dr2_1.0mm.png", "fig21_step_dr2_0.8mm.png"],
     "design": ["stability_map_dr2_VA.png", "tradeoff_dr2.png", "uncertainty_dr2.png"],
+    "calibration": ["calibration_paper_numbers.png"],
     "conclusions": [],
 }
 

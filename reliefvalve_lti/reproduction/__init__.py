@@ -24,7 +24,7 @@ from ..steady_state import RATED_FLOW
 
 __all__ = ["Context", "Section", "Verdict", "generate", "SECTIONS", "render_report"]
 
-SECTIONS = ["core", "frequency", "simulation", "design", "conclusions"]
+SECTIONS = ["core", "frequency", "simulation", "design", "calibration", "conclusions"]
 """Report sections in order; each is a module ``reliefvalve_lti.reproduction.<name>``."""
 
 
