@@ -48,7 +48,8 @@ within their ``sigma``; with as many targets as parameters, ``(J^T J)^-1``).
 
 Warnings (:class:`CalibrationWarning`, also kept in ``result.warnings``): two
 parameters with ``|corr| > 0.95`` (the data cannot separate them), a parameter on its
-bound, a singular ``J^T J`` (a parameter the data do not see).
+bound, a singular ``J^T J`` or a standard error of ``ln(value)`` above 1 (a parameter
+the data do not see).
 
 The circuit
 -----------
@@ -569,6 +570,10 @@ def _statistics(problem, theta, lo, hi, free, base, initial, n_data, sigma_known
                                    std_error=float(v * se[i]), low=float(low), high=float(high),
                                    lower_bound=float(math.exp(lo[i])), upper_bound=float(math.exp(hi[i])),
                                    unit=meta["unit"], table_unit=meta["table_unit"], on_bound=on)
+    for i, name in enumerate(free):
+        if np.isfinite(se[i]) and se[i] > 1.0:
+            msgs.append(f"the data hardly determine {name}: its standard error is {se[i]:.3g} in ln({name}) "
+                        f"(95 % interval wider than a factor of {math.exp(2 * q):.0f}); fix it or add data that see it")
     for i in range(n):
         for j in range(i + 1, n):
             c = corr[i, j]
@@ -856,6 +861,11 @@ def fit_metrics(params=None, targets: Sequence[MetricTarget] = (), *, free=("V_A
     theta = sol.x
     estimates, cov, corr, dof, msgs = _statistics(problem, theta, lo, hi, free, base, base, len(targets), True)
     achieved = metrics(theta)[0]
+    worst = float(np.max(np.abs((achieved - tv) / ts)))
+    if not worst <= 1.0:
+        msgs.append(f"the targets are not met within their sigma (largest |residual| {worst:.3g} sigma): the "
+                    f"fitted set is the best compromise and its intervals describe the curvature there, not "
+                    f"an uncertainty of a reproduction")
     _warn_all(msgs)
     return MetricFitResult(params=ev.params_at(theta), initial_params=base, free=free, estimates=estimates,
                            correlation=corr, covariance=cov, cost=float(sol.cost), cost_initial=cost0, dof=dof,

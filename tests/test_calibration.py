@@ -40,6 +40,7 @@ def two_parameter_fit(own_trace):
     return res, w
 
 
+@pytest.mark.slow
 def test_synthetic_trace_gives_back_V_A_and_E(two_parameter_fit):
     """Known V_A, E + 0.5 % noise: both inside their 95 % intervals, intervals narrower than 5 %."""
     res, _ = two_parameter_fit
@@ -89,6 +90,7 @@ def test_three_parameters_one_poorly_identifiable_warns(own_trace):
 
 
 @pytest.mark.slow
+@pytest.mark.filterwarnings("ignore::reliefvalve_lti.calibration.CalibrationWarning")
 def test_trace_from_scipy_stiff_solver_is_fitted_as_well(true_params):
     """Independent route: LSODA on the plain right-hand side, the flow column driving the fit
     (profile from samples, no scenario given)."""
@@ -118,6 +120,20 @@ def test_reach_time_target_matches_the_charging_bound():
     assert 0.5 * 0.0101 < res.estimates["V_A"].rel_width < 2 * 0.0101 * 1.96
 
 
+def test_static_target_does_not_determine_a_volume():
+    """The final pressure is the static operating point (Eqs. 1-7), where V_A does not appear: the
+    fit warns that the data hardly determine V_A, and its interval is unbounded."""
+    with pytest.warns(CalibrationWarning) as w:
+        res = fit_metrics(None, [MetricTarget("final_p_s", 23.0e6, 0.05e6)], free=("V_A",), starts=0)
+    msgs = [str(x.message) for x in w]
+    assert any(m.startswith("the data hardly determine V_A") for m in msgs), msgs
+    assert any(m.startswith("the targets are not met within their sigma (largest |residual| 2.37") for m in msgs)
+    est = res.estimates["V_A"]
+    assert est.high / est.value > 1e6 and est.low / est.value < 1e-6
+    assert abs(res.achieved[0] - 23.118699e6) < 1e3          # the Table 3 operating point at 90 L/min
+
+
+@pytest.mark.filterwarnings("ignore::reliefvalve_lti.calibration.CalibrationWarning")
 def test_metric_targets_of_a_known_set_give_it_back(true_params):
     """Reach time and overshoot simulated at the known set, two valves: V_A and E recovered."""
     cases = {"o": {"model": "original"}, "c": {"model": "contrast"}}
@@ -191,6 +207,7 @@ def cli_trace(tmp_path_factory, true_params):
     return d
 
 
+@pytest.mark.filterwarnings("ignore::reliefvalve_lti.calibration.CalibrationWarning")
 def test_cli_fit_writes_the_parameter_file(cli_trace, capsys):
     d = cli_trace
     rc = main(["fit", str(d / "trace.csv"), "--free", "V_A,E", "--bounds", "V_A=0.1:3L", "--out",

@@ -75,10 +75,23 @@ def _gpa(v):
     return f"{v / 1e9:.3g} GPa"
 
 
+def _estimate(fit, name, fmt):
+    """The estimate with its interval when the fit meets its targets, else the best compromise."""
+    e = fit.estimates[name]
+    if not fit.reproduced:
+        return f"{fmt(e.value)} (best compromise; no interval, the targets are not met)"
+    return _interval(e, fmt)
+
+
 def _interval(e, fmt):
     if not (np.isfinite(e.low) and np.isfinite(e.high) and e.low > 0 and e.high / e.low < 100):
         return f"{fmt(e.value)} (95 % interval unbounded: not determined)"
     return f"{fmt(e.value)} [{fmt(e.low)}, {fmt(e.high)}]"
+
+
+def _diagnostics(fit):
+    """The fit's warnings, except "targets not met" (the verdict sentence says it)."""
+    return [w for w in fit.warnings if not w.startswith("the targets are not met")]
 
 
 def _plausible_E(v):
@@ -183,9 +196,8 @@ def build(ctx, grid=GRID) -> Section:
         cells = []
         for e in E_PROBES:
             f = per_case[key][e]
-            est = f.estimates["V_A"]
             ok = "" if f.reproduced else f" (reaches {_ms(f.achieved[0])})"
-            cells.append(f"{_interval(est, _ml)}{ok}")
+            cells.append(f"{_estimate(f, 'V_A', _ml)}{ok}")
         pb = p.replace(**{k: v for k, v in CASES[key].items() if k != "model"}).replace(E=0.8e9)
         ratio = RESPONSE_TIMES[key] / charging_time_bound(pb, flow=flow)
         body.append(f"| {LABEL[key]} | {RESPONSE_TIMES[key] * 1e3:.1f} ms | " + " | ".join(cells) +
@@ -197,8 +209,8 @@ def build(ctx, grid=GRID) -> Section:
     if abs(joint.correlation[0, 1]) > 0.99:
         ratio_txt = (f" (V_A and E correlate at {joint.correlation[0, 1]:+.4f}: the fit fixes only "
                      f"V_A / E = {jv.value / je.value * 1e15:.4g} mL/GPa)")
-    body += [f"All three at once (free V_A and E, one set for the three valves): V_A = {_interval(jv, _ml)}, "
-             f"E = {_interval(je, _gpa)}{ratio_txt}; the fitted set gives "
+    body += [f"All three at once (free V_A and E, one set for the three valves): V_A = {_estimate(joint, 'V_A', _ml)}, "
+             f"E = {_estimate(joint, 'E', _gpa)}{ratio_txt}; the fitted set gives "
              + ", ".join(f"{_ms(a)} for the {LABEL[t.case]} (paper {t.value * 1e3:.1f} ms, {r:+.0f} sigma)"
                          for a, t, r in zip(joint.achieved, joint.targets, res)) + "."]
     if joint.reproduced:
@@ -215,8 +227,8 @@ def build(ctx, grid=GRID) -> Section:
                          per_case[k][e].reproduced for k in CASES for e in E_PROBES if _plausible_E(e)) else
                          " only in some rows of the table above") + ".")
     body += ["", f"**{verdict_t}**", ""]
-    if joint.warnings:
-        body += ["Fit diagnostics: " + "; ".join(joint.warnings) + ".", ""]
+    if _diagnostics(joint):
+        body += ["Fit diagnostics: " + "; ".join(_diagnostics(joint)) + ".", ""]
     # -- fluctuation amplitudes -------------------------------------------------------------------
     amp, start = amplitude_fit(p, flow, VA, E, maps)
     av, ae = amp.estimates["V_A"], amp.estimates["E"]
@@ -234,7 +246,7 @@ def build(ctx, grid=GRID) -> Section:
              f"largest ripple with a plausible E is {_mpa(max_c_pl)}. Fitting (V_A, E) to both amplitudes "
              f"(original valve {_mpa(FLUCTUATION_AMPLITUDES['original'])}, contrast "
              f"{_mpa(FLUCTUATION_AMPLITUDES['contrast'])}) from the best map point (V_A = {_ml(start.V_A)}, "
-             f"E = {_gpa(start.E)}): V_A = {_interval(av, _ml)}, E = {_interval(ae, _gpa)} (95 %), giving "
+             f"E = {_gpa(start.E)}): V_A = {_estimate(amp, 'V_A', _ml)}, E = {_estimate(amp, 'E', _gpa)}, giving "
              + ", ".join(f"{_mpa(a)} for the {t.case} valve ({r:+.1f} sigma)"
                          for a, t, r in zip(amp.achieved, amp.targets, amp.normalised_residuals)) + "."]
     if amp.reproduced and _plausible_E(ae.value):
@@ -252,8 +264,8 @@ def build(ctx, grid=GRID) -> Section:
              f"removes (contrast ripple above {_mpa(0.1 * FLUCTUATION_AMPLITUDES['contrast'])}, original at "
              f"d_r2 = 0.8 mm below {_mpa(0.1 * FLUCTUATION_AMPLITUDES['original'])}), holds at {n_removed_pl} of the "
              f"{int(np.sum(inband)) * len(VA)} map points with a plausible E.", ""]
-    if amp.warnings:
-        body += ["Fit diagnostics: " + "; ".join(amp.warnings) + ".", ""]
+    if _diagnostics(amp):
+        body += ["Fit diagnostics: " + "; ".join(_diagnostics(amp)) + ".", ""]
     # -- figure -------------------------------------------------------------------------------------
     ax = plot_target_contours(
         VA * 1e6, E / 1e9,
