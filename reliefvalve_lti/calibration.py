@@ -461,10 +461,10 @@ def _profile_of(kind, spec):
     if kind == "profile":
         return spec
     if kind == "step":
-        return FlowProfile.step(spec["flow"], spec.get("t_step", 0.05), spec.get("t_end", 0.15),
-                                spec.get("flow_initial", 0.0))
-    return FlowProfile.ramp(spec["flow"], spec.get("t_ramp", 1.0), spec.get("t_hold", 0.05),
-                            spec.get("flow_initial", 0.0), spec.get("t_start", 0.0))
+        return FlowProfile.step(flow=spec["flow"], t_step=spec.get("t_step", 0.05), t_end=spec.get("t_end", 0.15),
+                                flow_initial=spec.get("flow_initial", 0.0))
+    return FlowProfile.ramp(flow=spec["flow"], t_ramp=spec.get("t_ramp", 1.0), t_hold=spec.get("t_hold", 0.05),
+                            flow_initial=spec.get("flow_initial", 0.0), t_start=spec.get("t_start", 0.0))
 
 
 # -------------------------------------------------------------------------------------------

@@ -234,7 +234,7 @@ def flow_profile_from_samples(t, q, *, rtol: float = 1e-3):
     tk, qk = t[keep], q[keep]
     if tk[0] > 0:
         tk, qk = np.concatenate([[0.0], tk]), np.concatenate([[qk[0]], qk])
-    return FlowProfile(tuple(float(v) for v in tk), tuple(float(v) for v in qk))
+    return FlowProfile(times=tuple(float(v) for v in tk), flows=tuple(float(v) for v in qk))
 
 
 def _rdp(t, q, tol):
