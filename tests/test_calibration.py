@@ -274,3 +274,22 @@ def test_report_section_numbers_come_from_the_code(tmp_path):
     assert 1.5e-3 < again.values["V_A"] < 1.7e-3
     amp = c["amplitude"]
     assert f"{amp.achieved[1] / 1e6:.3g} MPa for the contrast valve" in s.body
+
+
+@pytest.mark.slow
+def test_intervals_cover_the_true_value_at_their_level(true_params):
+    """20 noise realisations, V_A free (E known): the 95 % interval holds the true V_A in at least 16
+    (binomial(20, 0.95): P(<= 15) = 0.3 %), and the scatter of the estimates matches the standard error."""
+    r = simulate_step(true_params, model="original", t_end=0.1)
+    start = true_params.replace(V_A=1.3 * TRUE["V_A"])
+    values, errors, covered = [], [], 0
+    for seed in range(20):
+        tr = Trace.from_simulation(r, ("p_s",), every=10, noise=0.005, seed=100 + seed)
+        res = calibrate(start, tr, free=("V_A",), scenario=STEP, starts=0)
+        est = res.estimates["V_A"]
+        values.append(est.value)
+        errors.append(est.std_error)
+        covered += est.contains(TRUE["V_A"])
+    assert covered >= 16, covered
+    ratio = np.std(values, ddof=1) / np.mean(errors)
+    assert 0.6 < ratio < 1.5, ratio
