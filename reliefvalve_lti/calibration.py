@@ -402,21 +402,72 @@ def _check_free(params, free, bounds):
 class _Evaluator:
     """Simulate candidate parameter sets ``theta = ln(values of free)``; counts the runs.
 
-    The one place where the simulated system is chosen: today the isolated valve
-    (``simulate`` / ``simulate_batch``), later a valve in its circuit."""
+    The one place where the simulated system is chosen and run: today the isolated
+    valve (``simulate`` one by one, ``simulate_batch`` for :data:`BATCH_MIN` runs or more);
+    a valve in its circuit goes here (same two methods, the circuit's simulation)."""
 
-    def __init__(self, base, free, model, solver):
-        self.base, self.free, self.model = base, free, model
+    def __init__(self, base, free, solver):
+        self.base, self.free = base, free
         self.solver = dict(solver or {})
         self.n_sim = 0
 
-    def params_at(self, theta) -> ValveParameters:
-        return base_replace(self.base, dict(zip(self.free, np.exp(np.asarray(theta, float)))))
+    def params_at(self, theta, base=None) -> ValveParameters:
+        return base_replace(self.base if base is None else base, dict(zip(self.free, np.exp(np.asarray(theta, float)))))
 
-    def batch_at(self, thetas) -> ParameterBatch:
+    def batch_at(self, thetas, base=None) -> ParameterBatch:
         thetas = np.atleast_2d(thetas)
         arrays = {n: np.exp(thetas[:, i]) for i, n in enumerate(self.free)}
-        return ParameterBatch.from_base(self.base, **arrays)
+        return ParameterBatch.from_base(self.base if base is None else base, **arrays)
+
+    def _tol(self):
+        return {k: v for k, v in self.solver.items() if k in ("rtol", "atol")}
+
+    def traces(self, thetas, *, model, kind, spec, profile, channels, t, dt_out, strict=False):
+        """``(m, len(channels) * len(t))``: the simulated channels at the times ``t``, NaN rows for failures."""
+        out = np.full((len(thetas), len(channels) * len(t)), np.nan)
+        self.n_sim += len(thetas)
+        batch = kind in ("step", "ramp") and self.solver.get("method", "rodas4") == "rodas4"
+        if batch and len(thetas) >= BATCH_MIN:
+            keep = "p_s" if tuple(channels) == ("p_s",) else "all"
+            kw = {k: v for k, v in spec.items() if k != "flow"}
+            res = simulate_batch(self.batch_at(thetas), model=model, scenario=kind, keep=keep, on_failure="nan",
+                                 flow=spec["flow"], dt_out=dt_out, **self._tol(), **kw)
+            for i in np.nonzero(res.ok)[0]:
+                if keep == "p_s":
+                    out[i] = np.interp(t, res.t, res.p_s[i])
+                else:
+                    r = res[i]
+                    out[i] = np.concatenate([np.interp(t, r.t, getattr(r, c)) for c in channels])
+            return out
+        for i, th in enumerate(thetas):
+            try:
+                r = simulate(self.params_at(th), model=model, profile=profile, dt_out=dt_out, **self.solver)
+            except SimulationError:
+                if strict:
+                    raise
+                continue
+            out[i] = np.concatenate([np.interp(t, r.t, getattr(r, c)) for c in channels])
+        return out
+
+    def metrics(self, thetas, *, base, model, kind, spec, strict=False):
+        """``{metric: (m,)}`` step or ramp metrics of :data:`METRICS` (NaN for failed runs)."""
+        self.n_sim += len(thetas)
+        kw = {k: v for k, v in spec.items() if k != "flow"}
+        if len(thetas) >= BATCH_MIN:
+            return simulate_batch(self.batch_at(thetas, base), model=model, scenario=kind, keep="none",
+                                  on_failure="nan", flow=spec["flow"], **self._tol(), **kw).metrics
+        rows = {name: np.full(len(thetas), np.nan) for name in METRICS}
+        run = simulate_step if kind == "step" else simulate_ramp
+        for i, th in enumerate(thetas):
+            try:
+                r = run(self.params_at(th, base), model=model, flow=spec["flow"], **self._tol(), **kw)
+            except SimulationError:
+                if strict:
+                    raise
+                continue
+            for name in METRICS:
+                rows[name][i] = r.metrics[name]
+        return rows
 
 
 def base_replace(base, values) -> ValveParameters:
@@ -658,6 +709,10 @@ def calibrate(params=None, trace=None, *, free=("V_A", "E"), bounds=None, scenar
                              "pass circuit=None to fit the isolated valve")
     if not isinstance(trace, Trace):
         raise ParameterError(f"trace: expected a Trace (see read_trace), got {type(trace).__name__}")
+    if model not in ("original", "contrast"):
+        raise ParameterError(f"model: {model!r} is not 'original' or 'contrast'")
+    if solver is not None and not isinstance(solver, Mapping):
+        raise ParameterError(f"solver: expected a dict of simulate options, got {type(solver).__name__}")
     base = resolve_params(params)
     free, b = _check_free(base, free, bounds)
     channels = _channels(trace, weights)
@@ -669,37 +724,15 @@ def calibrate(params=None, trace=None, *, free=("V_A", "E"), bounds=None, scenar
     dt_trace = float(np.min(np.diff(trace.t)))
     span = profile.t_end - float(profile.times[0])
     dt_out = span / max(4, math.ceil(span / min(DEFAULT_DT_OUT, dt_trace)))
-    ev = _Evaluator(base, free, model, solver)
+    ev = _Evaluator(base, free, solver)
     sigma = {c: noise_level(trace[c]) for c in channels}
     wts = {c: (1.0 if weights is None else float(weights[c])) for c in channels}
     meas = np.concatenate([trace[c] for c in channels])
     norm = np.concatenate([np.full(len(trace), wts[c] / sigma[c]) for c in channels])
-    use_batch = kind in ("step", "ramp") and ev.solver.get("method", "rodas4") == "rodas4"
 
     def responses(thetas):
-        """``(m, n_channels * len(trace))`` simulated channels at the trace times, NaN rows for failures."""
-        out = np.full((len(thetas), len(meas)), np.nan)
-        ev.n_sim += len(thetas)
-        if use_batch and len(thetas) >= BATCH_MIN:
-            keep = "p_s" if channels == ("p_s",) else "all"
-            kw = {k: v for k, v in spec.items() if k != "flow"}
-            res = simulate_batch(ev.batch_at(thetas), model=model, scenario=kind, keep=keep, on_failure="nan",
-                                 flow=spec["flow"], dt_out=dt_out,
-                                 **{k: v for k, v in ev.solver.items() if k in ("rtol", "atol")}, **kw)
-            for i in np.nonzero(res.ok)[0]:
-                if keep == "p_s":
-                    out[i] = np.interp(trace.t, res.t, res.p_s[i])
-                else:
-                    r = res[i]
-                    out[i] = np.concatenate([np.interp(trace.t, r.t, getattr(r, c)) for c in channels])
-            return out
-        for i, th in enumerate(thetas):
-            try:
-                r = simulate(ev.params_at(th), model=model, profile=profile, dt_out=dt_out, **ev.solver)
-            except SimulationError:
-                continue
-            out[i] = np.concatenate([np.interp(trace.t, r.t, getattr(r, c)) for c in channels])
-        return out
+        return ev.traces(np.atleast_2d(thetas), model=model, kind=kind, spec=spec, profile=profile,
+                         channels=channels, t=trace.t, dt_out=dt_out)
 
     problem = _Problem(lambda th: (responses(th) - meas) * norm, len(meas))
     theta0 = np.log([getattr(base, n) for n in free])
@@ -707,7 +740,9 @@ def calibrate(params=None, trace=None, *, free=("V_A", "E"), bounds=None, scenar
     hi = np.log([b[n][1] for n in free])
     n = len(free)
     starts = 4 * n + 4 if starts is None else int(starts)
-    y0 = responses(theta0[None, :])[0]
+    # the starting set must simulate (bad solver options or a failing start are reported, not fitted around)
+    y0 = ev.traces(theta0[None, :], model=model, kind=kind, spec=spec, profile=profile, channels=channels,
+                   t=trace.t, dt_out=dt_out, strict=True)[0]
     cost0 = 0.5 * float(np.sum(((y0 - meas) * norm) ** 2)) if np.all(np.isfinite(y0)) else math.inf
     sol, n_starts = _solve(problem, theta0, lo, hi, starts, seed, max_nfev)
     theta = sol.x
@@ -818,34 +853,15 @@ def fit_metrics(params=None, targets: Sequence[MetricTarget] = (), *, free=("V_A
         case_base[k] = (m, base_replace(base, c) if c else base)
     kind, spec = _scenario_spec(scenario if scenario is not None else "step", None, base)
     solver = dict(solver or {})
-    ev = _Evaluator(base, free, model, solver)
+    ev = _Evaluator(base, free, solver)
     names = list(cases)
     tv = np.array([t.value for t in targets])
     ts = np.array([t.sigma for t in targets])
 
-    def metrics(thetas):
+    def metrics(thetas, strict=False):
         thetas = np.atleast_2d(thetas)
-        ev.n_sim += len(thetas) * len(names)
-        kw = {kk: v for kk, v in spec.items() if kk != "flow"}
-        tol = {kk: v for kk, v in solver.items() if kk in ("rtol", "atol")}
-        vals = {}
-        for k in names:
-            m, pb = case_base[k]
-            if len(thetas) >= BATCH_MIN:
-                sets = ParameterBatch.from_base(pb, **{n: np.exp(thetas[:, i]) for i, n in enumerate(free)})
-                vals[k] = simulate_batch(sets, model=m, scenario=kind, keep="none", on_failure="nan",
-                                         flow=spec["flow"], **tol, **kw).metrics
-                continue
-            rows = {name: np.full(len(thetas), np.nan) for name in METRICS}
-            run = simulate_step if kind == "step" else simulate_ramp
-            for i, th in enumerate(thetas):
-                try:
-                    r = run(base_replace(pb, dict(zip(free, np.exp(th)))), model=m, flow=spec["flow"], **tol, **kw)
-                except SimulationError:
-                    continue
-                for name in METRICS:
-                    rows[name][i] = r.metrics[name]
-            vals[k] = rows
+        vals = {k: ev.metrics(thetas, base=case_base[k][1], model=case_base[k][0], kind=kind, spec=spec,
+                              strict=strict) for k in names}
         return np.stack([vals[t.case][t.metric] for t in targets], axis=1)
 
     problem = _Problem(lambda th: (metrics(th) - tv) / ts, len(targets))
@@ -854,7 +870,7 @@ def fit_metrics(params=None, targets: Sequence[MetricTarget] = (), *, free=("V_A
     hi = np.log([b[n][1] for n in free])
     n = len(free)
     starts = 4 * n + 4 if starts is None else int(starts)
-    m0 = metrics(theta0)[0]
+    m0 = metrics(theta0, strict=True)[0]
     r0 = (m0 - tv) / ts
     cost0 = 0.5 * float(np.sum(r0 ** 2)) if np.all(np.isfinite(r0)) else math.inf
     sol, n_starts = _solve(problem, theta0, lo, hi, starts, seed, max_nfev)

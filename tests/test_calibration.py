@@ -176,6 +176,7 @@ def test_result_file_reads_back_and_plots(two_parameter_fit, tmp_path):
     ({"scenario": None}, "the trace has no flow column"),
     ({"scenario": {"kind": "pulse"}}, "kind 'pulse' is not 'step' or 'ramp'"),
     ({"scenario": {"kind": "step", "t_rise": 1}}, "unknown option(s) ['t_rise']"),
+    ({"model": "contra"}, "model: 'contra' is not 'original' or 'contrast'"),
 ])
 def test_bad_arguments_raise_one_line_errors(kwargs, needle):
     t = np.linspace(0, 0.1, 101)
@@ -186,6 +187,13 @@ def test_bad_arguments_raise_one_line_errors(kwargs, needle):
     with pytest.raises(ParameterError) as exc:
         calibrate(ValveParameters(), tr, **kw)
     assert needle.replace("0.0015 lies", "0.0015 lies") in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_bad_solver_option_is_reported_not_fitted_around():
+    from reliefvalve_lti.errors import SimulationError
+    tr = Trace(t=np.linspace(0, 0.1, 101), channels={"p_s": np.full(101, 2e7)})
+    with pytest.raises(SimulationError, match="method: 'euler' is not one of"):
+        calibrate(ValveParameters(), tr, scenario=STEP, solver={"method": "euler"})
 
 
 def test_default_bounds_and_noise_level():
