@@ -27,13 +27,15 @@ trace's and interpolated linearly to the trace times.
 
 Global stage.  The response is not a convex function of the parameters (a larger
 chamber-A volume delays the pilot's opening, a smaller one makes the poppets ring), so
-before the local fits ``starts`` quasi-random points (scrambled Sobol, seeded) of the
-log box are evaluated in one parallel :func:`~reliefvalve_lti.simulation.simulate_batch`
-call; local trust-region fits (``method="trf"``) start from the initial point and from
-the best distinct samples, and the lowest cost wins.
+before the local fit ``starts`` quasi-random points (scrambled Sobol, seeded; default
+``4 n + 4``) of the log box are evaluated together with the starting point, in one
+parallel :func:`~reliefvalve_lti.simulation.simulate_batch` call when there are at least
+:data:`BATCH_MIN` of them; one trust-region fit (``least_squares(method="trf")``, bounded
+by the box) starts from the lowest cost.
 
-Jacobian.  Forward differences in ``theta`` (step ``1e-3``), the perturbed runs in one
-parallel batch; at the optimum, central differences (step ``1e-3``) for the statistics.
+Jacobian.  Forward differences in ``theta`` (step ``1e-3``) during the fit; at the
+optimum, central differences (step ``1e-3``) for the statistics.  These few runs go one
+by one (see :data:`BATCH_MIN`).
 
 Statistics at the optimum (linearised, e.g. Bates & Watts, *Nonlinear Regression
 Analysis and Its Applications*, Wiley 1988, ch. 2).  With ``J`` the Jacobian of the
@@ -78,7 +80,7 @@ __all__ = ["calibrate", "CalibrationResult", "Estimate", "fit_metrics", "MetricT
            "CalibrationWarning", "default_bounds", "noise_level", "CORRELATION_LIMIT", "METRICS"]
 
 CORRELATION_LIMIT = 0.95
-"""|correlation| above which two fitted parameters are reported as not separable [-]."""
+"""|correlation| above which two fitted parameters are reported as strongly correlated [-]."""
 
 METRICS = ("reach_time", "overshoot", "ripple", "final_p_s", "settling_time", "peak_p_s")
 """Step metrics a :class:`MetricTarget` may name (definitions in :mod:`reliefvalve_lti.simulation`)."""
