@@ -240,6 +240,8 @@ def build(ctx, grid=GRID) -> Section:
     removed = (rc > 0.1 * FLUCTUATION_AMPLITUDES["contrast"]) & (ro < 0.1 * FLUCTUATION_AMPLITUDES["original"])
     n_removed_pl = int(np.sum(removed & inband[:, None]))
     rel_miss = [(a - t.value) / t.value for a, t in zip(amp.achieved, amp.targets)]
+    quiet_o = np.where(np.isfinite(ro), ro, np.inf) <= FLUCTUATION_AMPLITUDES["original"] + AMPLITUDE_SIGMA
+    best_c_quiet = float(np.nanmax(np.where(quiet_o, rc, np.nan))) if np.any(quiet_o) else float("nan")
     body += ["### Fluctuation amplitudes (Sec. 5.3, experiment)", "",
              f"On the map the contrast valve's step response ends in a sustained oscillation (ripple of the last "
              f"20 ms above {_mpa(0.1 * FLUCTUATION_AMPLITUDES['contrast'])}) at {n_osc} of {rc.size} points; its "
@@ -260,6 +262,11 @@ def build(ctx, grid=GRID) -> Section:
                      + " and ".join(f"{100 * m:+.0f} %" for m in rel_miss)
                      + f" ({np.max(np.abs(amp.normalised_residuals)):.0f} sigma).")
     body += ["", f"**{verdict_a}**", "",
+             f"On the map, where the original valve's ripple stays at or below the paper's "
+             f"{_mpa(FLUCTUATION_AMPLITUDES['original'])}, the contrast valve's ripple reaches at most "
+             f"{_mpa(best_c_quiet)} (paper {_mpa(FLUCTUATION_AMPLITUDES['contrast'])})"
+             + (", so no map point gives both amplitudes." if best_c_quiet < FLUCTUATION_AMPLITUDES["contrast"]
+                - AMPLITUDE_SIGMA else "."), "",
              f"The paper's qualitative finding, an oscillating contrast valve whose oscillation the orifice "
              f"removes (contrast ripple above {_mpa(0.1 * FLUCTUATION_AMPLITUDES['contrast'])}, original at "
              f"d_r2 = 0.8 mm below {_mpa(0.1 * FLUCTUATION_AMPLITUDES['original'])}), holds at {n_removed_pl} of the "
