@@ -301,3 +301,15 @@ def test_intervals_cover_the_true_value_at_their_level(true_params):
     assert covered >= 16, covered
     ratio = np.std(values, ddof=1) / np.mean(errors)
     assert 0.6 < ratio < 1.5, ratio
+
+
+def test_ramp_trace_of_the_contrast_valve(true_params):
+    """The ramp scenario (Fig. 15 type, 0 -> 90 L/min in 0.1 s) and the contrast valve: V_A recovered."""
+    from reliefvalve_lti.simulation import simulate_ramp
+    r = simulate_ramp(true_params, model="contrast", t_ramp=0.1, t_hold=0.03)
+    tr = Trace.from_simulation(r, ("p_s",), every=5, noise=0.005, seed=3)
+    res = calibrate(ValveParameters().replace(E=TRUE["E"]), tr, free=("V_A",), model="contrast",
+                    scenario={"kind": "ramp", "t_ramp": 0.1, "t_hold": 0.03})
+    est = res.estimates["V_A"]
+    assert est.contains(TRUE["V_A"]) and est.rel_width < 0.01
+    assert res.model == "contrast" and not res.warnings
