@@ -296,7 +296,7 @@ def read_trace(path) -> Trace:
     """
     name = os.fspath(path)
     try:
-        with open(name, encoding="utf-8", newline="") as fh:
+        with open(name, encoding="utf-8-sig", newline="") as fh:      # -sig: a spreadsheet's BOM
             text = fh.read()
     except FileNotFoundError:
         raise TraceError(f"trace file {name!r} does not exist") from None
@@ -318,6 +318,9 @@ def _parse(text, name):
     if not rows:
         raise TraceError(f"trace file {name!r} is empty; expected a header like 't [s],p_s [MPa]'")
     hline, header = rows[0]
+    if len(header) == 1 and any(d in header[0] for d in ";\t"):
+        raise TraceError(f"{name}, line {hline}: the header {header[0].strip()!r} is not comma separated; "
+                         f"expected e.g. 't [s],p_s [MPa]'")
     cols, factors, units = [], [], {}
     for j, cell in enumerate(header, start=1):
         m = _HEADER_CELL.match(cell)

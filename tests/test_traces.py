@@ -35,6 +35,7 @@ MALFORMED = [
      "line 4: time 0.1 s does not increase (previous 0.2 s)"),
     ("repeated-time", "t [ms],p_s [MPa]\n0,1\n1,2\n1,3\n3,4\n", TraceError, "line 4: time 0.001 s does not increase"),
     ("too-short", "t [s],p_s [MPa]\n0,1\n1,2\n", TraceError, "has 2 data lines; expected at least 4"),
+    ("semicolons", "t [s];p_s [MPa]\n0;1\n1;2\n2;3\n3;4\n", TraceError, "line 1: the header 't [s];p_s [MPa]' is not comma"),
 ]
 
 
@@ -49,6 +50,13 @@ def test_malformed_files_are_rejected_with_the_right_message(case, tmp_path):
     assert needle in msg, msg
     assert "\n" not in msg and str(f) in msg          # one line, names the file
     assert isinstance(exc.value, ReliefValveError)     # the CLI turns it into exit 2
+
+
+def test_spreadsheet_bom_and_crlf_are_accepted(tmp_path):
+    f = tmp_path / "excel.csv"
+    f.write_bytes(b"\xef\xbb\xbft [s],p_s [MPa]\r\n0,1\r\n1,2\r\n2,3\r\n3,4\r\n")
+    tr = read_trace(f)
+    np.testing.assert_array_equal(tr["p_s"], [1e6, 2e6, 3e6, 4e6])
 
 
 def test_missing_file_and_directory(tmp_path):
