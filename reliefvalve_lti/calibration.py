@@ -82,7 +82,7 @@ __all__ = ["calibrate", "CalibrationResult", "Estimate", "fit_metrics", "MetricT
 CORRELATION_LIMIT = 0.95
 """|correlation| above which two fitted parameters are reported as strongly correlated [-]."""
 
-METRICS = ("reach_time", "overshoot", "ripple", "final_p_s", "settling_time", "peak_p_s")
+METRICS = ("reach_time", "overshoot", "ripple", "final_p_s", "settling_time", "peak_p_s", "oscillation_frequency")
 """Step metrics a :class:`MetricTarget` may name (definitions in :mod:`reliefvalve_lti.simulation`)."""
 
 FD_STEP = 1e-3
@@ -692,6 +692,18 @@ def calibrate(params=None, trace=None, *, free=("V_A", "E"), bounds=None, scenar
     ------
     ParameterError
         Bad free names, bounds, weights or scenario; a circuit.
+    SimulationError
+        The starting set cannot be simulated (or bad ``solver`` options).
+
+    Notes
+    -----
+    A trace that ends in a sustained oscillation (a limit cycle) has a rugged cost: the
+    phase of the oscillation drifts with every parameter, so the time-domain residuals
+    have many local minima.  Measured on a 30 mL / 1.2 GPa trace ringing at 0.8 kHz with
+    2 MPa: 12 and 64 global points end about 160 times above the noise level, 256 points 24
+    times.  Fit such a trace on its transient (cut the trace before the oscillation
+    settles), or fit its amplitude and frequency with :func:`fit_metrics` (``ripple``,
+    ``oscillation_frequency``).
 
     Examples
     --------

@@ -313,3 +313,17 @@ def test_ramp_trace_of_the_contrast_valve(true_params):
     est = res.estimates["V_A"]
     assert est.contains(TRUE["V_A"]) and est.rel_width < 0.01
     assert res.model == "contrast" and not res.warnings
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings("ignore::reliefvalve_lti.calibration.CalibrationWarning")
+def test_limit_cycle_is_fitted_by_its_metrics():
+    """A valve ringing in a limit cycle (V_A = 30 mL, E = 1.2 GPa: ~2 MPa at ~0.8 kHz) is fitted by its
+    ripple, oscillation frequency and reach time (the route the calibrate Notes recommend)."""
+    true = ValveParameters().replace(V_A=0.03e-3, E=1.2e9)
+    m = simulate_step(true, model="original").metrics
+    assert m["ripple"] > 1e6 and 4e3 < m["oscillation_frequency"] < 6e3
+    targets = [MetricTarget(k, m[k], 0.01 * m[k]) for k in ("ripple", "oscillation_frequency", "reach_time")]
+    res = fit_metrics(None, targets, free=("V_A", "E"), bounds={"V_A": (5e-6, 3e-3), "E": (0.2e9, 3e9)})
+    assert res.reproduced
+    assert abs(res.values["V_A"] / 0.03e-3 - 1) < 0.01 and abs(res.values["E"] / 1.2e9 - 1) < 0.01
