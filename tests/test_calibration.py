@@ -215,6 +215,7 @@ def cli_trace(tmp_path_factory, true_params):
     return d
 
 
+@pytest.mark.slow
 @pytest.mark.filterwarnings("ignore::reliefvalve_lti.calibration.CalibrationWarning")
 def test_cli_fit_writes_the_parameter_file(cli_trace, capsys):
     d = cli_trace
