@@ -43,6 +43,12 @@ _SUBMODULE_NAMES = {
     "recommend": ["recommend", "Recommendation"],
     "uncertainty": ["uncertainty_study", "UncertaintyResult"],
     "modes": ["modes", "Modes", "participation_factors"],
+    "circuit": ["Circuit"],
+    "circuit_stability": ["circuit_stability", "CircuitStability"],
+    "ripple": ["PumpRipple", "pressure_ripple", "RippleSpectrum"],
+    "traces": ["read_trace", "Trace", "TraceError"],
+    "calibration": ["calibrate", "CalibrationResult", "fit_metrics", "MetricTarget", "MetricFitResult",
+                    "CalibrationWarning"],
 }
 
 _WHERE = {name: module for module, names in _SUBMODULE_NAMES.items() for name in names}

@@ -24,6 +24,7 @@ SUBCOMMANDS = {
     "recommend": ["recommend", "--min-damping", "0.05", "--flow-range", "30:90L/min"],
     "figures": ["figures", "--only", "core"],
     "circuit": ["circuit", "--line-length", "1 m"],
+    "fit": ["fit", "trace.csv", "--out", "fitted.toml"],
 }
 """Each subcommand with the smallest valid arguments."""
 
