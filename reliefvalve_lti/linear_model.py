@@ -34,6 +34,8 @@ __all__ = ["MODELS", "STATE_NAMES", "OUTPUT_NAMES", "state_matrices", "state_spa
            "LinearMatrices", "check_model"]
 
 MODELS = ("original", "contrast")
+"""The two valves: ``"original"`` (with the dynamic pressure feedback orifice R2, Fig. 5) and
+``"contrast"`` (without it, chambers B and C merged, Fig. 6)."""
 STATE_NAMES = {
     "original": ["p_s", "p_b", "p_c", "y", "dy/dt", "x", "dx/dt"],
     "contrast": ["p_s", "p_c", "y", "dy/dt", "x", "dx/dt"],
