@@ -12,8 +12,8 @@ from typing import Mapping
 import numpy as np
 
 from . import generated_expressions
-from .parameters import ValveParameters
-from .steady_state import operating_point, OperatingPoint, RATED_FLOW
+from .parameters import resolve_params
+from .steady_state import operating_point, OperatingPoint, resolve_flow
 
 __all__ = ["coefficients", "Coefficients", "COEFFICIENT_UNITS"]
 
@@ -74,15 +74,15 @@ class Coefficients(Mapping):
         return "Coefficients(" + ", ".join(f"{k}={float(np.ravel(v)[0]):.4g}" for k, v in self._values.items()) + ")"
 
 
-def coefficients(params=None, flow=RATED_FLOW, op: OperatingPoint | None = None) -> Coefficients:
+def coefficients(params=None, *, flow=None, op: OperatingPoint | None = None) -> Coefficients:
     """Linearised coefficients K_A..K_G, G_r, f_1, f_2 and Table 2 at an operating point.
 
     Parameters
     ----------
     params : ValveParameters or ParameterBatch, optional
         Default Table 3.
-    flow : float or array_like
-        Flow [m^3/s]; default 90 L/min.  Ignored when ``op`` is given.
+    flow : float or array_like, optional
+        Flow [m^3/s]; default the valve's rated flow.  Ignored when ``op`` is given.
     op : OperatingPoint, optional
         A precomputed operating point.
 
@@ -96,9 +96,9 @@ def coefficients(params=None, flow=RATED_FLOW, op: OperatingPoint | None = None)
     MainStageClosedError
         Where the main poppet is seated (the linearisation needs both stages open).
     """
-    p = ValveParameters() if params is None else params
+    p = resolve_params(params)
     if op is None:
-        op = operating_point(p, flow)
+        op = operating_point(p, flow=resolve_flow(p, flow))
     op.require_main_open("the linearised coefficients")
     vals = generated_expressions.evaluate("coefficients", p, op)
     shape = np.broadcast(np.asarray(op.p_s), np.asarray(p.d_r2)).shape

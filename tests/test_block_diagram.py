@@ -92,7 +92,7 @@ def test_structure_named_signals(diagram):
 def test_junction_gains_are_table1(diagram):
     from reliefvalve_lti import coefficients
     bd, _, p, q = diagram
-    c = coefficients(p, q)
+    c = coefficients(p, flow=q)
     g = bd.blocks["junction_A"].gains
     assert g["y"] == pytest.approx(-float(c["K_B"])) and g["v_y"] == pytest.approx(-p.A_1)
     assert g["p_c"] == pytest.approx(float(c["K_C"]))

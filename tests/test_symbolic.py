@@ -89,9 +89,9 @@ def test_cubic35_real_root_satisfies_39(table3):
 def test_numeric_is_vectorised(table3):
     b = ValveParameters.batch(d_r2=np.array([0.6e-3, 0.8e-3, 1.6e-3]))
     flows = np.array([30, 90, 150]) / 60e3
-    cb = coefficients(b, flows)
+    cb = coefficients(b, flow=flows)
     for i in range(3):
-        ci = coefficients(b[i], float(flows[i]))
+        ci = coefficients(b[i], flow=float(flows[i]))
         for k in ("K_A", "G_r", "omega_a", "omega_c", "zeta_1", "f_1"):
             assert cb[k][i] == pytest.approx(ci[k], rel=1e-13)
 

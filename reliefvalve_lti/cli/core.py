@@ -127,7 +127,7 @@ def cmd_operating_point(args):
 def cmd_coefficients(args):
     from ..coefficients import coefficients
     params, flow = resolve(args)
-    c = coefficients(params, flow)
+    c = coefficients(params, flow=flow)
     if args.csv:
         c.to_csv(args.csv)
     if args.json:
