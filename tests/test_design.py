@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from reliefvalve_lti import ValveParameters, recommend
-from reliefvalve_lti.study import default_flow_range
+from reliefvalve_lti.steady_state import default_flow_range
 
 
 @pytest.mark.slow
