@@ -15,7 +15,7 @@ from ..batch import FLOW_IMMUNITY_BAND, evaluate_linear
 from ..recommend import recommend
 from ..simulation import charging_time_bound
 from ..stability_map import linear_stability_map, nonlinear_stability_map
-from ..study import default_flow_range
+from ..steady_state import default_flow_range
 from ..sweep import orifice_tradeoff
 from ..uncertainty import uncertainty_study, DEFAULT_DISTRIBUTIONS
 from ..units import to_lpm, to_mm
