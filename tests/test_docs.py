@@ -109,7 +109,7 @@ def test_parameter_parser_reads_numpydoc():
     doc = reliefvalve_lti.coefficients.__doc__
     params = _parameters(doc)
     assert [p[0] for p in params] == ["params", "flow", "op"]
-    assert params[1][1] == "float or array_like" and "[m^3/s]" in params[1][2]
+    assert params[1][1] == "float or array_like, optional" and "[m^3/s]" in params[1][2]
 
 
 def test_cli_reference_is_generated_from_the_parser():

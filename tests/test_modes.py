@@ -66,7 +66,7 @@ def test_names_at_table3_make_physical_sense():
     assert ps["main poppet"][0] == pytest.approx(0.488, abs=0.005)
     assert ps["pilot poppet"][2] == pytest.approx(0.883, abs=0.005)
     assert ps["chamber C"][6] == pytest.approx(0.835, abs=0.005)
-    c = rv.coefficients(None, 90 * LPM)
+    c = rv.coefficients(None, flow=90 * LPM)
     assert abs(m.poles[4]) == pytest.approx(c["omega_h1"], rel=0.05)
     i = m.least_damped()
     assert i in (2, 3) and m.damping_ratio[i] == pytest.approx(0.1076, abs=5e-4)
@@ -92,7 +92,7 @@ def test_slow_real_pole_is_chamber_a_drained_through_the_valve():
     assert m.poles[0].real == pytest.approx(-p.E / (p.V_A * dps_dq), rel=0.05)
     assert m.poles[0].real == pytest.approx(-87.70, abs=0.05)       # regression value
     # omega_3 = E (K_A + K_C)/V_A (reconstructed Table 2) is chamber A's open-loop break, far below
-    c = rv.coefficients(p, q)
+    c = rv.coefficients(p, flow=q)
     assert c["omega_3"] < 0.2 * abs(m.poles[0])
 
 

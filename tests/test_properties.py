@@ -25,7 +25,7 @@ def valve_and_flow(draw):
     return params, flow
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=60, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(valve_and_flow())
 def test_steady_state_converges(pf):
     params, flow = pf
@@ -40,7 +40,7 @@ def test_steady_state_converges(pf):
         assert abs(r["force_main_eq2"]) <= 1e-9 * params.k_1 * (op.y + params.y_0) + 1e-9 * abs(params.A_1 * op.p_s)
 
 
-@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=30, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(valve_and_flow(), st.sampled_from(["original", "contrast"]))
 def test_linear_routes_agree(pf, model):
     params, flow = pf
@@ -57,7 +57,7 @@ def test_linear_routes_agree(pf, model):
     assert np.max(np.abs(A_num[~mask]), initial=0) < 1e-9 * np.max(np.abs(A_sym))
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=40, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(pf=valve_and_flow())
 def test_toml_round_trip_of_every_field(tmp_path_factory, pf):
     """Every field, rated_flow included (it is scaled with the others in SCALED), survives
@@ -71,7 +71,7 @@ def test_toml_round_trip_of_every_field(tmp_path_factory, pf):
         assert getattr(back, n) == pytest.approx(getattr(params, n), rel=1e-9), n
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=40, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(valve_and_flow(), st.floats(5.0, 40.0), st.sampled_from(["preload", "stiffness"]))
 def test_set_cracking_pressure_is_exact(pf, mpa, by):
     """set_cracking_pressure then cracking_pressures gives the pressure back (Eq. 5, x = 0)."""
