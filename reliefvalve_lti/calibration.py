@@ -286,7 +286,7 @@ class MetricTarget:
     Attributes
     ----------
     metric : str
-        One of :data:`METRICS`.
+        One of :data:`~reliefvalve_lti.calibration.METRICS`.
     value : float
         Target [SI of the metric: s, -, Pa].
     sigma : float
