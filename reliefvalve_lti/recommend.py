@@ -5,6 +5,13 @@ speed.  :func:`recommend` scans the worst case over the flows of the smallest da
 ratio (:func:`reliefvalve_lti.batch.evaluate_linear`) and/or of the step-response ripple
 (:func:`reliefvalve_lti.batch.nonlinear_metrics`) over a range of diameters, refines
 every edge by bisection and re-checks the answer by direct per-design evaluation.
+
+The exact boundary is not something one can drill: a hole comes in a series of sizes
+and each is made within a tolerance.  :func:`recommend` therefore also returns an
+:class:`OrificeChoice`: the largest *available* size (default the drill series
+:func:`drill_series`, 0.05 mm steps over the searched range) whose whole tolerance band
+(default +/- :data:`DIAMETER_TOLERANCE` = 0.01 mm) meets the requirement at every
+sampled flow, with the margin at the worst point of the band.
 """
 from __future__ import annotations
 
@@ -18,9 +25,29 @@ from .export import write_csv
 from .parameters import ParameterBatch, resolve_params
 from .steady_state import cracking_pressures
 from .study import D_R2_RANGE, default_flow_range
-from .units import to_lpm, to_mm, to_mpa
+from .units import to_lpm, to_mm, to_mpa, to_si
 
-__all__ = ["recommend", "Recommendation"]
+__all__ = ["recommend", "Recommendation", "OrificeChoice", "drill_series", "DIAMETER_TOLERANCE", "DRILL_STEP",
+           "BAND_POINTS"]
+
+DIAMETER_TOLERANCE = 0.01e-3
+"""Default manufacturing tolerance of the orifice diameter, +/- [m] (0.01 mm: a reamed or
+carefully drilled small hole; an ordinary twist drill of 0.5-2 mm is nearer +/- 0.02 mm)."""
+
+DRILL_STEP = 0.05e-3
+"""Step of the default series of available sizes [m] (0.05 mm, the metric fine drill series)."""
+
+BAND_POINTS = 5
+"""Diameters evaluated across each tolerance band (ends, centre and quarter points) [-].
+
+The worst-case damping against ``d_r2`` is not monotonic (at Table 3 it rises from
+0.2 mm, peaks near 0.6 mm and falls again), so a band's worst point need not be one of
+its ends.  Its *kinks* (where the worst flow or the least damped mode changes) are
+minima of several smooth curves, which makes them local maxima; an interior minimum
+is a smooth one.  Five evenly spaced points (5 um apart for +/- 0.01 mm) bracket it,
+and the sampled minimum is then refined by bounded minimisation between its
+neighbours, so the band's worst point is found to 1e-9 m.  The ripple (a simulated
+quantity) is taken at the sampled points only."""
 
 
 @dataclass
@@ -64,6 +91,13 @@ class Recommendation:
         at ``d_r2_above`` (fails).
     tol : float
         Bisection tolerance on ``d_r2`` reached [m].
+    best : dict
+        The best worst-case value over the searched range of each required metric, and
+        ``d_r2`` [m] where it was found (the coarse scan's best point, refined by bounded
+        optimisation for the damping); what one can reach when nothing meets the requirement.
+    choice : OrificeChoice or None
+        The size to drill: the largest available size whose whole tolerance band meets
+        the requirement.
     """
 
     d_r2: float | None
@@ -80,10 +114,18 @@ class Recommendation:
     grid: dict
     verified: bool
     tol: float = 1e-6
+    best: dict | None = None
+    choice: "OrificeChoice | None" = None
 
     @property
     def feasible(self) -> bool:
+        """Whether some diameter of the searched range meets the requirement (the exact boundary)."""
         return self.d_r2 is not None
+
+    @property
+    def manufacturable(self) -> bool:
+        """Whether an available size meets the requirement over its whole tolerance band."""
+        return self.choice is not None and self.choice.feasible
 
     @property
     def units(self) -> dict:
@@ -103,20 +145,23 @@ class Recommendation:
                 "above": self.above, "d_r2_above": self.d_r2_above, "limited_by": self.limited_by,
                 "feasible_intervals": [list(i) for i in self.feasible_intervals],
                 "grid": {k: np.asarray(v).tolist() for k, v in self.grid.items()},
-                "verified": self.verified, "tol": self.tol, "units": self.units}
+                "verified": self.verified, "tol": self.tol, "best": None if self.best is None else dict(self.best),
+                "choice": None if self.choice is None else self.choice.to_dict(), "units": self.units}
 
     def to_csv(self, path=None) -> str:
         """The coarse scan as CSV: ``d_r2`` [m] and the worst case of each required metric (SI)."""
         return write_csv(path, {k: np.asarray(v) for k, v in self.grid.items()})
 
     def summary(self) -> str:
-        """One line: the recommendation and its margin (SI values shown in mm, L/min, MPa)."""
+        """One line: the exact boundary (the largest diameter of the search) and its margin
+        (shown in mm, L/min, MPa).  The size to drill is :meth:`OrificeChoice.summary`."""
         req = ", ".join(f"min damping >= {v:.4g}" if k == "min_damping" else f"ripple <= {to_mpa(v):.4g} MPa"
                         for k, v in self.requirement.items())
         fr = f"{to_lpm(self.flow_range[0]):.4g}-{to_lpm(self.flow_range[1]):.4g} L/min"
         if not self.feasible:
-            best = self.grid.get("min_damping")
-            extra = (f"; the best worst-case damping found is {np.nanmax(best):.4g}" if best is not None else "")
+            extra = ""
+            if self.best:
+                extra = "; " + _best_text(self.best)
             return (f"no d_r2 in {to_mm(self.d_r2_range[0]):.4g}-{to_mm(self.d_r2_range[1]):.4g} mm meets {req} "
                     f"over {fr}{extra}")
         parts = []
@@ -126,6 +171,132 @@ class Recommendation:
                f"{to_mm(self.d_r2_above):.5g} mm" if self.limited_by == "requirement"
                else "the requirement holds up to the top of the searched range")
         return (f"d_r2 = {to_mm(self.d_r2):.5g} mm meets {req} over {fr} ({', '.join(parts)}); {lim}")
+
+
+def _best_text(best: dict) -> str:
+    """'the best worst-case damping is 0.0918, at d_r2 = 0.612 mm' from a ``best`` dict."""
+    parts = []
+    if "min_damping" in best:
+        parts.append(f"the best worst-case damping is {best['min_damping']:.4g}")
+    if "ripple" in best:
+        parts.append(f"the smallest worst-case ripple is {to_mpa(best['ripple']):.3g} MPa")
+    return " and ".join(parts) + f", at d_r2 = {to_mm(best['d_r2']):.3f} mm"
+
+
+@dataclass
+class OrificeChoice:
+    """The size to drill: the largest available size whose whole tolerance band meets the
+    requirement at every sampled flow.
+
+    Attributes
+    ----------
+    d_r2 : float or None
+        Nominal size [m]; None when no available size meets the requirement over its band.
+    tolerance : float
+        Manufacturing tolerance, +/- [m].
+    sizes : ndarray
+        The available sizes considered [m], ascending.
+    band_points : int
+        Diameters evaluated across each band (then refined, see :data:`BAND_POINTS`).
+    worst : dict
+        At ``d_r2``: the worst case over the band and the flows of each required metric
+        (``min_damping`` [-], ``ripple`` [Pa]).
+    worst_d_r2 : float or None
+        Diameter in the band where the requirement is closest to failing [m].
+    worst_flow : float or None
+        Flow at which that happens [m^3/s].
+    margin : dict
+        ``worst min_damping - Z`` [-] and/or ``R - worst ripple`` [Pa] at the band's worst point.
+    next_size : float or None
+        The next larger available size [m] (None when ``d_r2`` is the largest), which fails.
+    next_worst : dict or None
+        Its worst case over its band (the sampled points; a sampled failure is a failure).
+    next_worst_d_r2 : float or None
+        Where in its band it fails [m].
+    best : dict or None
+        When no size meets: the best worst-case value of each required metric over the
+        sizes and ``d_r2`` [m], the size where it was found.
+    requirement : dict
+        As :attr:`Recommendation.requirement`.
+    """
+
+    d_r2: float | None
+    tolerance: float
+    sizes: np.ndarray
+    band_points: int
+    worst: dict
+    worst_d_r2: float | None
+    worst_flow: float | None
+    margin: dict
+    next_size: float | None
+    next_worst: dict | None
+    next_worst_d_r2: float | None
+    best: dict | None
+    requirement: dict
+
+    @property
+    def feasible(self) -> bool:
+        return self.d_r2 is not None
+
+    @property
+    def band(self) -> tuple | None:
+        """``(d_r2 - tolerance, d_r2 + tolerance)`` [m]."""
+        return None if self.d_r2 is None else (self.d_r2 - self.tolerance, self.d_r2 + self.tolerance)
+
+    def to_dict(self) -> dict:
+        """SI values, for JSON."""
+        return {"d_r2": self.d_r2, "feasible": self.feasible, "tolerance": self.tolerance,
+                "sizes": np.asarray(self.sizes).tolist(), "band_points": self.band_points,
+                "worst": dict(self.worst), "worst_d_r2": self.worst_d_r2, "worst_flow": self.worst_flow,
+                "margin": dict(self.margin), "next_size": self.next_size,
+                "next_worst": None if self.next_worst is None else dict(self.next_worst),
+                "next_worst_d_r2": self.next_worst_d_r2, "best": None if self.best is None else dict(self.best),
+                "requirement": dict(self.requirement)}
+
+    def summary(self) -> str:
+        """One line: the size to drill, its band and the margin at the band's worst point."""
+        tol = f"+/- {to_mm(self.tolerance):.3g} mm"
+        if not self.feasible:
+            out = (f"no available size ({len(self.sizes)} sizes, {to_mm(self.sizes[0]):.2f}-"
+                   f"{to_mm(self.sizes[-1]):.2f} mm) meets the requirement over its whole tolerance band ({tol})")
+            return out + ("; " + _best_text(self.best) if self.best else "")
+        parts = []
+        if "min_damping" in self.margin:
+            parts.append(f"worst damping {self.worst['min_damping']:.5f}, margin {self.margin['min_damping']:+.5f}")
+        if "max_ripple" in self.margin:
+            rip = self.worst["ripple"]
+            parts.append(f"worst ripple {'< 0.001' if rip < 1e3 else format(to_mpa(rip), '.3g')} MPa, margin "
+                         f"{to_mpa(self.margin['max_ripple']):+.3g} MPa")
+        where = f"at d_r2 = {to_mm(self.worst_d_r2):.3f} mm, {to_lpm(self.worst_flow):.3g} L/min"
+        nxt = (f"; the next size, {to_mm(self.next_size):.2f} mm, fails (at {to_mm(self.next_worst_d_r2):.3f} mm)"
+               if self.next_size is not None else "; it is the largest available size")
+        return f"drill d_r2 = {to_mm(self.d_r2):.2f} mm {tol}: {', '.join(parts)} ({where}){nxt}"
+
+
+def drill_series(d_r2_range=D_R2_RANGE, *, step: float = DRILL_STEP) -> np.ndarray:
+    """The available sizes by default: multiples of ``step`` within ``d_r2_range`` [m].
+
+    Parameters
+    ----------
+    d_r2_range : (float, float)
+        Lowest and highest diameter [m].
+    step : float
+        Size step [m], default :data:`DRILL_STEP` (0.05 mm).
+
+    Returns
+    -------
+    ndarray
+        Sizes [m], ascending.
+
+    Examples
+    --------
+    >>> s = drill_series((0.2e-3, 2.0e-3))
+    >>> s.size, [round(float(to_mm(v)), 3) for v in (s[0], s[1], s[-1])]
+    (37, [0.2, 0.25, 2.0])
+    """
+    lo, hi = (float(v) for v in d_r2_range)
+    k0, k1 = int(np.ceil(lo / step - 1e-9)), int(np.floor(hi / step + 1e-9))
+    return np.round(np.arange(k0, k1 + 1) * step, 12)
 
 
 def _worst_linear(params, d, flows, model="original"):
@@ -153,7 +324,8 @@ def _worst_ripple(params, d, flows, model, sim_options):
 
 def recommend(params=None, *, min_damping: float | None = None, max_ripple: float | None = None,
               flow_range=None, n_flows: int = 12, d_r2_range=D_R2_RANGE, n_grid: int = 37, tol: float = 1e-6,
-              ripple_flows: int = 3, ripple_tol: float = 1e-5, sim_options: dict | None = None) -> Recommendation:
+              ripple_flows: int = 3, ripple_tol: float = 1e-5, sim_options: dict | None = None,
+              tolerance=DIAMETER_TOLERANCE, sizes=None, band_points: int = BAND_POINTS) -> Recommendation:
     """The largest orifice diameter ``d_r2`` that meets a requirement over a flow range.
 
     The paper's rule (Sec. 6): R2 small enough for stability, as large as possible for
@@ -193,16 +365,30 @@ def recommend(params=None, *, min_damping: float | None = None, max_ripple: floa
         Bisection tolerance on d_r2 with a ripple requirement [m].
     sim_options : dict, optional
         Passed to the simulator.
+    tolerance : float or str
+        Manufacturing tolerance of the diameter, +/- [m] (or a string with a unit,
+        ``"0.01 mm"``); default :data:`DIAMETER_TOLERANCE`, 0.01 mm.
+    sizes : array_like, optional
+        The available sizes [m] (or strings with units); default :func:`drill_series`
+        over ``d_r2_range`` (0.05 mm steps).
+    band_points : int
+        Diameters evaluated across each tolerance band, ends included (then refined),
+        default :data:`BAND_POINTS`.
 
     Returns
     -------
     Recommendation
+        The exact boundary (``d_r2``, ``margin``, ...) and, in ``choice``, the size to
+        drill: the largest available size whose whole band meets the requirement.
 
     Examples
     --------
     >>> r = recommend(min_damping=0.1, flow_range=(10 / 60e3, 120 / 60e3))
     >>> r.limited_by, round(to_mm(r.d_r2), 3)
     ('search range', 2.0)
+    >>> r = recommend(min_damping=0.107, flow_range=(10 / 60e3, 120 / 60e3))
+    >>> round(to_mm(r.d_r2), 4), round(to_mm(r.choice.d_r2), 2), round(to_mm(r.choice.next_size), 2)
+    (0.7078, 0.65, 0.7)
     """
     base = resolve_params(params)
     if min_damping is None and max_ripple is None:
@@ -231,14 +417,16 @@ def recommend(params=None, *, min_damping: float | None = None, max_ripple: floa
     sim_options = dict(sim_options or {})
     rflows = np.linspace(q_lo, q_hi, max(int(ripple_flows), 1)) if q_hi > q_lo else np.array([q_lo])
 
-    def evaluate(d):
+    tol_band, size_list, n_band = _check_sizes(tolerance, sizes, band_points, (d_lo, d_hi))
+
+    def evaluate(d, metrics=("min_damping", "max_ripple")):
         d = np.atleast_1d(np.asarray(d, dtype=float))
         out, slack = {}, []
-        if "min_damping" in req:
+        if "min_damping" in req and "min_damping" in metrics:
             z, wf = _worst_linear(base, d, flows)
             out["min_damping"], out["worst_flow_damping"] = z, wf
             slack.append(z - req["min_damping"])
-        if "max_ripple" in req:
+        if "max_ripple" in req and "max_ripple" in metrics:
             r, wf = _worst_ripple(base, d, rflows, "original", sim_options)
             out["ripple"], out["worst_flow_ripple"] = r, wf
             slack.append((req["max_ripple"] - r) / req["max_ripple"])
@@ -273,11 +461,13 @@ def recommend(params=None, *, min_damping: float | None = None, max_ripple: floa
         else:
             i += 1
     grid_out = {"d_r2": grid, **{k: v for k, v in g_out.items() if not k.startswith("worst_flow")}}
+    best = _best(evaluate, req, grid, g_out, g_slack)
+    choice = _choose(evaluate, req, size_list, tol_band, n_band)
     if not intervals:
         return Recommendation(d_r2=None, requirement=req, flow_range=(q_lo, q_hi), flows=flows,
                               d_r2_range=(d_lo, d_hi), margin={}, achieved={}, above=None, d_r2_above=None,
                               limited_by="infeasible", feasible_intervals=[], grid=grid_out, verified=False,
-                              tol=step_tol)
+                              tol=step_tol, best=best, choice=choice)
     j = int(np.nonzero(ok)[0][-1])
     if j == grid.size - 1:
         d_rec, d_above, limited = float(grid[-1]), None, "search range"
@@ -299,7 +489,126 @@ def recommend(params=None, *, min_damping: float | None = None, max_ripple: floa
     return Recommendation(d_r2=d_rec, requirement=req, flow_range=(q_lo, q_hi), flows=flows,
                           d_r2_range=(d_lo, d_hi), margin=margin, achieved=achieved, above=above,
                           d_r2_above=d_above, limited_by=limited, feasible_intervals=intervals, grid=grid_out,
-                          verified=verified, tol=step_tol)
+                          verified=verified, tol=step_tol, best=best, choice=choice)
+
+
+def _check_sizes(tolerance, sizes, band_points, d_r2_range):
+    """Validated ``(tolerance [m], sizes [m] ascending, points per band)``."""
+    tol = to_si("tolerance", tolerance, "m")
+    if not np.isfinite(tol) or tol < 0:
+        raise ReliefValveError(f"tolerance: {tolerance!r} must be a diameter tolerance >= 0, e.g. 0.01 mm")
+    if sizes is None:
+        s = drill_series(d_r2_range)
+        if s.size == 0:
+            raise ReliefValveError(f"sizes: no multiple of {to_mm(DRILL_STEP):g} mm lies in the d_r2 range "
+                                   f"{to_mm(d_r2_range[0]):g}-{to_mm(d_r2_range[1]):g} mm; give sizes")
+    else:
+        vals = np.ravel(np.asarray(sizes, dtype=object))
+        s = np.array([to_si("sizes", v, "m") for v in vals], dtype=float)
+        if s.size == 0:
+            raise ReliefValveError("sizes: no size given")
+        if not np.all(np.isfinite(s)) or np.any(s <= 0):
+            raise ReliefValveError(f"sizes: every size must be a positive diameter, got {s[~(s > 0)][0]!r} m")
+        s = np.unique(s)
+    if tol >= s[0]:
+        raise ReliefValveError(f"tolerance: +/- {to_mm(tol):g} mm is not smaller than the smallest size "
+                               f"{to_mm(s[0]):g} mm")
+    try:
+        n = int(band_points)
+    except (TypeError, ValueError):
+        raise ReliefValveError(f"band_points: {band_points!r} is not an integer") from None
+    if n < 2:
+        raise ReliefValveError(f"band_points: {n} must be at least 2 (the two ends of the band)")
+    return float(tol), s, (1 if tol == 0 else n)
+
+
+def _refine_damping(evaluate, d_pts, z_pts):
+    """The band's worst damping: the sampled minimum refined by bounded minimisation between
+    its neighbours.  Returns ``(d [m], z [-], worst flow [m^3/s])``."""
+    from scipy.optimize import minimize_scalar
+    k = int(np.argmin(z_pts))
+    d_best, z_best = float(d_pts[k]), float(z_pts[k])
+    lo, hi = float(d_pts[max(k - 1, 0)]), float(d_pts[min(k + 1, d_pts.size - 1)])
+    if hi > lo:
+        res = minimize_scalar(lambda d: float(evaluate(d, ("min_damping",))[0]["min_damping"][0]),
+                              bounds=(lo, hi), method="bounded", options={"xatol": 1e-9})
+        if res.fun < z_best:
+            d_best, z_best = float(res.x), float(res.fun)
+    wf = float(evaluate(d_best, ("min_damping",))[0]["worst_flow_damping"][0])
+    return d_best, z_best, wf
+
+
+def _best(evaluate, req, grid, g_out, g_slack) -> dict:
+    """The best worst-case value over the searched range and where it was found."""
+    k = int(np.nanargmax(g_slack))
+    d = float(grid[k])
+    if set(req) == {"min_damping"}:
+        from scipy.optimize import minimize_scalar
+        lo, hi = float(grid[max(k - 1, 0)]), float(grid[min(k + 1, grid.size - 1)])
+        res = minimize_scalar(lambda x: -float(evaluate(x)[0]["min_damping"][0]), bounds=(lo, hi),
+                              method="bounded", options={"xatol": 1e-9})
+        if -res.fun > g_out["min_damping"][k]:
+            return {"min_damping": float(-res.fun), "d_r2": float(res.x)}
+    out = {m: float(g_out[m][k]) for m in ("min_damping", "ripple") if m in g_out}
+    out["d_r2"] = d
+    return out
+
+
+def _choose(evaluate, req, sizes, tol, n_band) -> OrificeChoice:
+    """The largest size whose whole band [s - tol, s + tol] meets the requirement.
+
+    The sizes are tried from the largest down; the damping of every band is evaluated
+    at once, the ripple (a simulation) only for the sizes that pass the damping."""
+    offs = np.linspace(-tol, tol, n_band)
+    D = sizes[:, None] + offs[None, :]
+    lin = None
+    if "min_damping" in req:
+        lin, _ = evaluate(D.ravel(), ("min_damping",))
+        lin = {k: v.reshape(D.shape) for k, v in lin.items()}
+    failed = None
+    best_i = None
+    for i in range(sizes.size - 1, -1, -1):
+        worst, slack_pts = {}, []
+        d_w = f_w = None
+        if lin is not None:
+            z = lin["min_damping"][i]
+            d_w, z_w, f_w = float(D[i, np.argmin(z)]), float(np.min(z)), float(lin["worst_flow_damping"][i][np.argmin(z)])
+            if z_w >= req["min_damping"]:
+                d_w, z_w, f_w = _refine_damping(evaluate, D[i], z)
+            worst["min_damping"] = z_w
+            slack = z_w - req["min_damping"]
+            if best_i is None or slack > best_i[1]:
+                best_i = (i, slack, {"min_damping": z_w, "d_r2": float(sizes[i])})
+            if slack < 0:
+                failed = (i, worst, d_w)
+                continue
+        if "max_ripple" in req:
+            rip, _ = evaluate(D[i], ("max_ripple",))
+            r = rip["ripple"]
+            kr = int(np.argmax(r))
+            worst["ripple"] = float(r[kr])
+            r_slack = (req["max_ripple"] - r[kr]) / req["max_ripple"]
+            if lin is None and (best_i is None or r_slack > best_i[1]):
+                best_i = (i, r_slack, {"ripple": float(r[kr]), "d_r2": float(sizes[i])})
+            if lin is None or r_slack < worst["min_damping"] - req["min_damping"]:   # the closer to failing
+                d_w, f_w = float(D[i, kr]), float(rip["worst_flow_ripple"][kr])
+            if r_slack < 0:
+                failed = (i, worst, float(D[i, kr]))
+                continue
+        margin = {}
+        if "min_damping" in req:
+            margin["min_damping"] = worst["min_damping"] - req["min_damping"]
+        if "max_ripple" in req:
+            margin["max_ripple"] = req["max_ripple"] - worst["ripple"]
+        nxt = failed if failed is not None and failed[0] == i + 1 else None
+        return OrificeChoice(d_r2=float(sizes[i]), tolerance=tol, sizes=sizes, band_points=n_band, worst=worst,
+                             worst_d_r2=d_w, worst_flow=f_w, margin=margin,
+                             next_size=None if nxt is None else float(sizes[i + 1]),
+                             next_worst=None if nxt is None else dict(nxt[1]),
+                             next_worst_d_r2=None if nxt is None else nxt[2], best=None, requirement=dict(req))
+    return OrificeChoice(d_r2=None, tolerance=tol, sizes=sizes, band_points=n_band, worst={}, worst_d_r2=None,
+                         worst_flow=None, margin={}, next_size=None, next_worst=None, next_worst_d_r2=None,
+                         best=None if best_i is None else best_i[2], requirement=dict(req))
 
 
 def _direct_min_damping(params, d, flows):

@@ -117,9 +117,43 @@ def test_recommend_matches_the_library(capsys):
     r = recommend(min_damping=0.107, flow_range=(10 / 60e3, 120 / 60e3))
     assert d["d_r2"] == pytest.approx(r.d_r2, rel=1e-12) and d["verified"] is True
     assert d["limited_by"] == "requirement" and d["margin"]["min_damping"] >= 0
+    assert d["choice"]["d_r2"] == pytest.approx(r.choice.d_r2) and d["choice"]["tolerance"] == pytest.approx(1e-5)
+    assert d["choice"]["margin"]["min_damping"] == pytest.approx(r.choice.margin["min_damping"], abs=1e-12)
     code, out, err = run(capsys, "recommend", "--min-damping", "0.107", "--flow-range", "10:120L/min")
-    assert out.splitlines()[0].startswith(f"d_r2 = {r.d_r2 * 1e3:.5g} mm meets")
-    assert "fails just above" in out
+    assert code == 0
+    lines = out.splitlines()
+    # the answer first: the size to drill, its band and the margin at the band's worst point (Table 3: 0.65 mm)
+    assert lines[0] == r.choice.summary() and lines[0].startswith("drill d_r2 = 0.65 mm +/- 0.01 mm")
+    rows = {ln[:45].strip(): ln[45:].strip() for ln in lines[3:]}
+    assert rows["size to drill"] == "0.65 mm (band 0.640-0.660 mm)"
+    assert rows["worst damping over the band"] == (f"{r.choice.worst['min_damping']:.5f} "
+                                                   f"(margin {r.choice.margin['min_damping']:+.5f})")
+    assert rows["worst point of the band"] == (f"d_r2 = {r.choice.worst_d_r2 * 1e3:.3f} mm at "
+                                               f"{r.choice.worst_flow * 60e3:.4g} L/min")
+    assert rows["next larger size (fails)"].startswith("0.70 mm: worst damping")
+    # the exact boundary in mm with the precision that matters (0.001 mm), not five digits
+    assert rows["exact boundary (largest d_r2 that meets it)"] == f"{r.d_r2 * 1e3:.3f} mm" == "0.708 mm"
+    assert not any("worst_flow" in ln for ln in lines)          # no row of a flow under a damping label
+
+
+def test_recommend_tolerance_and_sizes_options(capsys):
+    code, out, err = run(capsys, "recommend", "--min-damping", "0.107", "--flow-range", "10:120L/min",
+                         "--tolerance", "0.02mm", "--sizes", "0.5mm,0.6mm,0.7mm,0.8mm", "--json")
+    assert code == 0, err
+    d = json.loads(out)["choice"]
+    r = recommend(min_damping=0.107, flow_range=(10 / 60e3, 120 / 60e3), tolerance=0.02e-3,
+                  sizes=[0.5e-3, 0.6e-3, 0.7e-3, 0.8e-3])
+    assert d["d_r2"] == pytest.approx(r.choice.d_r2) == pytest.approx(0.6e-3)
+    assert d["next_size"] == pytest.approx(0.7e-3) and d["tolerance"] == pytest.approx(0.02e-3)
+    code, out, err = run(capsys, "recommend", "--min-damping", "0.1", "--tolerance", "-1mm")
+    assert code == 2 and "--tolerance" in err and out == ""
+
+
+def test_recommend_help_states_the_exit_status(capsys):
+    assert main(["recommend", "--help"]) == 0
+    out = " ".join(capsys.readouterr().out.split())
+    assert "Exit status: 0 when an available size meets the requirement" in out and "1 when none does" in out
+    assert "default 0.01mm" in out and "0.05 mm drill series" in out
 
 
 def test_recommend_csv(capsys, tmp_path):
@@ -130,9 +164,16 @@ def test_recommend_csv(capsys, tmp_path):
     assert lines[0] == "d_r2,min_damping" and len(lines) == 1 + 5
 
 
-def test_recommend_infeasible_is_reported_not_an_error(capsys):
+def test_recommend_infeasible_exits_1_and_says_where_the_best_was(capsys):
     code, out, err = run(capsys, "recommend", "--min-damping", "0.3", "--flow-range", "10:120L/min", "--grid", "5")
-    assert code == 0 and out.startswith("no d_r2")
+    r = recommend(min_damping=0.3, flow_range=(10 / 60e3, 120 / 60e3), n_grid=5)
+    assert code == 1 and out.startswith("no available size") and err == ""
+    assert f"the best worst-case damping is {r.choice.best['min_damping']:.4g}, at d_r2 = " \
+           f"{r.choice.best['d_r2'] * 1e3:.3f} mm" in out
+    assert f"damping {r.best['min_damping']:.4f} at d_r2 = {r.best['d_r2'] * 1e3:.3f} mm" in out
+    code, out, err = run(capsys, "recommend", "--min-damping", "0.3", "--flow-range", "10:120L/min", "--grid", "5",
+                         "--json")
+    assert code == 1 and json.loads(out)["choice"]["d_r2"] is None
 
 
 def test_map_with_results_file_resumes(capsys, tmp_path):

@@ -15,9 +15,19 @@ def test_choose_orifice_script(capsys):
     mod = runpy.run_path(os.path.join(EX, "choose_orifice.py"))
     assert mod["main"]([]) == 0
     out = capsys.readouterr().out.splitlines()
-    assert "meets min damping >= 0.107" in out[0]
-    # checked directly: the recommendation meets the requirement, 5 % above it does not
-    assert out[1].endswith("(meets 0.107)") and out[2].endswith("(misses 0.107)")
+    assert out[0].startswith("drill d_r2 = 0.65 mm +/- 0.01 mm")
+    # checked directly: both ends of the band (0.64, 0.66 mm) meet the requirement, the upper end of
+    # the next size's band (0.71 mm) does not
+    assert out[1].startswith("d_r2 = 0.640 mm") and out[1].endswith("(meets 0.107)")
+    assert out[2].startswith("d_r2 = 0.660 mm") and out[2].endswith("(meets 0.107)")
+    assert out[3].startswith("d_r2 = 0.710 mm") and out[3].endswith("(misses 0.107)")
+
+
+def test_choose_orifice_script_exits_1_when_no_size_meets(capsys):
+    mod = runpy.run_path(os.path.join(EX, "choose_orifice.py"))
+    assert mod["main"]([os.path.join(EX, "table3.toml"), "0.2"]) == 1
+    out = capsys.readouterr().out.splitlines()
+    assert len(out) == 1 and out[0].startswith("no available size") and "the best worst-case damping is" in out[0]
 
 
 def test_table3_file_is_table3():

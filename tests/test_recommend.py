@@ -92,3 +92,98 @@ def test_recommendation_plot():
     np.testing.assert_allclose(drawn[0].get_ydata(), r.grid["min_damping"])
     import matplotlib.pyplot as plt
     plt.close("all")
+
+
+# -- the size to drill: available sizes, tolerance band ------------------------------------------
+def _batch_worst_damping(p, d, flows):
+    """The batch route (independent of recommend's band evaluation): every flow of the range at once."""
+    res = batch.evaluate_linear(ValveParameters.batch(p, d_r2=np.full(len(flows), d)), flow=np.asarray(flows))
+    return float(np.min(res["min_damping"]))
+
+
+def test_drilled_size_meets_at_both_band_ends_and_the_next_size_does_not():
+    """Acceptance: the recommended size meets the requirement at both ends of its tolerance band,
+    evaluated directly (one poles() call per flow and the batch route), the next larger size does not."""
+    z_req = 0.107
+    r = recommend(min_damping=z_req, flow_range=FR)
+    c = r.choice
+    assert r.manufacturable and c.tolerance == pytest.approx(0.01e-3) and c.band_points == 5
+    # the default series: 0.05 mm steps over the searched 0.2-2 mm
+    np.testing.assert_allclose(c.sizes, np.arange(37) * 0.05e-3 + 0.2e-3, rtol=0, atol=1e-15)
+    assert c.d_r2 == pytest.approx(0.65e-3) and c.next_size == pytest.approx(0.70e-3)
+    lo, hi = c.band
+    for d in (lo, hi):
+        assert _direct_worst_damping(ValveParameters(), d, r.flows) >= z_req
+        assert _batch_worst_damping(ValveParameters(), d, r.flows) >= z_req
+    # the next larger size fails at the upper end of its band (its boundary 0.708 mm lies inside it)
+    assert _direct_worst_damping(ValveParameters(), c.next_size + c.tolerance, r.flows) < z_req
+    assert c.next_worst["min_damping"] < z_req
+    # the margin is the one at the band's worst point, and that point is no better than either end
+    at_worst = _direct_worst_damping(ValveParameters(), c.worst_d_r2, r.flows)
+    assert c.margin["min_damping"] == pytest.approx(at_worst - z_req, abs=1e-12)
+    assert lo <= c.worst_d_r2 <= hi
+    assert at_worst <= min(_direct_worst_damping(ValveParameters(), d, r.flows) for d in (lo, hi)) + 1e-12
+    assert c.margin["min_damping"] > r.margin["min_damping"]       # a drilled size keeps a real margin
+    # the continuous answer is unchanged beside it (the exact boundary, 0.70781 mm in REPORT.md)
+    assert to_mm_round(r.d_r2, 5) == 0.70781
+    assert c.worst_flow in r.flows
+    assert c.summary().startswith("drill d_r2 = 0.65 mm +/- 0.01 mm")
+
+
+def to_mm_round(d, n):
+    return round(d * 1e3, n)
+
+
+def test_band_worst_point_is_found_where_damping_is_not_monotonic():
+    """A wide band over the peak of worst-case damping vs d_r2 (near 0.58 mm at Table 3): the
+    worst is at an end, not at the centre, although the centre is sampled."""
+    r = recommend(min_damping=0.0, flow_range=FR, sizes=[0.6e-3], tolerance=0.3e-3, band_points=7)
+    c = r.choice
+    ends = {d: _direct_worst_damping(ValveParameters(), d, r.flows) for d in (0.3e-3, 0.9e-3)}
+    centre = _direct_worst_damping(ValveParameters(), 0.6e-3, r.flows)
+    assert centre > max(ends.values())                    # the band straddles the peak
+    d_worst = min(ends, key=ends.get)
+    assert c.worst["min_damping"] == pytest.approx(ends[d_worst], abs=1e-9) and c.worst_d_r2 == pytest.approx(d_worst)
+
+
+def test_custom_sizes_and_tolerance_with_units():
+    r = recommend(min_damping=0.107, flow_range=FR, sizes=["0.5 mm", "0.6 mm", "0.7 mm", "0.8 mm"],
+                  tolerance="0.02 mm")
+    c = r.choice
+    assert c.d_r2 == pytest.approx(0.6e-3) and c.tolerance == pytest.approx(0.02e-3)
+    assert _direct_worst_damping(ValveParameters(), 0.62e-3, r.flows) >= 0.107
+    assert _direct_worst_damping(ValveParameters(), 0.72e-3, r.flows) < 0.107       # 0.7 mm +/- 0.02 fails
+    # zero tolerance: the nominal size itself; 0.70 mm lies below the exact boundary 0.7078 mm
+    r0 = recommend(min_damping=0.107, flow_range=FR, sizes=[0.6e-3, 0.7e-3, 0.8e-3], tolerance=0.0)
+    assert r0.choice.d_r2 == pytest.approx(0.7e-3) and r0.choice.band_points == 1
+
+
+def test_no_size_meets_the_requirement():
+    r = recommend(min_damping=0.2, flow_range=FR, n_grid=9)
+    c = r.choice
+    assert not r.manufacturable and c.d_r2 is None and c.band is None
+    # the best worst-case value over the sizes and where: equal to a direct evaluation of that size's band
+    d_best = c.best["d_r2"]
+    band = np.linspace(d_best - c.tolerance, d_best + c.tolerance, 5)
+    assert c.best["min_damping"] == pytest.approx(min(_direct_worst_damping(ValveParameters(), d, r.flows)
+                                                      for d in band), abs=1e-9)
+    assert 0.5e-3 < d_best < 0.7e-3 and c.best["min_damping"] < 0.2
+    assert "no available size" in c.summary() and f"at d_r2 = {d_best * 1e3:.3f} mm" in c.summary()
+    # the continuous search also says where its best worst-case damping was found
+    assert r.best["min_damping"] == pytest.approx(_direct_worst_damping(ValveParameters(), r.best["d_r2"], r.flows),
+                                                  abs=1e-9)
+    assert r.best["min_damping"] >= np.nanmax(r.grid["min_damping"])
+    assert f"at d_r2 = {r.best['d_r2'] * 1e3:.3f} mm" in r.summary()
+
+
+def test_size_input_errors():
+    with pytest.raises(ReliefValveError, match="tolerance"):
+        recommend(min_damping=0.1, flow_range=FR, tolerance=-1e-5)
+    with pytest.raises(ReliefValveError, match="tolerance"):
+        recommend(min_damping=0.1, flow_range=FR, sizes=[0.3e-3], tolerance=0.3e-3)
+    with pytest.raises(ReliefValveError, match="sizes"):
+        recommend(min_damping=0.1, flow_range=FR, sizes=[])
+    with pytest.raises(ReliefValveError, match="sizes"):
+        recommend(min_damping=0.1, flow_range=FR, sizes=[0.5e-3, -1e-3])
+    with pytest.raises(ReliefValveError, match="band_points"):
+        recommend(min_damping=0.1, flow_range=FR, band_points=1)

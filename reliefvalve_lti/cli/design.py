@@ -176,11 +176,18 @@ def register(sub, common):
     p.set_defaults(func=cmd_uncertainty)
 
     p = sub.add_parser("recommend", parents=[common],
-                       help="largest d_r2 that meets a damping (and/or ripple) requirement over a flow range",
-                       description="The largest orifice diameter d_r2 whose smallest damping ratio (full coupled poles) "
-                                   "is at least --min-damping at every sampled flow of --flow-range (and, with "
-                                   "--max-ripple, whose step-response ripple stays below it), with the margin, the "
-                                   "feasible intervals and a direct re-check at and just above the answer.")
+                       help="the d_r2 to drill: largest available size that meets a damping (and/or ripple) "
+                            "requirement over a flow range, over its whole tolerance band",
+                       description="The size to drill: the largest available orifice size (--sizes) whose whole "
+                                   "tolerance band (--tolerance) has a smallest damping ratio (full coupled poles) of "
+                                   "at least --min-damping at every sampled flow of --flow-range (and, with "
+                                   "--max-ripple, a step-response ripple below it), with the margin at the band's "
+                                   "worst point and the next larger size, which fails. Also shown: the exact "
+                                   "boundary (the largest diameter that meets the requirement), the feasible "
+                                   "intervals and a direct re-check at and just above the boundary.",
+                       epilog="Exit status: 0 when an available size meets the requirement over its whole band; 1 "
+                              "when none does (the best worst-case value and the d_r2 where it was found are "
+                              "printed); 2 on bad input.")
     p.add_argument("--min-damping", metavar="Z", default=None, help="required smallest damping ratio, e.g. 0.1")
     p.add_argument("--max-ripple", metavar="R", default=None, help="largest allowed ripple, e.g. 0.39MPa (needs the simulator)")
     p.add_argument("--flow-range", metavar="A:B", default=None,
@@ -188,6 +195,11 @@ def register(sub, common):
     p.add_argument("--flows", metavar="N", default="12", help="flows sampled over the range (default 12)")
     p.add_argument("--d-r2-range", metavar="A:B", default="0.2mm:2mm", help="searched diameters (default 0.2mm:2mm)")
     p.add_argument("--grid", metavar="N", default="37", help="diameters of the coarse scan (default 37)")
+    p.add_argument("--tolerance", metavar="T", default="0.01mm",
+                   help="manufacturing tolerance of the diameter, +/- T (default 0.01mm)")
+    p.add_argument("--sizes", metavar="LIST", default=None,
+                   help="available sizes, a list (0.5mm,0.6mm,0.8mm) or a range A:B:N (default: the 0.05 mm drill "
+                        "series within --d-r2-range)")
     p.add_argument("--csv", metavar="FILE", default=None,
                    help="also write the coarse scan (d_r2 and the worst case of each required metric, SI) as CSV")
     p.set_defaults(func=cmd_recommend)
@@ -339,28 +351,67 @@ def cmd_recommend(args):
     dr = parse_pair("--d-r2-range", args.d_r2_range, "d_r2")
     if dr[1] <= dr[0]:
         raise CLIError(f"--d-r2-range: {args.d_r2_range!r} needs A < B")
+    tol = to_si("--tolerance", args.tolerance, "m")
+    if not math.isfinite(tol) or tol < 0:
+        raise CLIError(f"--tolerance: {args.tolerance!r} must be a diameter >= 0, e.g. 0.01mm")
+    sizes = parse_list("--sizes", args.sizes, "d_r2", args.allow_implausible) if args.sizes else None
     rec = recommend(params, min_damping=z, max_ripple=r, flow_range=fr,
                     n_flows=_positive_int("--flows", args.flows, 1, 10_000), d_r2_range=dr,
-                    n_grid=_positive_int("--grid", args.grid, 3, 100_000))
+                    n_grid=_positive_int("--grid", args.grid, 3, 100_000), tolerance=tol, sizes=sizes)
     if args.csv:
         rec.to_csv(args.csv)
+    code = 0 if rec.manufacturable else 1
     if args.json:
         emit_json(rec.to_dict())
-        return 0
-    print(rec.summary())
-    rows = []
+        return code
+    ch = rec.choice
+    print(ch.summary())
+    req = ", ".join(f"smallest damping ratio >= {v:.4g}" if k == "min_damping" else f"ripple <= {to_mpa(v):.4g} MPa"
+                    for k, v in rec.requirement.items())
+    rows = [["requirement", f"{req} at {rec.flows.size} flows over {to_lpm(rec.flow_range[0]):.4g}-"
+                            f"{to_lpm(rec.flow_range[1]):.4g} L/min"],
+            ["available sizes", f"{ch.sizes.size} sizes, {to_mm(ch.sizes[0]):.2f}-{to_mm(ch.sizes[-1]):.2f} mm, "
+                                f"each +/- {to_mm(ch.tolerance):.3g} mm ({ch.band_points} points per band)"]]
+    if ch.feasible:
+        lo, hi = ch.band
+        rows.append(["size to drill", f"{to_mm(ch.d_r2):.2f} mm (band {to_mm(lo):.3f}-{to_mm(hi):.3f} mm)"])
+        if "min_damping" in ch.worst:
+            rows.append(["worst damping over the band", f"{ch.worst['min_damping']:.5f} "
+                                                        f"(margin {ch.margin['min_damping']:+.5f})"])
+        if "ripple" in ch.worst:
+            rows.append(["worst ripple over the band", f"{_ripple_mpa(ch.worst['ripple'])} "
+                                                       f"(margin {to_mpa(ch.margin['max_ripple']):+.3g} MPa)"])
+        rows.append(["worst point of the band", f"d_r2 = {to_mm(ch.worst_d_r2):.3f} mm at "
+                                                f"{to_lpm(ch.worst_flow):.4g} L/min"])
+        if ch.next_size is not None:
+            what = ", ".join(f"worst damping {v:.5f}" if k == "min_damping" else f"worst ripple {_ripple_mpa(v)}"
+                             for k, v in ch.next_worst.items())
+            rows.append(["next larger size (fails)", f"{to_mm(ch.next_size):.2f} mm: {what} at "
+                                                     f"d_r2 = {to_mm(ch.next_worst_d_r2):.3f} mm"])
+        else:
+            rows.append(["next larger size", "none: this is the largest available size"])
+    elif ch.best:
+        rows.append(["best worst-case over the sizes",
+                     ", ".join(f"damping {v:.4f}" if k == "min_damping" else f"ripple {_ripple_mpa(v)}"
+                               for k, v in ch.best.items() if k != "d_r2")
+                     + f" at the size {to_mm(ch.best['d_r2']):.2f} mm"])
     if rec.feasible:
-        rows.append(["recommended d_r2", f"{to_mm(rec.d_r2):.5g} mm"])
-        for k, v in rec.margin.items():
-            rows.append([f"margin ({k})", _fmt(v) if k == "min_damping" else f"{to_mpa(v):.4g} MPa"])
-        for k, v in rec.achieved.items():
-            rows.append([f"achieved {k}", f"{to_lpm(v):.4g} L/min" if k.startswith("worst_flow") else
-                         (_fmt(v) if k == "min_damping" else f"{to_mpa(v):.4g} MPa")])
+        rows.append(["exact boundary (largest d_r2 that meets it)", f"{to_mm(rec.d_r2):.3f} mm"
+                     + (" (the top of the searched range)" if rec.limited_by == "search range" else "")])
         if rec.d_r2_above is not None:
-            rows.append(["fails just above, at", f"{to_mm(rec.d_r2_above):.5g} mm"])
-        rows.append(["feasible intervals", ", ".join(f"{to_mm(a):.4g}-{to_mm(b):.4g} mm"
+            rows.append(["fails from", f"{to_mm(rec.d_r2_above):.3f} mm"])
+        rows.append(["feasible intervals", ", ".join(f"{to_mm(a):.3f}-{to_mm(b):.3f} mm"
                                                      for a, b in rec.feasible_intervals)])
-        rows.append(["re-checked per design", "yes" if rec.verified else "NO"])
-    if rows:
-        emit_table(rows, ["quantity", "value"])
-    return 0
+        rows.append(["boundary re-checked per design", "yes" if rec.verified else "NO"])
+    elif rec.best:
+        rows.append(["best worst-case over the range",
+                     ", ".join(f"damping {v:.4f}" if k == "min_damping" else f"ripple {_ripple_mpa(v)}"
+                               for k, v in rec.best.items() if k != "d_r2")
+                     + f" at d_r2 = {to_mm(rec.best['d_r2']):.3f} mm"])
+    emit_table(rows, ["quantity", "value"])
+    return code
+
+
+def _ripple_mpa(v):
+    """A ripple [Pa] in MPa; below 1 kPa (decayed transients, numerical noise) as '< 0.001 MPa'."""
+    return "< 0.001 MPa" if v < 1e3 else f"{to_mpa(v):.3g} MPa"
