@@ -23,10 +23,13 @@ SUBCOMMANDS = {
     "uncertainty": ["uncertainty", "--samples", "4"],
     "recommend": ["recommend", "--min-damping", "0.05", "--flow-range", "30:90L/min"],
     "figures": ["figures", "--only", "core"],
+    "report": ["report", "--quiet"],
 }
 """Each subcommand with the smallest valid arguments."""
 
-NEED_MAIN_OPEN = {"coefficients", "poles", "loops", "margins", "condition", "locus", "figures"}
+NEED_MAIN_OPEN = {"coefficients", "poles", "loops", "margins", "condition", "locus", "figures", "report"}
+WRITES = {"figures", "report"}
+"""Subcommands that write an output folder (--out)."""
 
 CASES = [
     # (id, extra arguments, text the error line must contain)
@@ -76,7 +79,7 @@ def test_bad_input(cmd, case, files, capsys, tmp_path, monkeypatch):
     _, extra, needle = case
     argv = SUBCOMMANDS[cmd] + _fill(extra, files)
     out_dir = tmp_path / "out"
-    if cmd == "figures":
+    if cmd in WRITES:
         argv += ["--out", str(out_dir)]
     rc = main(argv)
     out, err = capsys.readouterr()
@@ -86,20 +89,20 @@ def test_bad_input(cmd, case, files, capsys, tmp_path, monkeypatch):
     assert needle.replace("{tmp}", str(files)) in err, err
     assert "Traceback" not in err
     assert not (files / "PWNED").exists()
-    if cmd == "figures":
+    if cmd in WRITES:
         assert not out_dir.exists() or not os.listdir(out_dir)
 
 
 @pytest.mark.parametrize("cmd", sorted(NEED_MAIN_OPEN))
 def test_main_stage_closed(cmd, capsys, tmp_path):
     argv = SUBCOMMANDS[cmd] + ["--flow", "1 L/min"]
-    if cmd == "figures":
+    if cmd in WRITES:
         argv += ["--out", str(tmp_path / "out")]
     rc = main(argv)
     out, err = capsys.readouterr()
     assert rc == 2 and out == "" and err.count("\n") == 1
     assert "main poppet is seated" in err and "needs the main stage open" in err
-    if cmd == "figures":
+    if cmd in WRITES:
         assert not (tmp_path / "out").exists() or not os.listdir(tmp_path / "out")
 
 

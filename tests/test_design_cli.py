@@ -167,7 +167,8 @@ def test_recommend_csv(capsys, tmp_path):
 def test_recommend_infeasible_exits_1_and_says_where_the_best_was(capsys):
     code, out, err = run(capsys, "recommend", "--min-damping", "0.3", "--flow-range", "10:120L/min", "--grid", "5")
     r = recommend(min_damping=0.3, flow_range=(10 / 60e3, 120 / 60e3), n_grid=5)
-    assert code == 1 and out.startswith("no available size") and err == ""
+    assert code == 1 and out.startswith("no available size")
+    assert err == "reliefvalve recommend: no available size meets the requirement over its whole tolerance band\n"
     assert f"the best worst-case damping is {r.choice.best['min_damping']:.4g}, at d_r2 = " \
            f"{r.choice.best['d_r2'] * 1e3:.3f} mm" in out
     assert f"damping {r.best['min_damping']:.4f} at d_r2 = {r.best['d_r2'] * 1e3:.3f} mm" in out

@@ -30,8 +30,8 @@ class _UsageError(Exception):
 
 
 def _modules():
-    from . import core, frequency, simulation, design  # noqa: F401  (each registers subcommands)
-    return [core, frequency, simulation, design]
+    from . import core, frequency, simulation, design, report  # noqa: F401  (each registers subcommands)
+    return [core, frequency, simulation, design, report]
 
 
 def build_parser() -> argparse.ArgumentParser:

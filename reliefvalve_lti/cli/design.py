@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import math
 import re
+import sys
 
 import numpy as np
 
@@ -361,6 +362,10 @@ def cmd_recommend(args):
     if args.csv:
         rec.to_csv(args.csv)
     code = 0 if rec.manufacturable else 1
+    if code:
+        # the toolkit's convention for a non-zero exit: one line on stderr
+        print("reliefvalve recommend: no available size meets the requirement over its whole tolerance band",
+              file=sys.stderr)
     if args.json:
         emit_json(rec.to_dict())
         return code

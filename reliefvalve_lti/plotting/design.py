@@ -295,7 +295,8 @@ def plot_tradeoff(sweep, ax=None, recommendation=None, rated_flow: float | None 
 
 def plot_recommendation(rec, ax=None):
     """Worst-case smallest damping ratio against d_r2 (the coarse scan), the required
-    value, the feasible intervals and the recommended diameter.  Returns the lines drawn."""
+    value, the feasible intervals, the exact boundary and the size to drill with its
+    tolerance band.  Returns the artists drawn."""
     fig, ax = _axes(ax)
     d, _ = display("d_r2", rec.grid["d_r2"])
     drawn = []
@@ -308,7 +309,12 @@ def plot_recommendation(rec, ax=None):
         ax.axvspan(to_mm(lo), to_mm(hi), color="C2", alpha=0.12)
     if rec.d_r2 is not None:
         drawn.append(ax.axvline(to_mm(rec.d_r2), color="C2", lw=1.5,
-                                label=f"recommended d_r2 = {to_mm(rec.d_r2):.4g} mm"))
+                                label=f"exact boundary d_r2 = {to_mm(rec.d_r2):.3f} mm"))
+    choice = getattr(rec, "choice", None)
+    if choice is not None and choice.d_r2 is not None:
+        lo, hi = choice.band
+        drawn.append(ax.axvspan(to_mm(lo), to_mm(hi), color="C1", alpha=0.6,
+                                label=f"size to drill {to_mm(choice.d_r2):.2f} +/- {to_mm(choice.tolerance):.2g} mm"))
     ax.set_xlabel("orifice diameter $d_{r2}$ [mm]")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
