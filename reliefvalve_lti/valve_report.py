@@ -32,8 +32,9 @@ import numpy as np
 from .batch import evaluate_linear, simulation_end_time
 from .errors import OperatingPointError, OutputError, ReliefValveError
 from .locus import parameter_locus
-from .loops import BodeData
-from .margins import coupled_response, stability_analysis
+from .linear_model import OUTPUT_NAMES, state_space
+from .loops import bode_data
+from .margins import stability_analysis
 from .modes import modes
 from .parameters import ValveParameters, parameter_info, resolve_params
 from .recommend import recommend
@@ -369,9 +370,11 @@ def _figures(ctx, p, q_rated, q_worst, fr, g, sa, sim, rec, variant):
 
     # Bode of the coupled p_s/Q, original and contrast valve
     w = np.logspace(1, 6, g["bode"])
-    resp = {"original (with R2)": coupled_response(params=p, flow=q_rated, model="original", omega=w),
-            "contrast (no R2)": coupled_response(params=p, flow=q_rated, model="contrast", omega=w)}
-    bode = BodeData(omega=w, response=resp, title="", units="Pa/(m^3/s)")   # the figure title names the valve
+    systems = {}
+    for model, label in (("original", "original (with R2)"), ("contrast", "contrast (no R2)")):
+        sys_ = state_space(p, flow=q_rated, model=model)
+        systems[label] = sys_[OUTPUT_NAMES[model].index("p_s"), 0]             # p_s/Q of the coupled model
+    bode = bode_data(systems, w, title="", units="Pa/(m^3/s)")                 # the figure title names the valve
     fig = _first_axes(pf.plot_bode(bode)).figure
     fig.suptitle(f"Bode diagram of p_s/Q (coupled model), {_lpm(q_rated)}\n{variant}", fontsize=9)
     ctx.save_figure(fig, "bode.png")
