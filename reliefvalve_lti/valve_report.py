@@ -41,8 +41,7 @@ from .recommend import recommend
 from .reproduction import Context
 from .simulation import simulate_step
 from .stability_map import linear_stability_map
-from .steady_state import operating_point, resolve_flow
-from .steady_state import default_flow_range
+from .steady_state import default_flow_range, operating_point, resolve_flow
 from .study import D_R2_RANGE
 from .units import format_quantity, to_lpm, to_mm, to_mpa
 
