@@ -14,7 +14,7 @@ from reliefvalve_lti.batch import evaluate_linear
 from reliefvalve_lti.cli import main
 from reliefvalve_lti.modes import modes
 from reliefvalve_lti.recommend import recommend
-from reliefvalve_lti.study import default_flow_range
+from reliefvalve_lti.steady_state import default_flow_range
 from reliefvalve_lti.units import from_lpm
 from reliefvalve_lti.valve_report import REPORT_FIGURES, valve_report, variant_label
 
@@ -81,9 +81,7 @@ def test_report_writes_every_file(report):
 @pytest.mark.slow
 def test_file_modes_follow_the_umask(report, tmp_path):
     name, p, rep, out = report
-    if not _export_honours_umask(tmp_path):
-        pytest.xfail("export writes 0600 files on this branch (mkstemp); the umask-following export is on "
-                     "branch ownvalve")
+    assert _export_honours_umask(tmp_path)
     for f in rep.written:
         assert stat.S_IMODE(os.stat(out / f).st_mode) == 0o644, f
 
