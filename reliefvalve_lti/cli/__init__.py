@@ -30,8 +30,8 @@ class _UsageError(Exception):
 
 
 def _modules():
-    from . import core, frequency, simulation, design  # noqa: F401  (each registers subcommands)
-    return [core, frequency, simulation, design]
+    from . import core, frequency, simulation, design, explore  # noqa: F401  (each registers subcommands)
+    return [core, frequency, simulation, design, explore]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,699 @@
+"""Interactive explorer: sliders for the orifice, the flow and chamber A, with the pole map, the
+Bode plots and the nonlinear step response following them.
+
+The module holds the explorer's logic as plain functions and classes that run without a browser
+(and are tested that way); the widgets and figures are drawn by
+:mod:`reliefvalve_lti.plotting.explorer` (Panel and Bokeh, the ``explore`` extra), which receives
+the functions of this module and imports no analysis module.
+
+Views
+-----
+:func:`linear_views` (one operating point, the full coupled linear model of Eqs. (19)-(27))
+    the poles grouped into modes (:func:`reliefvalve_lti.margins.pole_modes`); the Bode data of
+    the main and pilot loops (Eqs. (32)/(34) and (28)/(31)) and of the coupled ``p_s/Q``
+    (normalised by its DC gain); and a one-line :class:`Verdict`: stable or not, the least
+    damping ratio ``zeta = -Re p/|p|`` and the mode it belongs to, and Condition I or II of the
+    main stage (Eqs. (35)-(49), from the exact roots as
+    :func:`reliefvalve_lti.normalisation.classify`).
+:func:`step_view`
+    the nonlinear response of ``p_s`` to the flow step ``0 -> Q`` (Sec. 5.4) with its metrics.
+
+Sliders
+-------
+:data:`SLIDERS` describes each slider (name, label, display unit, range, and how its value
+enters the analysis); :func:`apply_values` turns slider values into ``(params, flow, model)``.
+A slider of another kind (e.g. the line length and diameter of a hydraulic circuit) is one more
+:class:`SliderSpec` with its own ``kind`` and a branch in :func:`apply_values`; the app draws
+whatever :data:`SLIDERS` holds.
+
+Throttling
+----------
+:class:`LatestOnly` runs one computation at a time per view; values arriving while it runs
+replace each other, and only the latest is computed next, so dragging a slider never queues
+stale work.  The linear views and the step view have one runner each, so the fast views do not
+wait for the slower one.
+"""
+from __future__ import annotations
+
+import concurrent.futures
+import functools
+import threading
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from .errors import ReliefValveError
+from .linear_model import MODELS, check_model, poles as _poles
+from .loops import BodeData, bode_data, loop_transfer_functions
+from .margins import coupled_response, pole_modes
+from .normalisation import DEFAULT_TOLERANCE, condition_errors, normalisation_roots
+from .parameters import ValveParameters, resolve_params
+from .simulation import simulate_step
+from .steady_state import operating_point, resolve_flow
+from .units import from_lpm, from_mm, to_lpm, to_mm, to_mpa, to_si
+
+__all__ = ["SliderSpec", "SLIDERS", "apply_values", "initial_values", "Mode", "Verdict", "LinearViews",
+           "StepView", "linear_views", "step_view", "verdict", "Explorer", "LatestOnly", "explorer_app",
+           "serve", "missing_dependencies", "EXPLORE_EXTRA", "DEFAULT_OMEGA"]
+
+DEFAULT_OMEGA = np.logspace(0.0, 6.0, 400)
+"""Frequencies of the Bode views [rad/s] (1 to 1e6 rad/s, every corner of the loops at Table 3
+except the fast chamber-C pole)."""
+
+EXPLORE_EXTRA = ("panel", "bokeh")
+"""Import names of the optional dependencies of the app (``pip install 'reliefvalve_lti[explore]'``)."""
+
+_ML_PER_M3 = None  # set lazily from pint (mL in one m^3), see _ml
+
+
+def _ml():
+    global _ML_PER_M3
+    if _ML_PER_M3 is None:
+        _ML_PER_M3 = 1.0 / to_si("V_A", "1 mL", "m**3")
+    return _ML_PER_M3
+
+
+# -- sliders ------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class SliderSpec:
+    """One slider of the explorer.
+
+    Attributes
+    ----------
+    name : str
+        Key of the value (a :class:`~reliefvalve_lti.parameters.ValveParameters` field for
+        ``kind="parameter"``, ``"flow"`` for the flow).
+    label : str
+        Text beside the slider (with the display unit).
+    unit : str
+        Display unit.
+    start, end, step : float
+        Range and step in the display unit.
+    kind : str
+        ``"parameter"`` (a field of the valve), ``"flow"`` (the operating flow); further
+        kinds (e.g. ``"circuit"``) are handled by :func:`apply_values`.
+    to_display, from_display : callable
+        SI -> display unit and back (through :mod:`reliefvalve_lti.units`).
+    """
+
+    name: str
+    label: str
+    unit: str
+    start: float
+    end: float
+    step: float
+    kind: str
+    to_display: Callable = field(repr=False, compare=False)
+    from_display: Callable = field(repr=False, compare=False)
+
+
+SLIDERS = (
+    SliderSpec("d_r2", "d_r2, orifice R2 [mm]", "mm", 0.10, 2.00, 0.01, "parameter", to_mm, from_mm),
+    SliderSpec("flow", "flow Q [L/min]", "L/min", 10.0, 120.0, 1.0, "flow", to_lpm, from_lpm),
+    SliderSpec("V_A", "V_A, chamber A [mL]", "mL", 100.0, 5000.0, 50.0, "parameter",
+               lambda v: v * _ml(), lambda v: to_si("V_A", f"{v!r} mL", "m**3")),
+)
+"""The sliders, in display order.  The valve variant (``"model"``) is a choice beside them."""
+
+
+def initial_values(params=None, *, flow=None, model: str = "original") -> dict:
+    """Slider values (display units) of a valve: ``{name: value, ..., "model": model}``.
+
+    Parameters
+    ----------
+    params : ValveParameters, optional
+        Default Table 3.
+    flow : float, optional
+        Flow [m^3/s]; default the operating flow (:func:`~reliefvalve_lti.steady_state.resolve_flow`).
+    model : {"original", "contrast"}
+
+    Examples
+    --------
+    >>> initial_values()
+    {'d_r2': 0.8, 'flow': 90.0, 'V_A': 1500.0, 'model': 'original'}
+    """
+    p = resolve_params(params)
+    q = resolve_flow(p, flow)
+    out = {}
+    for s in SLIDERS:
+        si = q if s.kind == "flow" else getattr(p, s.name)
+        out[s.name] = float(np.round(s.to_display(si), 10))
+    out["model"] = check_model(model)
+    return out
+
+
+def apply_values(params=None, *, values: dict) -> tuple:
+    """Turn slider values into what the analyses take.
+
+    Parameters
+    ----------
+    params : ValveParameters, optional
+        The valve the sliders start from (default Table 3); fields without a slider keep
+        their value.
+    values : dict
+        ``{slider name: value in its display unit, "model": variant}``; missing names keep
+        the valve's value (flow: the operating flow; model: ``"original"``).
+
+    Returns
+    -------
+    (ValveParameters, float, str)
+        Parameters, flow [m^3/s] and model.
+
+    Raises
+    ------
+    ParameterError
+        A value outside the plausible range of its parameter.
+    ReliefValveError
+        An unknown slider name or model.
+    """
+    p = resolve_params(params)
+    specs = {s.name: s for s in SLIDERS}
+    unknown = [k for k in values if k not in specs and k != "model"]
+    if unknown:
+        raise ReliefValveError(f"explorer: unknown slider {unknown[0]!r}; known: "
+                               f"{', '.join(list(specs) + ['model'])}")
+    changes, flow = {}, None
+    for name, v in values.items():
+        if name == "model":
+            continue
+        s = specs[name]
+        si = s.from_display(float(v))
+        if s.kind == "flow":
+            flow = si
+        elif s.kind == "parameter":
+            changes[name] = si
+        else:  # pragma: no cover - a new kind needs its branch here
+            raise ReliefValveError(f"explorer: slider kind {s.kind!r} is not handled")
+    if changes:
+        p = p.replace(**changes)
+    return p, resolve_flow(p, flow), check_model(values.get("model", "original"))
+
+
+# -- linear views -------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Mode:
+    """A pole or pole pair of the coupled model, with its damping.
+
+    Attributes
+    ----------
+    name : str
+        Short description (kind and natural frequency).
+    pole : complex
+        The pole (the one with ``Im >= 0`` of a pair) [rad/s].
+    omega_n : float
+        Natural frequency ``|p|`` [rad/s].
+    zeta : float
+        Damping ratio ``-Re p/|p|`` [-].
+    kind : str
+        ``"pair"`` or ``"real"``.
+    """
+
+    name: str
+    pole: complex
+    omega_n: float
+    zeta: float
+    kind: str
+
+    @property
+    def frequency_hz(self) -> float:
+        """Natural frequency [Hz]."""
+        return self.omega_n / (2 * np.pi)
+
+
+def _modes(poles) -> list:
+    out = []
+    for m in pole_modes(poles):
+        name = (f"pair at {m.omega_n:.4g} rad/s ({m.omega_n / (2 * np.pi):.4g} Hz)" if m.kind == "pair"
+                else f"real pole at {m.pole.real:.4g} rad/s")
+        out.append(Mode(name, complex(m.pole), float(m.omega_n), float(m.zeta), m.kind))
+    return out
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The one-line verdict of the linear views.
+
+    Attributes
+    ----------
+    stable : bool
+        Every pole of the coupled model has ``Re p < 0``.
+    least_damping : float
+        Smallest damping ratio ``-Re p/|p|`` over the poles [-].
+    mode : Mode
+        The mode that has it.
+    condition : str
+        ``"I"``, ``"II"``, ``"neither"`` (main stage, original valve), or ``"n/a"`` (the
+        contrast valve has no R2).
+    ratio : float
+        ``omega_c/omega_1`` [-] (NaN for the contrast valve).
+    model : str
+    flow : float
+        [m^3/s].
+    """
+
+    stable: bool
+    least_damping: float
+    mode: Mode
+    condition: str
+    ratio: float
+    model: str
+    flow: float
+
+    @property
+    def text(self) -> str:
+        """The verdict as one line of text."""
+        head = "STABLE" if self.stable else "UNSTABLE"
+        cond = ("no Condition (no R2 in the contrast valve)" if self.condition == "n/a"
+                else f"Condition {self.condition} (omega_c/omega_1 = {self.ratio:.3g})" if self.condition != "neither"
+                else f"neither Condition I nor II (omega_c/omega_1 = {self.ratio:.3g})")
+        return (f"{head} ({self.model} valve, {to_lpm(self.flow):.4g} L/min): least damping ratio "
+                f"{self.least_damping:.4f} at the {self.mode.name}; {cond}")
+
+
+def _condition(p, op, tol=DEFAULT_TOLERANCE):
+    """Condition I / II / neither from the exact roots of Eq. (35), as ``normalisation.classify``
+    decides it (Eqs. (42)-(44) within ``tol`` for I, Eqs. (46)-(47) for II) without the
+    thresholds scan that ``classify`` adds (150 ms), so that the verdict follows a slider."""
+    roots = normalisation_roots(p, op=op)
+    R, K = float(roots.ratio), float(roots.K)
+    errs = condition_errors(np.array([R]), K)
+
+    def holds(which, keys):
+        return all(abs(float(np.nan_to_num(np.asarray(errs[which][k]).ravel()[0], nan=np.inf))) <= tol
+                   for k in keys)
+
+    okI = holds("I", ("omega_alpha", "omega_beta", "zeta_beta"))        # Eqs. (42)-(44)
+    okII = holds("II", ("omega_alpha", "omega_beta"))                   # Eqs. (46)-(47)
+    cond = "I and II" if okI and okII else "I" if okI else "II" if okII else "neither"
+    return cond, R
+
+
+def verdict(params=None, *, flow=None, model: str = "original", poles=None) -> Verdict:
+    """The one-line verdict at one operating point.
+
+    Parameters
+    ----------
+    params : ValveParameters, optional
+        Default Table 3.
+    flow : float, optional
+        Flow [m^3/s]; default the operating flow.
+    model : {"original", "contrast"}
+    poles : array_like, optional
+        Poles of the coupled model [rad/s], if already computed.
+
+    Returns
+    -------
+    Verdict
+
+    Examples
+    --------
+    >>> v = verdict()
+    >>> v.stable, round(v.least_damping, 4), v.condition
+    (True, 0.1076, 'I')
+    """
+    p = resolve_params(params)
+    q = resolve_flow(p, flow)
+    check_model(model)
+    op = operating_point(p, q)
+    if poles is None:
+        poles = _poles(p, flow=q, model=model, op=op)
+    return _verdict(p, q, model, op, np.asarray(poles), _modes(poles))
+
+
+def _verdict(p, q, model, op, poles, modes):
+    least = min(modes, key=lambda m: m.zeta)
+    if model == "original":
+        cond, R = _condition(p, op)
+    else:
+        cond, R = "n/a", float("nan")
+    return Verdict(bool(np.all(poles.real < 0)), float(least.zeta), least, cond, R, model, float(q))
+
+
+@dataclass(frozen=True)
+class LinearViews:
+    """What the linear views show at one operating point.
+
+    Attributes
+    ----------
+    params : ValveParameters
+    flow : float
+        [m^3/s].
+    model : str
+    poles : ndarray
+        Poles of the full coupled model [rad/s], sorted by frequency.
+    modes : list of Mode
+        Sorted by natural frequency.
+    bode : BodeData
+        On :data:`DEFAULT_OMEGA` [rad/s]: ``"main loop"`` and ``"pilot loop"`` (dimensionless
+        loop gains of the model's variant), ``"p_s/Q (re DC)"`` (the coupled response divided
+        by its DC gain, dimensionless).
+    coupled_dc_gain : float
+        ``|p_s/Q(0)|`` [Pa/(m^3/s)].
+    loop_names : dict
+        ``{"main loop": loop name, "pilot loop": loop name}`` (keys of
+        :data:`reliefvalve_lti.loops.LOOP_NAMES`).
+    verdict : Verdict
+    """
+
+    params: ValveParameters = field(repr=False)
+    flow: float
+    model: str
+    poles: np.ndarray
+    modes: list
+    bode: BodeData = field(repr=False)
+    coupled_dc_gain: float
+    loop_names: dict
+    verdict: Verdict
+
+    def pole_table(self) -> dict:
+        """Every pole with its mode: ``{"re": [rad/s], "im": [rad/s], "mode": [str], "zeta": [-]}``."""
+        out = {"re": [], "im": [], "mode": [], "zeta": []}
+        for p in self.poles:
+            md = min(self.modes, key=lambda m: abs(m.pole - complex(p.real, abs(p.imag))))
+            out["re"].append(float(p.real))
+            out["im"].append(float(p.imag))
+            out["mode"].append(md.name)
+            out["zeta"].append(md.zeta)
+        return out
+
+
+def linear_views(params=None, *, flow=None, model: str = "original", omega=None) -> LinearViews:
+    """Poles with modes, Bode data of the loops and of ``p_s/Q``, and the verdict.
+
+    Parameters
+    ----------
+    params : ValveParameters, optional
+        Default Table 3.
+    flow : float, optional
+        Flow [m^3/s]; default the operating flow.
+    model : {"original", "contrast"}
+    omega : array_like, optional
+        Frequencies of the Bode data [rad/s]; default :data:`DEFAULT_OMEGA`.
+
+    Returns
+    -------
+    LinearViews
+
+    Raises
+    ------
+    MainStageClosedError
+        When the main stage is closed at ``flow`` (no linear model there).
+
+    Examples
+    --------
+    >>> v = linear_views()
+    >>> [round(m.omega_n) for m in v.modes[:2]]
+    [478, 5616]
+    """
+    p = resolve_params(params)
+    q = resolve_flow(p, flow)
+    check_model(model)
+    w = DEFAULT_OMEGA if omega is None else np.asarray(omega, dtype=float)
+    op = operating_point(p, q)
+    poles = _poles(p, flow=q, model=model, op=op)
+    modes = _modes(poles)
+    tfs = loop_transfer_functions(p, flow=q, op=op)
+    names = {"main loop": f"main-{model}", "pilot loop": f"pilot-{model}"}
+    h = coupled_response(p, flow=q, model=model, omega=np.concatenate([[0.0], w]), op=op)
+    dc = float(np.abs(h[0]))
+    loops = bode_data({k: tfs[v] for k, v in names.items()}, omega=w)
+    bode = BodeData(omega=w, response={**loops.response, "p_s/Q (re DC)": h[1:] / dc},
+                    title=f"{model} valve, {to_lpm(q):.4g} L/min, d_r2 = {to_mm(p.d_r2):.3g} mm", units="-")
+    return LinearViews(p, float(q), model, poles, modes, bode, dc, names, _verdict(p, q, model, op, poles, modes))
+
+
+# -- step view ----------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class StepView:
+    """The nonlinear step response ``0 -> Q`` and its metrics.
+
+    Attributes
+    ----------
+    t : ndarray
+        Time [s].
+    p_s : ndarray
+        Inlet pressure [Pa].
+    metrics : dict
+        As :attr:`reliefvalve_lti.simulation.SimulationResult.metrics` (``reach_time`` [s],
+        ``overshoot`` [-], ``ripple`` [Pa], ``final_p_s`` [Pa], ...).
+    t_step : float
+        Time of the step [s].
+    model : str
+    flow : float
+        [m^3/s].
+    """
+
+    t: np.ndarray
+    p_s: np.ndarray
+    metrics: dict
+    t_step: float
+    model: str
+    flow: float
+
+    def trace(self, n_max: int = 3000) -> tuple:
+        """``(t [s], p_s [Pa])`` thinned to at most about ``n_max`` samples (every k-th) for drawing."""
+        k = max(1, len(self.t) // int(n_max))
+        return self.t[::k], self.p_s[::k]
+
+    @property
+    def text(self) -> str:
+        """The metrics as one line of text (display units)."""
+        m = self.metrics
+        reach = (f"reach time {1e3 * m['reach_time']:.1f} ms" if np.isfinite(m["reach_time"])
+                 else "not reached in the run")
+        return (f"step 0 -> {to_lpm(self.flow):.4g} L/min ({self.model} valve): {reach}, overshoot "
+                f"{100 * m['overshoot']:.1f} %, final p_s {to_mpa(m['final_p_s']):.3f} MPa, ripple "
+                f"{m['ripple']:.3g} Pa")
+
+
+def step_view(params=None, *, flow=None, model: str = "original") -> StepView:
+    """Simulate the step ``0 -> flow`` (Sec. 5.4) and keep ``p_s(t)`` and the metrics.
+
+    Parameters
+    ----------
+    params : ValveParameters, optional
+        Default Table 3.
+    flow : float, optional
+        Flow after the step [m^3/s]; default the operating flow.
+    model : {"original", "contrast"}
+
+    Returns
+    -------
+    StepView
+    """
+    p = resolve_params(params)
+    q = resolve_flow(p, flow)
+    r = simulate_step(p, model=model, flow=q)
+    return StepView(r.t, r.p_s, dict(r.metrics), float(r.t_step), model, float(q))
+
+
+# -- the callback logic ---------------------------------------------------------------------------
+
+class Explorer:
+    """The explorer's state and callbacks, without widgets.
+
+    Parameters
+    ----------
+    params : ValveParameters, optional
+        The valve the sliders start from (default Table 3).
+    flow : float, optional
+        Initial flow [m^3/s]; default the operating flow.
+    model : {"original", "contrast"}
+
+    Each callback takes the slider values (display units, as :func:`initial_values`) and
+    returns the data of its view, or an error message (str) when the values have no answer
+    (e.g. the main stage closed, or an implausible parameter).
+
+    Examples
+    --------
+    >>> ex = Explorer()
+    >>> ex.linear(dict(ex.values, d_r2=0.5)).verdict.condition
+    'neither'
+    """
+
+    sliders = SLIDERS
+    models = MODELS
+
+    def __init__(self, params=None, *, flow=None, model: str = "original"):
+        self.params = resolve_params(params)
+        self.values = initial_values(self.params, flow=flow, model=model)
+
+    def resolve(self, values: dict) -> tuple:
+        """``(params, flow, model)`` of the values (see :func:`apply_values`)."""
+        return apply_values(self.params, values=values)
+
+    def linear(self, values: dict):
+        """Data of the linear views (:class:`LinearViews`), or the error message (str)."""
+        try:
+            p, q, m = self.resolve(values)
+            return linear_views(p, flow=q, model=m)
+        except ReliefValveError as exc:
+            return f"no linear model here: {exc}"
+
+    def step(self, values: dict):
+        """Data of the step view (:class:`StepView`), or the error message (str)."""
+        try:
+            p, q, m = self.resolve(values)
+            return step_view(p, flow=q, model=m)
+        except ReliefValveError as exc:
+            return f"no step response here: {exc}"
+
+
+class LatestOnly:
+    """Run ``compute(values)`` one at a time in a worker thread; newer values replace older ones.
+
+    :meth:`submit` (called by the widget's callback, returns at once) records the values; when
+    no computation is running it starts one.  When a computation ends, its result goes to
+    ``apply`` through ``schedule`` (e.g. Bokeh's ``Document.add_next_tick_callback``, so that
+    the figures change in the document's own thread), and the newest values that arrived
+    meanwhile, if any, are computed next.  Values replaced before their turn are never computed,
+    so dragging a slider never queues stale work.
+
+    Parameters
+    ----------
+    compute : callable
+        ``compute(values) -> result`` (runs in the worker thread).
+    apply : callable
+        ``apply(result)``.
+    schedule : callable, optional
+        ``schedule(fn)`` runs ``fn()`` where the views may be changed; default: call it at once
+        (in the worker thread).
+
+    Attributes
+    ----------
+    computed : list
+        The values computed, in order.
+    """
+
+    def __init__(self, compute, apply, schedule=None):
+        self.compute = compute
+        self.apply = apply
+        self.schedule = schedule or (lambda fn: fn())
+        self.computed = []
+        self.errors = []
+        self._pending = None
+        self._busy = False
+        self._lock = threading.Lock()
+        self._idle = threading.Event()
+        self._idle.set()
+        self._pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="explorer")
+
+    def submit(self, values: dict) -> None:
+        """Ask for the views of ``values`` (returns at once)."""
+        with self._lock:
+            self._pending = dict(values)
+            if self._busy:
+                return
+            self._busy = True
+            self._idle.clear()
+        self._pool.submit(self._run)
+
+    def _run(self):
+        while True:
+            with self._lock:
+                v, self._pending = self._pending, None
+                if v is None:
+                    self._busy = False
+                    self._idle.set()
+                    return
+            self.computed.append(v)
+            try:
+                result = self.compute(v)
+                self.schedule(functools.partial(self.apply, result))
+            except Exception as exc:  # keep the runner alive; the app shows the views it can
+                self.errors.append(exc)
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block until nothing is running or pending; False on time-out [s]."""
+        return self._idle.wait(timeout)
+
+    def close(self):
+        """Stop the worker thread (pending values are dropped)."""
+        with self._lock:
+            self._pending = None
+        self._pool.shutdown(wait=False, cancel_futures=True)
+
+
+# -- the app ---------------------------------------------------------------------------------------
+
+def missing_dependencies() -> list:
+    """Import names of the app's optional dependencies that are not installed."""
+    import importlib.util
+    return [m for m in EXPLORE_EXTRA if importlib.util.find_spec(m) is None]
+
+
+def _require():
+    missing = missing_dependencies()
+    if missing:
+        raise ReliefValveError(f"the explorer needs {' and '.join(missing)}: "
+                               f"pip install 'reliefvalve_lti[explore]'")
+
+
+def _load(params):
+    if isinstance(params, (str, bytes)) or hasattr(params, "__fspath__"):
+        return ValveParameters.from_toml(params)
+    return resolve_params(params)
+
+
+def explorer_app(params=None, *, flow=None, model: str = "original"):
+    """The explorer as a Panel layout (shows in Jupyter; served by :func:`serve`).
+
+    Parameters
+    ----------
+    params : ValveParameters or path, optional
+        The valve (a TOML parameter file is read with
+        :meth:`~reliefvalve_lti.parameters.ValveParameters.from_toml`); default Table 3.
+    flow : float, optional
+        Initial flow [m^3/s]; default the operating flow.
+    model : {"original", "contrast"}
+        Initial valve variant.
+
+    Returns
+    -------
+    panel.viewable.Viewable
+        Sliders, the pole map with its mode table, the Bode plots, the step response and
+        the verdict line.
+
+    Raises
+    ------
+    ReliefValveError
+        When Panel or Bokeh is missing (the message says what to install).
+    """
+    _require()
+    from .plotting.explorer import build_app
+    ex = Explorer(_load(params), flow=flow, model=model)
+    return build_app(ex, runner=LatestOnly)
+
+
+def serve(params=None, *, flow=None, model: str = "original", port: int | None = None, show: bool = False,
+          on_ready=None):
+    """Serve the explorer at ``http://127.0.0.1:PORT/`` until interrupted.
+
+    Parameters
+    ----------
+    params : ValveParameters or path, optional
+        As :func:`explorer_app`.
+    flow : float, optional
+        Initial flow [m^3/s].
+    model : {"original", "contrast"}
+    port : int, optional
+        TCP port; default a free one.  Only the loopback address 127.0.0.1 is bound.
+    show : bool
+        Open a browser.
+    on_ready : callable, optional
+        ``on_ready(url)`` once the server listens (the CLI prints the address).
+
+    Returns
+    -------
+    None
+        When the server stops (Ctrl-C raises ``KeyboardInterrupt`` after stopping it).
+    """
+    _require()
+    p = _load(params)
+    Explorer(p, flow=flow, model=model)   # bad initial values fail here, before serving
+    from .plotting.explorer import serve_app
+    serve_app(lambda: explorer_app(p, flow=flow, model=model), port=port, show=show, on_ready=on_ready)
