@@ -465,9 +465,9 @@ class StepView:
         m = self.metrics
         reach = (f"reach time {1e3 * m['reach_time']:.1f} ms" if np.isfinite(m["reach_time"])
                  else "not reached in the run")
-        return (f"step 0 -> {to_lpm(self.flow):.4g} L/min ({self.model} valve): {reach}, overshoot "
+        return (f"step from rest to {to_lpm(self.flow):.4g} L/min ({self.model} valve): {reach}, overshoot "
                 f"{100 * m['overshoot']:.1f} %, final p_s {to_mpa(m['final_p_s']):.3f} MPa, ripple "
-                f"{m['ripple']:.3g} Pa")
+                f"{to_mpa(m['ripple']):.3g} MPa")
 
 
 def step_view(params=None, *, flow=None, model: str = "original") -> StepView:
@@ -629,7 +629,7 @@ def missing_dependencies() -> list:
 def _require():
     missing = missing_dependencies()
     if missing:
-        raise ReliefValveError(f"the explorer needs {' and '.join(missing)}: "
+        raise ReliefValveError(f"the explorer needs {' and '.join(missing)}, which are not installed: "
                                f"pip install 'reliefvalve_lti[explore]'")
 
 
@@ -692,8 +692,8 @@ def serve(params=None, *, flow=None, model: str = "original", port: int | None =
     None
         When the server stops (Ctrl-C raises ``KeyboardInterrupt`` after stopping it).
     """
-    _require()
     p = _load(params)
-    Explorer(p, flow=flow, model=model)   # bad initial values fail here, before serving
+    linear_views(p, flow=flow, model=model)   # bad initial values (e.g. the main stage closed) fail here
+    _require()
     from .plotting.explorer import serve_app
     serve_app(lambda: explorer_app(p, flow=flow, model=model), port=port, show=show, on_ready=on_ready)

@@ -23,10 +23,11 @@ SUBCOMMANDS = {
     "uncertainty": ["uncertainty", "--samples", "4"],
     "recommend": ["recommend", "--min-damping", "0.05", "--flow-range", "30:90L/min"],
     "figures": ["figures", "--only", "core"],
+    "explore": ["explore"],
 }
 """Each subcommand with the smallest valid arguments."""
 
-NEED_MAIN_OPEN = {"coefficients", "poles", "loops", "margins", "condition", "locus", "figures"}
+NEED_MAIN_OPEN = {"coefficients", "poles", "loops", "margins", "condition", "locus", "figures", "explore"}
 
 CASES = [
     # (id, extra arguments, text the error line must contain)

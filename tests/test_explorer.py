@@ -224,7 +224,7 @@ def test_cli_says_what_to_install_when_panel_is_missing(monkeypatch, capsys):
     assert main(["explore"]) == 2
     out, err = capsys.readouterr()
     assert out == ""
-    assert err == ("reliefvalve: error: explore needs panel and bokeh, which are not installed: "
+    assert err == ("reliefvalve: error: the explorer needs panel and bokeh, which are not installed: "
                    "pip install 'reliefvalve_lti[explore]'\n")
 
 

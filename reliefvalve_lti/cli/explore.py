@@ -38,12 +38,8 @@ def _port(text):
 
 
 def cmd_explore(args):
-    from ..explorer import serve, missing_dependencies
+    from ..explorer import serve
     port = _port(args.port)
-    missing = missing_dependencies()
-    if missing:
-        raise CLIError(f"explore needs {' and '.join(missing)}, which are not installed: "
-                       f"pip install 'reliefvalve_lti[explore]'")
     params, flow = resolve(args)
 
     def ready(url):

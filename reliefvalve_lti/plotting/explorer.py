@@ -91,7 +91,7 @@ def _figures():
 def _linear_update(views, m):
     """Write :class:`~reliefvalve_lti.explorer.LinearViews` (or an error text) into the figures."""
     if isinstance(views, str):
-        m["verdict"].text = html.escape(views)
+        m["verdict"].text = html.escape(views, quote=False)
         m["verdict"].styles = {"font-size": "15px", "font-weight": "bold", "color": "#7f7f7f"}
         return
     tab = views.pole_table()
@@ -101,9 +101,9 @@ def _linear_update(views, m):
     im_max = max(abs(i) for _, i in near) or 1.0
     m["pole_map"].x_range.update(start=1.15 * re_min, end=-0.1 * re_min)
     m["pole_map"].y_range.update(start=-1.15 * im_max, end=1.15 * im_max)
-    far = [md.name for md in views.modes if md.omega_n >= _FAR]
-    m["pole_map"].title.text = ("poles of the coupled model (p_s/Q)" +
-                                (f"; off the frame: {', '.join(far)}" if far else ""))
+    far = sum(1 for r, i in zip(tab["re"], tab["im"]) if abs(complex(r, i)) >= _FAR)
+    m["pole_map"].title.text = ("poles of the coupled model" +
+                                (f" ({far} off the frame, see the table)" if far else ""))
     b = views.bode
     mag, ph = b.magnitude_db, b.phase_deg
     data = {"omega": b.omega}
@@ -113,9 +113,9 @@ def _linear_update(views, m):
     m["bode"].data = data
     m["bode_mag"].title.text = f"Bode: {b.title}"
     v = views.verdict
-    m["verdict"].text = html.escape(v.text)
+    m["verdict"].text = html.escape(v.text, quote=False)
     m["verdict"].styles = {"font-size": "15px", "font-weight": "bold", "color": "#2ca02c" if v.stable else "#d62728"}
-    rows = "".join(f"<tr><td>{html.escape(md.name)}</td><td>{md.zeta:.4f}</td></tr>" for md in views.modes)
+    rows = "".join(f"<tr><td>{html.escape(md.name, quote=False)}</td><td>{md.zeta:.4f}</td></tr>" for md in views.modes)
     m["modes"].text = ("<table style='font-size:12px'><tr><th align='left'>mode</th><th>damping ratio</th></tr>"
                        f"{rows}</table>")
 
@@ -123,12 +123,12 @@ def _linear_update(views, m):
 def _step_update(view, m):
     """Write :class:`~reliefvalve_lti.explorer.StepView` (or an error text) into the figures."""
     if isinstance(view, str):
-        m["step_text"].text = html.escape(view)
+        m["step_text"].text = html.escape(view, quote=False)
         m["step"].data = dict(t=[], p_s=[])
         return
     t, p = view.trace()
     m["step"].data = dict(t=t, p_s=to_mpa(p))
-    m["step_text"].text = html.escape(view.text)
+    m["step_text"].text = html.escape(view.text, quote=False)
 
 
 def _scheduler(doc):
@@ -173,8 +173,9 @@ def build_app(explorer, runner):
     caption = "label" if "label" in pn.widgets.FloatSlider.param else "name"
     sliders = {}
     for s in explorer.sliders:
-        sliders[s.name] = pn.widgets.FloatSlider(**{caption: s.label}, start=s.start, end=s.end, step=s.step,
-                                                 value=explorer.values[s.name], width=280,
+        v = explorer.values[s.name]     # a valve outside the default range widens it
+        sliders[s.name] = pn.widgets.FloatSlider(**{caption: s.label}, start=min(s.start, v), end=max(s.end, v),
+                                                 step=s.step, value=v, width=280,
                                                  css_classes=[f"slider-{s.name}"])
     model = pn.widgets.RadioButtonGroup(**{caption: "valve"}, options=list(explorer.models),
                                         value=explorer.values["model"], width=280)
