@@ -33,7 +33,7 @@ TARGET = 0.200   # [s] per update of the linear views, on the 2-core machine
 def _models():
     try:
         from reliefvalve_lti.plotting import explorer as app
-        return app, app._figures()
+        return app, app.make_models()
     except ImportError:      # without the 'explore' extra: time the callbacks alone
         return None, None
 
@@ -60,19 +60,19 @@ def main(n=50):
     values = [dict(ex.values, d_r2=float(d)) for d in np.round(np.linspace(0.3, 1.6, n), 3)]
     ex.linear(values[0]), ex.step(values[0])          # warm: lambdify, compiled kernels
     if app is not None:
-        app._linear_update(ex.linear(values[0]), models)
-        app._step_update(ex.step(values[0]), models)
+        app.draw_linear(ex.linear(values[0]), models)
+        app.draw_step(ex.step(values[0]), models)
     lin, stp = [], []
     for v in values:
         t0 = time.perf_counter()
         r = ex.linear(v)
         if app is not None:
-            app._linear_update(r, models)
+            app.draw_linear(r, models)
         lin.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
         r = ex.step(v)
         if app is not None:
-            app._step_update(r, models)
+            app.draw_step(r, models)
         stp.append(time.perf_counter() - t0)
     naive(0.8)
     nv = []

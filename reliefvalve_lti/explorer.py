@@ -55,7 +55,7 @@ from .units import from_lpm, from_mm, to_lpm, to_mm, to_mpa, to_si
 
 __all__ = ["SliderSpec", "SLIDERS", "apply_values", "initial_values", "Mode", "Verdict", "LinearViews",
            "StepView", "linear_views", "step_view", "verdict", "Explorer", "LatestOnly", "explorer_app",
-           "serve", "missing_dependencies", "EXPLORE_EXTRA", "DEFAULT_OMEGA"]
+           "serve", "missing_dependencies", "load_params", "EXPLORE_EXTRA", "DEFAULT_OMEGA"]
 
 DEFAULT_OMEGA = np.logspace(0.0, 6.0, 400)
 """Frequencies of the Bode views [rad/s] (1 to 1e6 rad/s, every corner of the loops at Table 3
@@ -633,7 +633,8 @@ def _require():
                                f"pip install 'reliefvalve_lti[explore]'")
 
 
-def _load(params):
+def load_params(params=None):
+    """A :class:`ValveParameters` from ``params``: itself, a TOML file's path, or None for Table 3."""
     if isinstance(params, (str, bytes)) or hasattr(params, "__fspath__"):
         return ValveParameters.from_toml(params)
     return resolve_params(params)
@@ -665,7 +666,7 @@ def explorer_app(params=None, *, flow=None, model: str = "original"):
     """
     _require()
     from .plotting.explorer import build_app
-    ex = Explorer(_load(params), flow=flow, model=model)
+    ex = Explorer(load_params(params), flow=flow, model=model)
     return build_app(ex, runner=LatestOnly)
 
 
@@ -692,7 +693,7 @@ def serve(params=None, *, flow=None, model: str = "original", port: int | None =
     None
         When the server stops (Ctrl-C raises ``KeyboardInterrupt`` after stopping it).
     """
-    p = _load(params)
+    p = load_params(params)
     linear_views(p, flow=flow, model=model)   # bad initial values (e.g. the main stage closed) fail here
     _require()
     from .plotting.explorer import serve_app

@@ -79,7 +79,7 @@ def explorer_server(*args, timeout=120.0):
 
 
 @contextlib.contextmanager
-def chromium(size=(1400, 960)):
+def chromium(size=(1360, 1000)):
     """A headless Chromium driven by Selenium, with a fresh profile; quit (and its driver stopped
     by its pid) at the end."""
     from selenium import webdriver

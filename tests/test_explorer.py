@@ -140,7 +140,7 @@ def test_callbacks_return_a_message_when_there_is_no_answer():
 def test_explorer_starts_from_a_parameter_file(tmp_path):
     f = tmp_path / "valve.toml"
     f.write_text('d_r2 = "0.5 mm"\nV_A = "1 L"\n')
-    p = ex_mod._load(f)
+    p = ex_mod.load_params(f)
     assert Explorer(p).values == {"d_r2": 0.5, "flow": 90.0, "V_A": 1000.0, "model": "original"}
 
 

@@ -28,7 +28,7 @@ import socket
 
 from ..units import to_mpa
 
-__all__ = ["build_app", "serve_app", "BODE_KEYS", "free_port"]
+__all__ = ["build_app", "serve_app", "BODE_KEYS", "free_port", "make_models", "draw_linear", "draw_step"]
 
 BODE_KEYS = {"main": "main loop", "pilot": "pilot loop", "coupled": "p_s/Q (re DC)"}
 """Column key of the ``bode`` source -> label of the :class:`~reliefvalve_lti.loops.BodeData`."""
@@ -45,12 +45,13 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _figures():
+def make_models():
+    """The figures and texts of the explorer, as ``{name: Bokeh model}`` (see the module docstring)."""
     from bokeh.models import ColumnDataSource, Div, HoverTool, Range1d
     from bokeh.plotting import figure
 
     poles = ColumnDataSource(dict(re=[], im=[], mode=[], zeta=[]), name="poles")
-    fp = figure(width=_WIDTH, height=_HEIGHT, title="poles of the coupled model (p_s/Q)",
+    fp = figure(width=_WIDTH, height=_HEIGHT - 40, title="poles of the coupled model (p_s/Q)",
                 x_axis_label="Re p [rad/s]", y_axis_label="Im p [rad/s]", name="pole_map",
                 x_range=Range1d(-1, 1), y_range=Range1d(-1, 1), tools="pan,wheel_zoom,box_zoom,reset,save")
     r = fp.scatter("re", "im", source=poles, size=11, marker="x", line_width=2.5, color="#d62728")
@@ -76,19 +77,19 @@ def _figures():
     fm.legend.label_text_font_size = "9pt"
 
     step = ColumnDataSource(dict(t=[], p_s=[]), name="step")
-    fs = figure(width=_WIDTH, height=_HEIGHT, title="nonlinear step response of p_s",
+    fs = figure(width=2 * _WIDTH, height=_HEIGHT - 40, title="nonlinear step response of p_s",
                 x_axis_label="t [s]", y_axis_label="p_s [MPa]", name="step_plot",
                 tools="pan,wheel_zoom,box_zoom,reset,save")
     fs.line("t", "p_s", source=step, color="#1f77b4", line_width=2)
 
-    verdict = Div(text="", name="verdict", styles={"font-size": "15px", "font-weight": "bold"}, width=960)
+    verdict = Div(text="", name="verdict", styles={"font-size": "15px", "font-weight": "bold"}, width=1300)
     modes = Div(text="", name="modes", width=_WIDTH)
     step_text = Div(text="", name="step_text", width=_WIDTH)
     return dict(poles=poles, pole_map=fp, bode=bode, bode_mag=fm, bode_phase=fph, step=step, step_plot=fs,
                 verdict=verdict, modes=modes, step_text=step_text)
 
 
-def _linear_update(views, m):
+def draw_linear(views, m):
     """Write :class:`~reliefvalve_lti.explorer.LinearViews` (or an error text) into the figures."""
     if isinstance(views, str):
         m["verdict"].text = html.escape(views, quote=False)
@@ -120,7 +121,7 @@ def _linear_update(views, m):
                        f"{rows}</table>")
 
 
-def _step_update(view, m):
+def draw_step(view, m):
     """Write :class:`~reliefvalve_lti.explorer.StepView` (or an error text) into the figures."""
     if isinstance(view, str):
         m["step_text"].text = html.escape(view, quote=False)
@@ -128,6 +129,7 @@ def _step_update(view, m):
         return
     t, p = view.trace()
     m["step"].data = dict(t=t, p_s=to_mpa(p))
+    m["step_plot"].title.text = f"nonlinear step response of p_s (flow step from rest at t = {view.t_step:g} s)"
     m["step_text"].text = html.escape(view.text, quote=False)
 
 
@@ -168,7 +170,7 @@ def build_app(explorer, runner):
     """
     import panel as pn
 
-    m = _figures()
+    m = make_models()
     # Panel >= 1.9 calls a widget's caption `label` (`name` is deprecated there)
     caption = "label" if "label" in pn.widgets.FloatSlider.param else "name"
     sliders = {}
@@ -180,8 +182,8 @@ def build_app(explorer, runner):
     model = pn.widgets.RadioButtonGroup(**{caption: "valve"}, options=list(explorer.models),
                                         value=explorer.values["model"], width=280)
     schedule = _scheduler(pn.state.curdoc)
-    lin = runner(explorer.linear, lambda r: _linear_update(r, m), schedule)
-    stp = runner(explorer.step, lambda r: _step_update(r, m), schedule)
+    lin = runner(explorer.linear, lambda r: draw_linear(r, m), schedule)
+    stp = runner(explorer.step, lambda r: draw_step(r, m), schedule)
 
     def values():
         v = {k: w.value for k, w in sliders.items()}
@@ -197,14 +199,14 @@ def build_app(explorer, runner):
         w.param.watch(changed, "value")
 
     v0 = values()
-    _linear_update(explorer.linear(v0), m)
-    _step_update(explorer.step(v0), m)
+    draw_linear(explorer.linear(v0), m)
+    draw_step(explorer.step(v0), m)
 
     side = pn.Column(pn.pane.Markdown("### Valve", margin=(0, 10)), model, *sliders.values(),
                      pn.pane.Bokeh(m["step_text"]), width=310)
-    grid = pn.Column(pn.Row(pn.pane.Bokeh(m["pole_map"]), pn.Column(pn.pane.Bokeh(m["bode_mag"]),
-                                                                    pn.pane.Bokeh(m["bode_phase"]))),
-                     pn.Row(pn.pane.Bokeh(m["step_plot"]), pn.pane.Bokeh(m["modes"])))
+    grid = pn.Column(pn.Row(pn.Column(pn.pane.Bokeh(m["pole_map"]), pn.pane.Bokeh(m["modes"])),
+                            pn.Column(pn.pane.Bokeh(m["bode_mag"]), pn.pane.Bokeh(m["bode_phase"]))),
+                     pn.pane.Bokeh(m["step_plot"]))
     layout = pn.Column(pn.pane.Markdown("## reliefvalve explorer", margin=(0, 10)), pn.pane.Bokeh(m["verdict"]),
                        pn.Row(side, grid))
     layout.explorer_models = m
