@@ -9,7 +9,9 @@ the functions of this module and imports no analysis module.
 Views
 -----
 :func:`linear_views` (one operating point, the full coupled linear model of Eqs. (19)-(27))
-    the poles grouped into modes (:func:`reliefvalve_lti.margins.pole_modes`); the Bode data of
+    the poles grouped into modes (:func:`reliefvalve_lti.margins.pole_modes`), each named after the
+    part of the valve that dominates it (:func:`reliefvalve_lti.modes.modes`, participation
+    factors) where that module is in the package; the Bode data of
     the main and pilot loops (Eqs. (32)/(34) and (28)/(31)) and of the coupled ``p_s/Q``
     (normalised by its DC gain); and a one-line :class:`Verdict`: stable or not, the least
     damping ratio ``zeta = -Re p/|p|`` and the mode it belongs to, and Condition I or II of the
@@ -37,6 +39,8 @@ from __future__ import annotations
 
 import concurrent.futures
 import functools
+import os
+import tempfile
 import threading
 from dataclasses import dataclass, field
 from typing import Callable
@@ -52,6 +56,11 @@ from .parameters import ValveParameters, resolve_params
 from .simulation import simulate_step
 from .steady_state import operating_point, resolve_flow
 from .units import from_lpm, from_mm, to_lpm, to_mm, to_mpa, to_si
+
+try:   # modes named by the parts of the valve that move in them (participation factors)
+    from .modes import modes as _named_modes
+except ImportError:   # a package without that module: modes are described by kind and frequency
+    _named_modes = None
 
 __all__ = ["SliderSpec", "SLIDERS", "apply_values", "initial_values", "Mode", "Verdict", "LinearViews",
            "StepView", "linear_views", "step_view", "verdict", "Explorer", "LatestOnly", "explorer_app",
@@ -200,7 +209,8 @@ class Mode:
     Attributes
     ----------
     name : str
-        Short description (kind and natural frequency).
+        Short description: the part of the valve that dominates the mode (where the ``modes``
+        module names it), the kind and the natural frequency.
     pole : complex
         The pole (the one with ``Im >= 0`` of a pair) [rad/s].
     omega_n : float
@@ -209,6 +219,9 @@ class Mode:
         Damping ratio ``-Re p/|p|`` [-].
     kind : str
         ``"pair"`` or ``"real"``.
+    part : str
+        The part(s) of the valve that move in the mode (``"pilot poppet"``, ``"main poppet +
+        chamber A"``, ...; participation factors), or ``""`` where not named.
     """
 
     name: str
@@ -216,6 +229,7 @@ class Mode:
     omega_n: float
     zeta: float
     kind: str
+    part: str = ""
 
     @property
     def frequency_hz(self) -> float:
@@ -223,12 +237,25 @@ class Mode:
         return self.omega_n / (2 * np.pi)
 
 
-def _modes(poles) -> list:
+def _part_names(p, q, model, op, poles):
+    """Name of the valve part(s) dominating each pole (participation factors, ``modes.modes``),
+    or None where that module is not in the package."""
+    if _named_modes is None:
+        return None
+    named = _named_modes(p, flow=q, model=model, op=op)
+    return [named.names[int(np.argmin(np.abs(named.poles - z)))] for z in poles]
+
+
+def _modes(poles, parts=None) -> list:
+    """Real poles and pairs (:func:`~reliefvalve_lti.margins.pole_modes`) with their names."""
     out = []
+    poles = np.asarray(poles)
     for m in pole_modes(poles):
-        name = (f"pair at {m.omega_n:.4g} rad/s ({m.omega_n / (2 * np.pi):.4g} Hz)" if m.kind == "pair"
-                else f"real pole at {m.pole.real:.4g} rad/s")
-        out.append(Mode(name, complex(m.pole), float(m.omega_n), float(m.zeta), m.kind))
+        where = (f"pair at {m.omega_n:.4g} rad/s ({m.omega_n / (2 * np.pi):.4g} Hz)" if m.kind == "pair"
+                 else f"real pole at {m.pole.real:.4g} rad/s")
+        part = parts[int(np.argmin(np.abs(poles - m.pole)))] if parts is not None else ""
+        name = f"{part} mode, {where}" if part else where
+        out.append(Mode(name, complex(m.pole), float(m.omega_n), float(m.zeta), m.kind, part))
     return out
 
 
@@ -320,7 +347,8 @@ def verdict(params=None, *, flow=None, model: str = "original", poles=None) -> V
     op = operating_point(p, q)
     if poles is None:
         poles = _poles(p, flow=q, model=model, op=op)
-    return _verdict(p, q, model, op, np.asarray(poles), _modes(poles))
+    poles = np.asarray(poles)
+    return _verdict(p, q, model, op, poles, _modes(poles, _part_names(p, q, model, op, poles)))
 
 
 def _verdict(p, q, model, op, poles, modes):
@@ -414,7 +442,7 @@ def linear_views(params=None, *, flow=None, model: str = "original", omega=None)
     w = DEFAULT_OMEGA if omega is None else np.asarray(omega, dtype=float)
     op = operating_point(p, q)
     poles = _poles(p, flow=q, model=model, op=op)
-    modes = _modes(poles)
+    modes = _modes(poles, _part_names(p, q, model, op, poles))
     tfs = loop_transfer_functions(p, flow=q, op=op)
     names = {"main loop": f"main-{model}", "pilot loop": f"pilot-{model}"}
     h = coupled_response(p, flow=q, model=model, omega=np.concatenate([[0.0], w]), op=op)
@@ -521,6 +549,36 @@ class Explorer:
     def __init__(self, params=None, *, flow=None, model: str = "original"):
         self.params = resolve_params(params)
         self.values = initial_values(self.params, flow=flow, model=model)
+
+    def load_file(self, data: bytes, name: str = "parameters.toml") -> dict:
+        """Start from the valve of a TOML parameter file (its content, e.g. an upload).
+
+        Parameters
+        ----------
+        data : bytes
+            The file's content (keys and units as :meth:`ValveParameters.from_toml`).
+        name : str
+            The file's name, for messages.
+
+        Returns
+        -------
+        dict
+            The new slider values (the file's valve at the current flow and variant).
+
+        Raises
+        ------
+        ParameterFileError, ParameterError
+            A malformed file or an implausible value (the explorer keeps its valve).
+        """
+        with tempfile.TemporaryDirectory() as d:
+            path = os.path.join(d, os.path.basename(name) or "parameters.toml")
+            with open(path, "wb") as fh:
+                fh.write(data)
+            p = ValveParameters.from_toml(path)
+        flow = next(s for s in SLIDERS if s.kind == "flow").from_display(self.values["flow"])
+        self.params = p
+        self.values = initial_values(p, flow=flow, model=self.values["model"])
+        return dict(self.values)
 
     def resolve(self, values: dict) -> tuple:
         """``(params, flow, model)`` of the values (see :func:`apply_values`)."""

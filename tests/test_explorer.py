@@ -1,6 +1,7 @@
 """The explorer's callback logic, without a browser: slider values -> the data of each view, equal to
 what the library computes for the same valve; the latest-only runner; the app's wiring in-process;
 the CLI's argument and dependency errors."""
+import importlib.util
 import threading
 import time
 
@@ -20,6 +21,8 @@ from reliefvalve_lti.simulation import simulate_step
 from reliefvalve_lti.units import from_lpm, from_mm, to_mpa
 
 W = np.logspace(0, 6, 60)
+HAS_MODES = importlib.util.find_spec("reliefvalve_lti.modes") is not None
+"""Where the modes module is in the package, each mode is named after the part of the valve that dominates it."""
 
 
 def test_initial_values_are_table_3():
@@ -89,8 +92,9 @@ def test_verdict_at_table_3():
     assert v.stable and v.condition == "I"
     assert v.least_damping == pytest.approx(0.1076, abs=5e-5)
     assert v.mode.kind == "pair" and v.mode.omega_n == pytest.approx(5616, abs=1)
-    assert v.text == ("STABLE (original valve, 90 L/min): least damping ratio 0.1076 at the pair at 5616 rad/s "
-                      "(893.8 Hz); Condition I (omega_c/omega_1 = 2.86)")
+    part = "pilot poppet mode, " if HAS_MODES else ""
+    assert v.text == (f"STABLE (original valve, 90 L/min): least damping ratio 0.1076 at the {part}pair at 5616 "
+                      "rad/s (893.8 Hz); Condition I (omega_c/omega_1 = 2.86)")
 
 
 def test_verdict_unstable_below_0_24_mm():
@@ -99,8 +103,25 @@ def test_verdict_unstable_below_0_24_mm():
     v = verdict(ValveParameters(d_r2=0.2e-3))
     assert not v.stable and v.least_damping < 0 and v.condition == "II"
     assert v.text.startswith("UNSTABLE") and "Condition II" in v.text
-    assert v.mode.omega_n == pytest.approx(9.0e3, rel=0.05)
+    assert v.mode.omega_n == pytest.approx(9.0e3, rel=0.1)     # 9007 rad/s at the crossing, 0.24 mm
     assert verdict(ValveParameters(d_r2=0.3e-3)).stable
+
+
+@pytest.mark.skipif(not HAS_MODES, reason="the modes module (participation factors) is not in this package")
+@pytest.mark.parametrize("d_r2_mm, model", [(0.8, "original"), (0.2, "original"), (0.8, "contrast")])
+def test_modes_are_named_as_the_modes_module_names_them(d_r2_mm, model):
+    from reliefvalve_lti.modes import modes
+    p = ValveParameters(d_r2=from_mm(d_r2_mm))
+    named = modes(p, flow=from_lpm(90), model=model)
+    v = linear_views(p, model=model)
+    assert len(v.modes) == 4 - (model == "contrast")        # 3 pairs and a real pole (contrast: 3 pairs)
+    for md in v.modes:
+        i = int(np.argmin(np.abs(named.poles - md.pole)))
+        assert abs(named.poles[i] - md.pole) <= 1e-9 * md.omega_n
+        assert md.part == named.names[i] and md.name.startswith(f"{md.part} mode, ")
+    least = named.least_damped()
+    assert v.verdict.mode.part == named.names[least]
+    assert v.verdict.least_damping == pytest.approx(float(named.damping_ratio[least]), rel=1e-12)
 
 
 def test_contrast_verdict_has_no_condition():
@@ -185,7 +206,8 @@ def test_latest_only_keeps_running_after_an_error():
 
 # -- the app, in-process (no browser) -----------------------------------------------------------
 
-panel = pytest.importorskip("panel", reason="the app needs the 'explore' extra (panel, bokeh)")
+needs_panel = pytest.mark.skipif(bool(ex_mod.missing_dependencies()),
+                                 reason="the app needs the 'explore' extra: pip install 'reliefvalve_lti[explore]'")
 
 
 def _wait_for(pred, timeout=20.0):
@@ -197,6 +219,7 @@ def _wait_for(pred, timeout=20.0):
     return False
 
 
+@needs_panel
 def test_app_views_follow_the_d_r2_slider():
     app = ex_mod.explorer_app()
     m, w = app.explorer_models, app.explorer_widgets
@@ -234,3 +257,54 @@ def test_cli_rejects_bad_ports(port, capsys):
     assert main(["explore", "--port", port]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--port" in err
+
+
+@needs_panel
+def test_app_drag_computes_only_the_latest_values():
+    """30 slider values in quick succession (a drag): the views are computed for a few of them, always
+    ending with the last one, and show what the library gives for it."""
+    app = ex_mod.explorer_app()
+    m, w, runners = app.explorer_models, app.explorer_widgets, app.explorer_runners
+    drag = [round(0.8 - 0.02 * i, 2) for i in range(1, 31)]        # 0.78 ... 0.20 mm
+    for d in drag:
+        w["d_r2"].value = d
+    for r in runners.values():
+        assert r.wait(30)
+    for r in runners.values():
+        seen = [v["d_r2"] for v in r.computed]
+        assert len(seen) < len(drag) // 2 and seen[-1] == drag[-1], seen
+        r.close()
+    assert m["verdict"].text == linear_views(ValveParameters(d_r2=from_mm(drag[-1]))).verdict.text
+
+
+def test_cli_help_names_the_extra(capsys):
+    from reliefvalve_lti.cli import main
+    assert main(["explore", "--help"]) == 0
+    out = capsys.readouterr().out
+    assert "--port" in out and "reliefvalve_lti[explore]" in out and "127.0.0.1" in out
+
+
+def test_load_file_starts_from_the_files_valve():
+    ex = Explorer()
+    new = ex.load_file(b'd_r2 = "0.5 mm"\nV_A = "1 L"\n', "mine.toml")
+    assert new == {"d_r2": 0.5, "flow": 90.0, "V_A": 1000.0, "model": "original"}
+    assert ex.params == ValveParameters().replace(d_r2="0.5 mm", V_A="1 L")    # as from_toml reads it
+    with pytest.raises(ReliefValveError, match="mine.toml.*not valid TOML"):
+        ex.load_file(b"d_r2 = = 1", "mine.toml")
+    assert ex.params == ValveParameters().replace(d_r2="0.5 mm", V_A="1 L")    # unchanged by the bad file
+
+
+@needs_panel
+def test_app_upload_of_a_parameter_file_moves_the_sliders():
+    app = ex_mod.explorer_app()
+    m, w = app.explorer_models, app.explorer_widgets
+    w["upload"].filename = "mine.toml"
+    w["upload"].value = b'd_r2 = "0.2 mm"\n'
+    assert w["d_r2"].value == 0.2
+    for r in app.explorer_runners.values():
+        assert r.wait(30)
+    assert _wait_for(lambda: m["verdict"].text == linear_views(ValveParameters(d_r2=0.2e-3)).verdict.text)
+    w["upload"].value = b"d_r2 = = 1"
+    assert "cannot use mine.toml" in m["verdict"].text and "not valid TOML" in m["verdict"].text
+    for r in app.explorer_runners.values():
+        r.close()

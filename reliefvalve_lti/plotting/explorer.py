@@ -198,11 +198,31 @@ def build_app(explorer, runner):
     for w in list(sliders.values()) + [model]:
         w.param.watch(changed, "value")
 
+    upload = pn.widgets.FileInput(accept=".toml", width=280)
+
+    def uploaded(event):
+        if not event.new:
+            return
+        try:
+            new = explorer.load_file(event.new, upload.filename or "parameters.toml")
+        except ValueError as exc:        # the package's errors (ParameterFileError, ParameterError)
+            m["verdict"].text = html.escape(f"cannot use {upload.filename}: {exc}", quote=False)
+            return
+        for k, w in sliders.items():
+            w.start, w.end = min(w.start, new[k]), max(w.end, new[k])
+        with pn.io.hold():
+            for k, w in sliders.items():
+                w.value = new[k]
+        changed()
+
+    upload.param.watch(uploaded, "value")
+
     v0 = values()
     draw_linear(explorer.linear(v0), m)
     draw_step(explorer.step(v0), m)
 
     side = pn.Column(pn.pane.Markdown("### Valve", margin=(0, 10)), model, *sliders.values(),
+                     pn.pane.Markdown("parameter file (TOML):", margin=(0, 10)), upload,
                      pn.pane.Bokeh(m["step_text"]), width=310)
     grid = pn.Column(pn.Row(pn.Column(pn.pane.Bokeh(m["pole_map"]), pn.pane.Bokeh(m["modes"])),
                             pn.Column(pn.pane.Bokeh(m["bode_mag"]), pn.pane.Bokeh(m["bode_phase"]))),
@@ -211,7 +231,7 @@ def build_app(explorer, runner):
                        pn.Row(side, grid))
     layout.explorer_models = m
     layout.explorer_runners = {"linear": lin, "step": stp}
-    layout.explorer_widgets = dict(sliders, model=model)
+    layout.explorer_widgets = dict(sliders, model=model, upload=upload)
     return layout
 
 
