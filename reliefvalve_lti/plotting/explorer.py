@@ -133,20 +133,25 @@ def draw_step(view, m):
     m["step_text"].text = html.escape(view.text, quote=False)
 
 
-def _scheduler(doc):
-    """Where a finished computation may change the figures: the Bokeh session's next tick, the
-    notebook's event loop, or at once."""
-    loop = None
+def _scheduler(doc, push=None):
+    """Where a finished computation may change the figures: the Bokeh session's next tick (server),
+    the kernel's event loop followed by ``push()`` (a notebook, where Bokeh models changed in place
+    must be pushed to the page), or at once (no event loop)."""
     try:
         loop = asyncio.get_running_loop()
     except RuntimeError:
         loop = None
 
+    def in_notebook(fn):
+        fn()
+        if push is not None:
+            push()
+
     def schedule(fn):
         if doc is not None and getattr(doc, "session_context", None) is not None:
             doc.add_next_tick_callback(fn)
         elif loop is not None and loop.is_running():
-            loop.call_soon_threadsafe(fn)
+            loop.call_soon_threadsafe(in_notebook, fn)
         else:
             fn()
     return schedule
@@ -181,7 +186,8 @@ def build_app(explorer, runner):
                                                  css_classes=[f"slider-{s.name}"])
     model = pn.widgets.RadioButtonGroup(**{caption: "valve"}, options=list(explorer.models),
                                         value=explorer.values["model"], width=280)
-    schedule = _scheduler(pn.state.curdoc)
+    shown = []       # the layout, once built (pushed to a notebook page after each update)
+    schedule = _scheduler(pn.state.curdoc, push=lambda: pn.io.push_notebook(*shown))
     lin = runner(explorer.linear, lambda r: draw_linear(r, m), schedule)
     stp = runner(explorer.step, lambda r: draw_step(r, m), schedule)
 
@@ -229,6 +235,7 @@ def build_app(explorer, runner):
                      pn.pane.Bokeh(m["step_plot"]))
     layout = pn.Column(pn.pane.Markdown("## reliefvalve explorer", margin=(0, 10)), pn.pane.Bokeh(m["verdict"]),
                        pn.Row(side, grid))
+    shown.append(layout)
     layout.explorer_models = m
     layout.explorer_runners = {"linear": lin, "step": stp}
     layout.explorer_widgets = dict(sliders, model=model, upload=upload)
