@@ -48,9 +48,9 @@ from typing import Callable
 import numpy as np
 
 from .errors import ReliefValveError
-from .linear_model import MODELS, check_model, poles as _poles
+from .linear_model import MODELS, OUTPUT_NAMES, check_model, poles as _poles, state_space
 from .loops import BodeData, bode_data, loop_transfer_functions
-from .margins import coupled_response, pole_modes
+from .margins import pole_modes
 from .normalisation import DEFAULT_TOLERANCE, condition_errors, normalisation_roots
 from .parameters import ValveParameters, resolve_params
 from .simulation import simulate_step
@@ -445,11 +445,12 @@ def linear_views(params=None, *, flow=None, model: str = "original", omega=None)
     modes = _modes(poles, _part_names(p, q, model, op, poles))
     tfs = loop_transfer_functions(p, flow=q, op=op)
     names = {"main loop": f"main-{model}", "pilot loop": f"pilot-{model}"}
-    h = coupled_response(p, flow=q, model=model, omega=np.concatenate([[0.0], w]), op=op)
-    dc = float(np.abs(h[0]))
-    loops = bode_data({k: tfs[v] for k, v in names.items()}, omega=w)
-    bode = BodeData(omega=w, response={**loops.response, "p_s/Q (re DC)": h[1:] / dc},
-                    title=f"{model} valve, {to_lpm(q):.4g} L/min, d_r2 = {to_mm(p.d_r2):.3g} mm", units="-")
+    ps_q = state_space(p, flow=q, model=model, op=op)[OUTPUT_NAMES[model].index("p_s"), 0]
+    dc = abs(float(np.real(ps_q.dcgain())))
+    systems = {k: tfs[v] for k, v in names.items()}
+    systems["p_s/Q (re DC)"] = ps_q * (1.0 / dc)
+    bode = bode_data(systems, omega=w, units="-",
+                     title=f"{model} valve, {to_lpm(q):.4g} L/min, d_r2 = {to_mm(p.d_r2):.3g} mm")
     return LinearViews(p, float(q), model, poles, modes, bode, dc, names, _verdict(p, q, model, op, poles, modes))
 
 

@@ -66,9 +66,10 @@ def test_linear_views_equal_the_library(d_r2_mm, flow_lpm, model):
     ref = bode_data({"main loop": tfs[f"main-{model}"], "pilot loop": tfs[f"pilot-{model}"]}, omega=v.bode.omega)
     for label in ("main loop", "pilot loop"):
         np.testing.assert_allclose(v.bode.response[label], ref.response[label], rtol=1e-12)
+    # p_s/Q: the state-space model evaluated on the grid, against the modal route of coupled_response
     h = coupled_response(p, flow=q, model=model, omega=np.concatenate([[0.0], v.bode.omega]))
-    np.testing.assert_allclose(v.bode.response["p_s/Q (re DC)"], h[1:] / abs(h[0]), rtol=1e-12)
-    assert v.coupled_dc_gain == pytest.approx(abs(h[0]), rel=1e-12)
+    np.testing.assert_allclose(v.bode.response["p_s/Q (re DC)"], h[1:] / abs(h[0]), rtol=1e-9)
+    assert v.coupled_dc_gain == pytest.approx(abs(h[0]), rel=1e-9)
     assert v.verdict.least_damping == pytest.approx(min_damping(p, flow=q, model=model), rel=1e-12)
     assert v.verdict.stable == bool(np.all(v.poles.real < 0))
     tab = v.pole_table()
