@@ -48,6 +48,7 @@ from typing import Callable
 import numpy as np
 
 from .errors import ReliefValveError
+from .export import write_csv
 from .linear_model import MODELS, OUTPUT_NAMES, check_model, poles as _poles, state_space
 from .loops import BodeData, bode_data, loop_transfer_functions
 from .margins import pole_modes
@@ -344,7 +345,7 @@ def verdict(params=None, *, flow=None, model: str = "original", poles=None) -> V
     p = resolve_params(params)
     q = resolve_flow(p, flow)
     check_model(model)
-    op = operating_point(p, q)
+    op = operating_point(p, flow=q)
     if poles is None:
         poles = _poles(p, flow=q, model=model, op=op)
     poles = np.asarray(poles)
@@ -396,6 +397,17 @@ class LinearViews:
     loop_names: dict
     verdict: Verdict
 
+    def plot(self, ax=None, **kwargs):
+        """Bode plot of the loops and of ``p_s/Q`` (:meth:`BodeData.plot`); returns what it drew."""
+        return self.bode.plot(ax=ax, **kwargs)
+
+    def to_csv(self, path=None) -> str:
+        """The poles with their modes as CSV (``re``, ``im`` [rad/s], ``mode``, ``zeta`` [-]); written
+        atomically to ``path`` if given.  Returns the text."""
+        tab = self.pole_table()
+        return write_csv(path, {"re [rad/s]": tab["re"], "im [rad/s]": tab["im"], "mode": tab["mode"],
+                                "zeta [-]": tab["zeta"]})
+
     def pole_table(self) -> dict:
         """Every pole with its mode: ``{"re": [rad/s], "im": [rad/s], "mode": [str], "zeta": [-]}``."""
         out = {"re": [], "im": [], "mode": [], "zeta": []}
@@ -440,7 +452,7 @@ def linear_views(params=None, *, flow=None, model: str = "original", omega=None)
     q = resolve_flow(p, flow)
     check_model(model)
     w = DEFAULT_OMEGA if omega is None else np.asarray(omega, dtype=float)
-    op = operating_point(p, q)
+    op = operating_point(p, flow=q)
     poles = _poles(p, flow=q, model=model, op=op)
     modes = _modes(poles, _part_names(p, q, model, op, poles))
     tfs = loop_transfer_functions(p, flow=q, op=op)
@@ -482,6 +494,15 @@ class StepView:
     t_step: float
     model: str
     flow: float
+
+    def plot(self, ax=None, **kwargs):
+        """``p_s(t)`` (:func:`reliefvalve_lti.plotting.explorer.plot_step_view`); returns the line."""
+        from .plotting.explorer import plot_step_view
+        return plot_step_view(self, ax=ax, **kwargs)
+
+    def to_csv(self, path=None) -> str:
+        """``t`` [s] and ``p_s`` [Pa] as CSV; written atomically to ``path`` if given.  Returns the text."""
+        return write_csv(path, {"t [s]": self.t, "p_s [Pa]": self.p_s})
 
     def trace(self, n_max: int = 3000) -> tuple:
         """``(t [s], p_s [Pa])`` thinned to at most about ``n_max`` samples (every k-th) for drawing."""

@@ -309,3 +309,21 @@ def test_app_upload_of_a_parameter_file_moves_the_sliders():
     assert "cannot use mine.toml" in m["verdict"].text and "not valid TOML" in m["verdict"].text
     for r in app.explorer_runners.values():
         r.close()
+
+
+def test_views_export_and_plot(tmp_path):
+    import matplotlib
+    matplotlib.use("Agg")
+    v = linear_views()
+    text = v.to_csv(tmp_path / "poles.csv")
+    assert (tmp_path / "poles.csv").read_text() == text
+    rows = text.strip().splitlines()
+    assert rows[0].startswith("re [rad/s],im [rad/s],mode,zeta [-]") and len(rows) == 1 + len(v.poles)
+    assert float(rows[1].split(",")[0]) == pytest.approx(v.poles[0].real, rel=1e-12)
+    s = step_view()
+    lines = s.to_csv().strip().splitlines()
+    assert lines[0] == "t [s],p_s [Pa]" and len(lines) == 1 + len(s.t)
+    line = s.plot()
+    np.testing.assert_array_equal(line.get_ydata(), to_mpa(s.p_s))
+    drawn = v.plot()
+    assert set(drawn) == {"main loop", "pilot loop", "p_s/Q (re DC)"}

@@ -28,7 +28,8 @@ import socket
 
 from ..units import to_mpa
 
-__all__ = ["build_app", "serve_app", "BODE_KEYS", "free_port", "make_models", "draw_linear", "draw_step"]
+__all__ = ["build_app", "serve_app", "BODE_KEYS", "free_port", "make_models", "draw_linear", "draw_step",
+           "plot_step_view"]
 
 BODE_KEYS = {"main": "main loop", "pilot": "pilot loop", "coupled": "p_s/Q (re DC)"}
 """Column key of the ``bode`` source -> label of the :class:`~reliefvalve_lti.loops.BodeData`."""
@@ -83,7 +84,7 @@ def make_models():
     fs.line("t", "p_s", source=step, color="#1f77b4", line_width=2)
 
     verdict = Div(text="", name="verdict", styles={"font-size": "15px", "font-weight": "bold"}, width=1300)
-    modes = Div(text="", name="modes", width=_WIDTH)
+    modes = Div(text="", name="modes", width=_WIDTH + 20)
     step_text = Div(text="", name="step_text", width=_WIDTH)
     return dict(poles=poles, pole_map=fp, bode=bode, bode_mag=fm, bode_phase=fph, step=step, step_plot=fs,
                 verdict=verdict, modes=modes, step_text=step_text)
@@ -117,7 +118,8 @@ def draw_linear(views, m):
     m["verdict"].text = html.escape(v.text, quote=False)
     m["verdict"].styles = {"font-size": "15px", "font-weight": "bold", "color": "#2ca02c" if v.stable else "#d62728"}
     rows = "".join(f"<tr><td>{html.escape(md.name, quote=False)}</td><td>{md.zeta:.4f}</td></tr>" for md in views.modes)
-    m["modes"].text = ("<table style='font-size:12px'><tr><th align='left'>mode</th><th>damping ratio</th></tr>"
+    m["modes"].text = ("<table style='font-size:12px'><tr><th align='left'>mode</th>"
+                       "<th style='white-space:nowrap'>damping ratio</th></tr>"
                        f"{rows}</table>")
 
 
@@ -131,6 +133,20 @@ def draw_step(view, m):
     m["step"].data = dict(t=t, p_s=to_mpa(p))
     m["step_plot"].title.text = f"nonlinear step response of p_s (flow step from rest at t = {view.t_step:g} s)"
     m["step_text"].text = html.escape(view.text, quote=False)
+
+
+def plot_step_view(view, ax=None, **kwargs):
+    """Matplotlib plot of a :class:`~reliefvalve_lti.explorer.StepView`: ``p_s`` [MPa] against
+    ``t`` [s]; returns the line."""
+    import matplotlib.pyplot as plt
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6.4, 4.4), layout="constrained")
+    (line,) = ax.plot(view.t, to_mpa(view.p_s), **kwargs)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("p_s [MPa]")
+    ax.set_title(view.text, fontsize=8)
+    ax.grid(True, alpha=0.3)
+    return line
 
 
 def _scheduler(doc, push=None):
