@@ -26,10 +26,12 @@ SUBCOMMANDS = {
     "circuit": ["circuit", "--line-length", "1 m"],
     "fit": ["fit", "trace.csv", "--out", "fitted.toml"],
     "report": ["report", "--quiet"],
+    "explore": ["explore"],
 }
 """Each subcommand with the smallest valid arguments."""
 
-NEED_MAIN_OPEN = {"coefficients", "poles", "loops", "margins", "condition", "locus", "figures", "circuit", "report"}
+NEED_MAIN_OPEN = {"coefficients", "poles", "loops", "margins", "condition", "locus", "figures", "circuit", "report",
+                  "explore"}
 WRITES = {"figures", "report"}
 """Subcommands that write an output folder (--out)."""
 
