@@ -48,6 +48,7 @@ _SUBMODULE_NAMES = {
     "ripple": ["PumpRipple", "pressure_ripple", "RippleSpectrum"],
     "traces": ["read_trace", "Trace", "TraceError"],
     "valve_report": ["valve_report", "ValveReport"],
+    "explorer": ["explorer_app", "Explorer"],
     "calibration": ["calibrate", "CalibrationResult", "fit_metrics", "MetricTarget", "MetricFitResult",
                     "CalibrationWarning"],
 }
