@@ -156,9 +156,18 @@ def amplitude_fit(params, flow, VA, E, maps):
     return _fit(start, targets, ("V_A", "E"), cases, flow, starts=REFINE_STARTS, bounds=bounds), start
 
 
+TITLE = "What the paper's numbers imply (calibration)"
+"""Heading of the section in REPORT.md."""
+
+
 def build(ctx, grid=GRID) -> Section:
     from ..plotting.calibration import plot_target_contours
     p, flow = ctx.params, ctx.flow
+    if not ctx.is_table3:
+        return Section("calibration", TITLE, "The section asks which E and V_A would make the paper's valve "
+                       "reproduce the paper's reported reach times and fluctuation amplitudes; it does not apply "
+                       "to another parameter set (changed: " + ", ".join(sorted(p.differences())) + "). Fit your "
+                       "own measurements with `reliefvalve fit` (`reliefvalve_lti.calibrate`).")
     body = []
     VA, E, maps = scan(p, flow, grid)
     # -- reach times ------------------------------------------------------------------------------
@@ -291,4 +300,4 @@ def build(ctx, grid=GRID) -> Section:
              f"amplitude fit, {3 * rt[0].size} for the map.", ""]
     ctx.cache["calibration"] = {"joint": joint, "per_case": per_case, "amplitude": amp, "map": (VA, E, maps),
                                 "max_spread": max_spread}
-    return Section("calibration", "What the paper's numbers imply (calibration)", "\n".join(body))
+    return Section("calibration", TITLE, "\n".join(body))

@@ -1,0 +1,51 @@
+"""`reliefvalve figures` for valves other than Table 3: pilot-stage changes, another rating, other
+volumes.  Every figure is written, REPORT.md says the paper comparison does not apply where it
+compares with Table 4, and every file follows the umask (0644 under 022)."""
+import os
+import stat
+
+import pytest
+
+from reliefvalve_lti import ValveParameters
+from reliefvalve_lti.cli import main
+from test_figures_command import EXPECTED   # the figures of each section (same folder)
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+VALVES = {
+    "pilot preload x_0 = 3 mm": ["--set", "x_0=3mm"],
+    "pilot spring k_2 = 30 N/mm": ["--set", "k_2=30N/mm"],
+    "pilot seat d_2 = 2.5 mm": ["--set", "d_2=2.5mm"],
+    "inlet volume V_A = 0.75 L": ["--set", "V_A=0.75L"],
+    "small valve rated 40 L/min (file)": ["--params", os.path.join(ROOT, "examples", "small_valve.toml")],
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(VALVES))
+def test_figures_for_another_valve(name, tmp_path, capsys):
+    out = tmp_path / "figs"
+    old = os.umask(0o022)
+    try:
+        status = main(["figures", *VALVES[name], "--out", str(out), "--quiet"])
+    finally:
+        os.umask(old)
+    err = capsys.readouterr().err
+    assert status == 0, err
+    # every figure but the one of the section about the paper's own numbers (Table 3 only)
+    expected = [f for k, names in EXPECTED.items() if k != "calibration" for f in names] + ["REPORT.md"]
+    for f in expected:
+        assert (out / f).is_file(), f
+        assert stat.S_IMODE(os.stat(out / f).st_mode) == 0o644, f
+    report = (out / "REPORT.md").read_text()
+    assert "**Parameter set differs from Table 3:**" in report
+    assert "The comparison with the paper's Table 4 does not apply" in report
+    assert "| Table 4 p_s |" not in report            # no Table 4 verdicts for another valve
+    assert "does not apply to another parameter set" in report           # the calibration section
+
+
+def test_the_valves_differ_from_table3():
+    """Each case really is another valve (the file's rating included)."""
+    small = ValveParameters.from_toml(os.path.join(ROOT, "examples", "small_valve.toml"))
+    assert small.rated_flow == pytest.approx(40 / 60e3, rel=1e-12)
+    assert {"d_1", "d_2", "V_A", "rated_flow"} <= set(small.differences())
