@@ -376,7 +376,7 @@ class LinearViews:
     modes : list of Mode
         Sorted by natural frequency.
     bode : BodeData
-        On :data:`DEFAULT_OMEGA` [rad/s]: ``"main loop"`` and ``"pilot loop"`` (dimensionless
+        On :data:`~reliefvalve_lti.explorer.DEFAULT_OMEGA` [rad/s]: ``"main loop"`` and ``"pilot loop"`` (dimensionless
         loop gains of the model's variant), ``"p_s/Q (re DC)"`` (the coupled response divided
         by its DC gain, dimensionless).
     coupled_dc_gain : float
@@ -398,7 +398,7 @@ class LinearViews:
     verdict: Verdict
 
     def plot(self, ax=None, **kwargs):
-        """Bode plot of the loops and of ``p_s/Q`` (:meth:`BodeData.plot`); returns what it drew."""
+        """Bode plot of the loops and of ``p_s/Q`` (:meth:`reliefvalve_lti.loops.BodeData.plot`); returns what it drew."""
         return self.bode.plot(ax=ax, **kwargs)
 
     def to_csv(self, path=None) -> str:
