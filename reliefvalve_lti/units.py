@@ -20,7 +20,7 @@ if TYPE_CHECKING:  # pragma: no cover
     import pint
 
 __all__ = ["ureg", "to_si", "format_quantity", "to_lpm", "from_lpm", "to_mm", "from_mm", "to_mpa", "from_mpa",
-           "LPM_PER_M3S", "MM_PER_M", "MPA_PER_PA"]
+           "to_ms", "to_display", "LPM_PER_M3S", "MM_PER_M", "MPA_PER_PA", "MS_PER_S"]
 
 # -- display units ----------------------------------------------------------------------------
 # The three display units of the toolkit's human-readable output (flows in L/min, lengths in mm,
@@ -33,6 +33,8 @@ MM_PER_M = 1.0e3
 """mm in one m (exact) [mm/m]."""
 MPA_PER_PA = 1.0e-6
 """MPa in one Pa (exact) [MPa/Pa]."""
+MS_PER_S = 1.0e3
+"""ms in one s (exact) [ms/s]; times are shown in ms."""
 
 
 def to_lpm(q):
@@ -63,6 +65,46 @@ def to_mpa(p):
 def from_mpa(p):
     """Pressure [MPa] -> [Pa]."""
     return p * 1.0e6
+
+
+def to_ms(t):
+    """Time [s] -> [ms]."""
+    return t * MS_PER_S
+
+
+_EXACT = {("m", "mm"): to_mm, ("m**3/s", "L/min"): to_lpm, ("Pa", "MPa"): to_mpa, ("s", "ms"): to_ms}
+
+
+def to_display(value, unit: str, display_unit: str | None):
+    """SI value(s) in ``unit`` converted to ``display_unit`` for human-readable output.
+
+    The toolkit's display units (mm, L/min, MPa, ms) go through the exact functions above
+    (:func:`to_mm`, :func:`to_lpm`, :func:`to_mpa`, :func:`to_ms`); any other pair through
+    pint.  ``display_unit`` None, empty or equal to ``unit`` returns the value unchanged.
+
+    Parameters
+    ----------
+    value : float or ndarray
+        Value(s) [unit].
+    unit : str
+        SI unit of ``value`` (pint syntax, e.g. ``"m**3"``, ``"N/m"``).
+    display_unit : str or None
+        Unit to show, e.g. ``"mL"``, ``"N/mm"``.
+
+    Examples
+    --------
+    >>> to_display(0.8e-3, "m", "mm")
+    0.8
+    >>> round(to_display(1.5e-3, "m**3", "mL"), 9)
+    1500.0
+    """
+    if not display_unit or display_unit == unit or unit in ("", "dimensionless", "1"):
+        return value
+    exact = _EXACT.get((unit, display_unit))
+    if exact is not None:
+        return exact(value)
+    reg = ureg()
+    return value * reg.Quantity(1.0, reg.parse_units(unit)).to(reg.parse_units(display_unit)).magnitude
 
 
 @functools.lru_cache(maxsize=1)

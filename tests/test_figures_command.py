@@ -130,3 +130,56 @@ def test_readme_benchmark_block_is_generated():
     begin = "<!-- BEGIN GENERATED: python bench/run_all.py --readme README.md -->\n"
     block = readme.split(begin, 1)[1].split("<!-- END GENERATED BENCH -->", 1)[0]
     assert block.strip() and block in results
+
+
+class _Terminal:
+    """A stderr that says it is a terminal (the progress bar shows only on one) and keeps what it gets."""
+
+    def __init__(self):
+        self.parts = []
+
+    def isatty(self):
+        return True
+
+    def write(self, text):
+        self.parts.append(text)
+        return len(text)
+
+    def flush(self):
+        pass
+
+    @property
+    def text(self):
+        return "".join(self.parts)
+
+
+@pytest.mark.parametrize("quiet", [False, True])
+def test_progress_bar_and_one_final_line(tmp_path, capsys, monkeypatch, quiet):
+    """On a terminal `figures` draws a progress bar over the report sections on stderr, unless
+    --quiet; either way it ends with one line on stdout naming what it wrote and where."""
+    term = _Terminal()
+    monkeypatch.setattr(sys, "stderr", term)
+    out = tmp_path / "figs"
+    rc = main(["figures", "--out", str(out), "--only", "core"] + (["--quiet"] if quiet else []))
+    stdout = capsys.readouterr().out
+    assert rc == 0
+    lines = stdout.splitlines()
+    assert len(lines) == 1
+    assert re.fullmatch(rf"wrote REPORT\.md and 1 figure \(2 files\) to {re.escape(str(out) + os.sep)} in \d+ s",
+                        lines[0])
+    assert sorted(os.listdir(out)) == ["REPORT.md", "static_pq_characteristic.png"]
+    if quiet:
+        assert term.text == ""
+    else:
+        assert "report sections" in term.text and "1/1" in term.text
+
+
+def test_final_line_when_not_a_terminal_and_help_says_so(tmp_path, capsys):
+    """Without a terminal there is no bar (nothing on stderr) but the final line is printed; --help
+    documents what --quiet suppresses."""
+    rc = main(["figures", "--out", str(tmp_path / "f"), "--only", "core"])
+    cap = capsys.readouterr()
+    assert rc == 0 and cap.err == "" and cap.out.startswith("wrote REPORT.md and 1 figure (2 files) to ")
+    assert main(["figures", "--help"]) == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert "no progress bar on stderr" in text and "the final line saying what was written where is still printed" in text

@@ -1,5 +1,6 @@
 """CLI: reliefvalve loops / margins / condition / locus (in-process)."""
 import json
+import re
 
 import numpy as np
 import pytest
@@ -11,6 +12,10 @@ from reliefvalve_lti.loops import loop_coefficients
 from reliefvalve_lti.margins import stability_analysis
 from reliefvalve_lti.normalisation import classify, dr2_ranges
 from reliefvalve_lti.units import from_lpm
+
+
+NAN = re.compile(r"\bnan\b", re.IGNORECASE)
+"""A 'nan' word in human output (not the letters inside 'resonant')."""
 
 
 def run(capsys, *argv):
@@ -117,13 +122,16 @@ def test_condition_json(capsys):
     assert float(head.split("omega_c/omega_1 = ")[1].split(",")[0]) == pytest.approx(cl.ratio, rel=5e-6)
     assert float(head.split("K_h1/K_m1 = ")[1].split(":")[0]) == pytest.approx(cl.K, rel=5e-6)
     (row,) = table_rows(out, "omega_beta")
-    assert float(row[1]) == pytest.approx(float(cl.roots.omega_beta), rel=5e-6)
+    assert row[1] == "[rad/s]" and float(row[2]) == pytest.approx(float(cl.roots.omega_beta), rel=5e-6)
     r = dr2_ranges()
     (row,) = [line for line in out.splitlines() if line.startswith("Condition I ")]
     assert float(row.split()[-2]) == pytest.approx(r.condition_I_min * 1e3, rel=5e-4)   # d_r2 range [mm]
     lo, hi = cl.thresholds.three_real_roots
-    tail = [line for line in out.splitlines() if line.startswith("three real roots")][0].split()
+    line = [line for line in out.splitlines() if line.startswith("three real roots")][0]
+    tail = line.split(" (d_r2 = ")[0].split()
     assert float(tail[-3]) == pytest.approx(lo, rel=5e-4) and float(tail[-1]) == pytest.approx(hi, rel=5e-4)
+    d_lo, d_hi = r.three_real_roots
+    assert line.endswith(f"(d_r2 = {d_lo * 1e3:.4g} to {d_hi * 1e3:.4g} mm)")
 
 
 def test_locus(capsys, tmp_path):
@@ -145,9 +153,77 @@ def test_locus(capsys, tmp_path):
     q = from_lpm(np.linspace(20, 120, 6))
     ref = parameter_locus(name="flow", values=q, model="contrast")
     rows = [r for r in (line.split() for line in out.splitlines()[3:]) if len(r) == 3]
-    np.testing.assert_allclose([float(r[0]) for r in rows], q, rtol=5e-6)
+    assert out.splitlines()[1].split()[:2] == ["flow", "[L/min]"]
+    np.testing.assert_allclose([float(r[0]) for r in rows], np.linspace(20, 120, 6), rtol=5e-6)   # L/min
     np.testing.assert_allclose([float(r[1]) for r in rows], ref.max_real_part, rtol=5e-6)
     np.testing.assert_allclose([float(r[2]) for r in rows], ref.min_damping, atol=5e-5)
+
+
+def test_locus_table_in_display_units(capsys):
+    """d_r2 in mm (as `sweep` prints it), V_A in mL (Table 3's unit); the stability boundary too."""
+    rc, out, _ = run(capsys, "locus", "--range", "0.1mm:1mm:19")
+    assert rc == 0
+    lines = out.splitlines()
+    assert lines[0] == "Locus of d_r2 (original valve at 90 L/min)" and lines[1].split()[:2] == ["d_r2", "[mm]"]
+    rows = [r for r in (line.split() for line in lines[3:]) if len(r) == 3]
+    np.testing.assert_allclose([float(r[0]) for r in rows], np.linspace(0.1, 1.0, 19), rtol=5e-6)
+    ref = parameter_locus(name="d_r2", values=np.linspace(0.1e-3, 1e-3, 19))
+    (b,) = ref.stability_boundaries()
+    (line,) = [ln for ln in lines if ln.startswith("stability boundary")]
+    assert line.startswith(f"stability boundary at d_r2 = {b['value'] * 1e3:.6g} mm (stabilising")
+    rc, out, _ = run(capsys, "locus", "--param", "V_A", "--range", "10mL:2L:3")
+    assert out.splitlines()[1].split()[:2] == ["V_A", "[mL]"]
+    assert [r.split()[0] for r in out.splitlines()[3:6]] == ["10", "1005", "2000"]
+
+
+def test_margins_says_which_view_decides(capsys):
+    """The loop view (pilot loop closed on its own: unstable) and the coupled model (stable) disagree
+    at Table 3; the output says that the coupled model decides, why, and its verdict with numbers."""
+    rc, out, _ = run(capsys, "margins", "--model", "original")
+    assert rc == 0 and not NAN.search(out)
+    sa = stability_analysis()
+    ca = sa.coupled["original"]
+    assert "Which view decides: the coupled model. Why: the coupled model is the whole linearised valve" in out
+    (line,) = [ln for ln in out.splitlines() if ln.startswith("original valve: STABLE")]
+    least = min(ca.modes, key=lambda md: md.zeta)
+    assert f"least damping ratio {ca.qualities.stability:.4f} of the mode at {least.omega_n:.4g} rad/s" in line
+    assert f"= {least.omega_n / (2 * np.pi):.4g} Hz" in line
+    assert line.endswith("the loop-by-loop view says unstable, which does not decide.")
+    rc, out, _ = run(capsys, "margins", "--json")
+    d = json.loads(out)
+    assert d["deciding_view"] == "coupled" and "whole linearised valve" in d["deciding_view_reason"]
+    assert {"loops", "coupled", "agreement", "statements"} <= set(d)     # the existing keys stay
+
+
+@pytest.mark.parametrize("argv", [["--tolerance", "0.01"], ["--tolerance", "0.001", "--set", "k_1=200N/mm"],
+                                  ["--tolerance", "0.0001", "--set", "d_r2=0.3mm"]])
+def test_condition_that_holds_nowhere_is_said_in_words(capsys, argv):
+    """At 1 % (and tighter) tolerance Condition II holds for no omega_c/omega_1 (its exact-root threshold
+    is 0): the table says "nowhere", never "nan"."""
+    tol = float(argv[1])
+    rc, out, _ = run(capsys, "condition", *argv)
+    assert rc == 0 and not NAN.search(out)
+    params = ValveParameters().replace(**dict(a.split("=") for a in argv[3:4])) if len(argv) > 2 else None
+    assert dr2_ranges(params, tol=tol).thresholds.condition_II_max == 0.0
+    (row,) = [ln for ln in out.splitlines() if ln.startswith("Condition II ")]
+    assert row.rstrip().endswith("none") and f"nowhere (within {100 * tol:g} %)" in row
+
+
+def test_condition_threshold_outside_the_searched_diameters(capsys, monkeypatch):
+    """A threshold the exact roots support but no d_r2 in the searched bracket reaches (dr2_ranges
+    gives NaN) is printed as "not reached for d_r2 in 0.01 to 20 mm"."""
+    import dataclasses
+    from reliefvalve_lti import normalisation
+    real = normalisation.dr2_ranges
+
+    def no_diameter(*a, **kw):
+        return dataclasses.replace(real(*a, **kw), condition_I_min=float("nan"))
+    monkeypatch.setattr(normalisation, "dr2_ranges", no_diameter)
+    rc, out, _ = run(capsys, "condition")
+    assert rc == 0 and not NAN.search(out)
+    (row,) = [ln for ln in out.splitlines() if ln.startswith("Condition I ")]
+    assert row.rstrip().endswith("not reached for d_r2 in 0.01 to 20 mm")
+    assert f">= {classify().thresholds.condition_I_min:.4g}" in row
 
 
 @pytest.mark.parametrize("argv, culprit", [

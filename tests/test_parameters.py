@@ -164,6 +164,24 @@ def test_display_unit_factors_equal_pint():
     assert units.MPA_PER_PA == pytest.approx(reg.Quantity(1, "Pa").to("MPa").magnitude, rel=1e-15)
     assert units.to_lpm(units.from_lpm(90.0)) == pytest.approx(90.0, rel=1e-15)
     assert units.to_mpa(23.0e6) == 23.0 and units.from_mm(0.8) == 0.8e-3
+    assert units.MS_PER_S == pytest.approx(reg.Quantity(1, "s").to("ms").magnitude, rel=1e-15)
+    assert units.to_ms(9.9e-3) == pytest.approx(9.9, rel=1e-15)
+
+
+@pytest.mark.parametrize("unit, display, value", [("m", "mm", 0.8e-3), ("m**3/s", "L/min", 1.5e-3),
+                                                  ("Pa", "MPa", 23.1e6), ("s", "ms", 0.0125), ("m**3", "mL", 1.905e-6),
+                                                  ("N/m", "N/mm", 4.0e4), ("m", "um", 1e-5), ("rad", "deg", 0.5)])
+def test_to_display_equals_pint(unit, display, value):
+    """units.to_display: the exact helpers for mm, L/min, MPa, ms and pint for the rest, all equal to
+    pint's conversion; the same unit (or none) leaves the value alone."""
+    import pint
+    from reliefvalve_lti import units
+    reg = pint.UnitRegistry()
+    assert units.to_display(value, unit, display) == pytest.approx(reg.Quantity(value, unit).to(display).magnitude,
+                                                                   rel=1e-14)
+    assert units.to_display(value, unit, unit) == value and units.to_display(value, unit, "") == value
+    arr = units.to_display(np.array([value, 2 * value]), unit, display)
+    assert arr[1] == pytest.approx(2 * reg.Quantity(value, unit).to(display).magnitude, rel=1e-14)
 
 
 def test_one_way_to_default_params_and_flow():

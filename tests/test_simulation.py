@@ -396,3 +396,40 @@ def test_one_signature_style_and_defaults():
         step_metrics(np.linspace(0, 0.1, 11), np.ones(11), 0.05)
     assert FlowProfile.step().flows == (0.0, 0.0, RATED_FLOW, RATED_FLOW)
     assert sim.charging_time_bound() == sim.charging_time_bound(ValveParameters(), flow=RATED_FLOW)
+
+
+# -- the first compilation says so, once; a cached kernel says nothing ------------------------------
+def test_kernels_cached_reads_numbas_cache_index(tmp_path, monkeypatch):
+    """kernels_cached is False for a cache=True kernel never compiled (no index file), True once
+    compiled (numba wrote its index); the simulator's kernels are cached after warm_up."""
+    import importlib.util
+    src = tmp_path / "tiny_kernel_mod.py"
+    src.write_text("from numba import njit\n\n@njit(cache=True)\ndef twice(x):\n    return 2.0 * x\n")
+    spec = importlib.util.spec_from_file_location("tiny_kernel_mod", src)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert sim.kernels_cached(dispatchers=[mod.twice]) is False
+    assert mod.twice(1.5) == 3.0                    # compiles, writes the cache
+    assert sim.kernels_cached(dispatchers=[mod.twice]) is True
+    assert sim.kernels_cached("rodas4") is True     # the module fixture warmed the simulator up
+    assert sim.kernels_cached(dispatchers=[object()]) is None     # not a numba dispatcher: unknown
+
+
+def test_warm_up_warns_once_before_a_compile(monkeypatch):
+    """A cold cache (faked: the real compile takes ~40 s) gives one CompilationWarning naming the time;
+    the next call (kernel loaded) and a warm cache give none."""
+    import warnings
+    from reliefvalve_lti.simulation import solvers
+    monkeypatch.setattr(solvers, "_WARM", set())
+    monkeypatch.setattr(solvers, "kernels_cached", lambda kind="rodas4", dispatchers=None: False)
+    with pytest.warns(sim.CompilationWarning, match=r"compiling the simulator \(once; about 40 s on 2 cores\)"):
+        solvers.warm_up("rodas4")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert solvers.warm_up("rodas4") == 0.0
+    monkeypatch.setattr(solvers, "_WARM", set())
+    monkeypatch.setattr(solvers, "kernels_cached", lambda kind="rodas4", dispatchers=None: True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        solvers.warm_up("rodas4")
+    assert sim.COMPILE_SECONDS == {"rodas4": 40.0, "fixed-rk": 5.0}

@@ -17,17 +17,97 @@ def compiled():
 
 # -- CLI ------------------------------------------------------------------------------------------
 def test_step_table(capsys):
+    """One display unit per quantity: times in ms, pressures in MPa, the overshoot in %; a metric that
+    does not exist (no sustained oscillation) in words, never 'nan'."""
     assert main(["simulate", "step", "--model", "contrast"]) == 0
     out = capsys.readouterr().out
     assert out.startswith("Step 0 -> 90 L/min at 50 ms, contrast valve")
+    assert out.splitlines()[1].split() == ["metric", "value", "unit"]
     r = simulate_step(model="contrast")
     rows = {ln.split()[0]: ln.split() for ln in out.splitlines()[3:] if ln and not ln.startswith("solver")}
-    assert rows["reach_time"][1:] == [f"{r.metrics['reach_time']:.6g}", "s", f"{r.metrics['reach_time'] * 1e3:.4g}", "ms"]
-    assert rows["final_p_s"][1:] == [f"{r.metrics['final_p_s']:.6g}", "Pa", f"{to_mpa(r.metrics['final_p_s']):.4g}",
-                                     "MPa"]
-    assert rows["overshoot"][3:] == [f"{100 * r.metrics['overshoot']:.4g}", "%"]
-    assert rows["oscillation_frequency"][1:] == ["nan", "rad/s", "n/a"]
+    assert rows["reach_time"][1:] == [f"{r.metrics['reach_time'] * 1e3:.4g}", "ms"]
+    assert rows["final_p_s"][1:] == [f"{to_mpa(r.metrics['final_p_s']):.4g}", "MPa"]
+    assert rows["overshoot"][1:] == [f"{100 * r.metrics['overshoot']:.4g}", "%"]
+    assert rows["oscillation_frequency"][1:] == ["no", "oscillation"]
+    assert "nan" not in out.lower()
     assert "solver: rodas4 (rtol = 1e-06, atol = 1e-06)" in out
+
+
+def test_fixed_step_solver_line_in_ms(capsys):
+    assert main(["simulate", "step", "--method", "fixed-rk", "--dt", "0.5us", "--model", "contrast",
+                 "--t-end", "60ms"]) == 0
+    assert "solver: fixed-rk (dt = 0.0005 ms)" in capsys.readouterr().out
+
+
+def test_step_png_is_the_drawn_response(tmp_path, capsys):
+    """--png writes the response drawn by SimulationResult.plot (7 x 7 in at 110 dpi), atomically, with
+    the permissions the umask gives, and says where."""
+    import os
+    import matplotlib.image as mpimg
+    f = tmp_path / "sub" / "step.png"
+    old = os.umask(0o022)
+    try:
+        assert main(["simulate", "step", "--set", "d_r2=0.6mm", "--png", str(f)]) == 0
+    finally:
+        os.umask(old)
+    out = capsys.readouterr().out
+    assert out.rstrip().endswith(f"wrote {f}")
+    img = mpimg.imread(f)
+    assert img.shape[:2] == (770, 770)                       # figsize (7, 7) x 110 dpi
+    assert (os.stat(f).st_mode & 0o777) == 0o644
+    assert sorted(os.listdir(f.parent)) == ["step.png"]      # no temporary left
+    # decoded pixels: the white background and the blue trace (C0 = #1f77b4) are there
+    rgb = img[..., :3]
+    assert np.mean(np.all(rgb > 0.99, axis=-1)) > 0.5
+    blue = np.all(np.abs(rgb - np.array([0x1f, 0x77, 0xb4]) / 255) < 0.08, axis=-1)
+    assert blue.sum() > 500
+    # the trace reaches the top panel's upper part (p_s rises to 23 MPa) and starts at its bottom
+    top = blue[: img.shape[0] // 3]
+    rows = np.nonzero(top.any(axis=1))[0]
+    assert rows.max() - rows.min() > 100
+
+
+def test_ramp_png(tmp_path, capsys):
+    import matplotlib.image as mpimg
+    f = tmp_path / "ramp.png"
+    assert main(["simulate", "ramp", "--t-ramp", "200ms", "--t-hold", "20ms", "--dt-out", "1ms", "--png", str(f),
+                 "--json"]) == 0
+    json.loads(capsys.readouterr().out)                     # --json output stays pure JSON
+    assert mpimg.imread(f).shape[:2] == (770, 770)
+
+
+@pytest.mark.parametrize("where, match", [("file_as_folder", "cannot be written"), ("not_png", "ending in .png"),
+                                          ("a_folder", "is a folder")])
+def test_png_bad_target_exit_2_one_line(tmp_path, capsys, where, match):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    target = {"file_as_folder": blocker / "step.png", "not_png": tmp_path / "step.jpg",
+              "a_folder": tmp_path / "dir.png"}[where]
+    if where == "a_folder":
+        target.mkdir()
+    assert main(["simulate", "step", "--png", str(target)]) == 2
+    cap = capsys.readouterr()
+    assert cap.out == "" and match in cap.err and len(cap.err.strip().splitlines()) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["a_file"] + (["dir.png"] if where == "a_folder" else []))
+
+
+def test_first_compile_is_announced_once_on_stderr(capsys, monkeypatch):
+    """With a cold numba cache (faked, the real compile takes ~40 s) the first `simulate step` prints one
+    warning line on stderr before compiling; the kernels are then loaded: no second message."""
+    from reliefvalve_lti.simulation import solvers
+    monkeypatch.setattr(solvers, "_WARM", set())
+    cold = {"v": False}
+    monkeypatch.setattr(solvers, "kernels_cached", lambda kind="rodas4", dispatchers=None: cold["v"])
+    assert main(["simulate", "step", "--dt-out", "1ms"]) == 0
+    err = capsys.readouterr().err
+    assert err.splitlines() == ["reliefvalve: warning: compiling the simulator (once; about 40 s on 2 cores), "
+                                "then cached for later runs"]
+    assert main(["simulate", "step", "--dt-out", "1ms"]) == 0
+    assert capsys.readouterr().err == ""
+    monkeypatch.setattr(solvers, "_WARM", set())             # a new process with the cache filled
+    cold["v"] = True
+    assert main(["simulate", "step", "--dt-out", "1ms"]) == 0
+    assert capsys.readouterr().err == ""
 
 
 def test_step_json_holds_metrics_and_traces(capsys):
@@ -46,7 +126,7 @@ def test_ramp_csv(tmp_path, capsys):
     f = tmp_path / "ramp.csv"
     assert main(["simulate", "ramp", "--model", "original", "--t-ramp", "300 ms", "--t-hold", "30ms",
                  "--dt-out", "1ms", "--csv", str(f)]) == 0
-    assert "Ramp 0 -> 90 L/min over 0.3 s" in capsys.readouterr().out
+    assert "Ramp 0 -> 90 L/min over 300 ms" in capsys.readouterr().out
     lines = f.read_text().splitlines()
     assert lines[0].startswith("t [s],flow [m^3/s],p_s [Pa]")
     table = np.loadtxt(lines[1:], delimiter=",")

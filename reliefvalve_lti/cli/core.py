@@ -54,9 +54,13 @@ def register(sub, common):
     p.set_defaults(func=cmd_static)
 
     p = sub.add_parser("figures", parents=[common], help="regenerate every figure and REPORT.md",
-                       description="Regenerate every figure of the paper and the reproduction report REPORT.md.")
+                       description="Regenerate every figure of the paper and the reproduction report REPORT.md. "
+                                   "Shows a progress bar on a terminal and ends with one line on stdout saying "
+                                   "what was written where.")
     p.add_argument("--out", metavar="DIR", default="figures", help="output folder (default: figures)")
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress bar on stderr (there is none either when stderr is not a terminal); the "
+                        "final line saying what was written where is still printed, on stdout")
     p.add_argument("--only", metavar="SECTION", action="append", default=None,
                    help="regenerate only these report sections (repeatable; default: all)")
     p.add_argument("--readme", metavar="README.md", default=None,
@@ -199,5 +203,6 @@ def cmd_static(args):
 def cmd_figures(args):
     from ..reproduction import generate
     params, flow = resolve(args)
-    generate(args.out, params=params, flow=flow, quiet=args.quiet, only=args.only, readme=args.readme)
+    ctx = generate(args.out, params=params, flow=flow, quiet=args.quiet, only=args.only, readme=args.readme)
+    print(ctx.summary())
     return 0

@@ -1,10 +1,21 @@
 """Frequency-domain subcommands: loops, margins, condition, locus."""
 from __future__ import annotations
 
+import re
+
 import numpy as np
 
-from ..units import to_lpm, to_mm
+from ..units import to_lpm, to_mm, to_display
 from .common import resolve, emit_json, emit_table, CLIError, parse_range
+
+DECIDING_VIEW = "coupled"
+"""The view whose verdict on stability decides (``reliefvalve margins``): the coupled model."""
+
+DECIDING_REASON = ("the coupled model is the whole linearised valve (Eqs. 19-27: both poppets and chambers A, B "
+                   "and C together), so its poles are the valve's; each loop closed on its own holds the other "
+                   "stage fixed (pilot loop: main poppet held; main loop: p_c held), which is the paper's "
+                   "reasoning about the two stages, not a stability test of the whole valve")
+"""Why :data:`DECIDING_VIEW` decides, in the words ``margins`` prints."""
 
 
 def register(sub, common):
@@ -20,7 +31,8 @@ def register(sub, common):
                        description="Loop-by-loop view (each loop closed on its own: every gain and phase crossover, "
                                    "closed-loop poles) and coupled view (full linear model p_s/Q): damping and "
                                    "frequency of each pole pair, resonant peak, bandwidth and the three qualities; "
-                                   "says where the two views disagree about stability.")
+                                   "says where the two views disagree about stability. The coupled model decides: "
+                                   "it is the whole valve; the loop-by-loop view is the paper's reasoning.")
     p.add_argument("--model", choices=["original", "contrast", "both"], default="both",
                    help="which valve's loops and coupled model to print in the table (default: both; JSON has all)")
     p.set_defaults(func=cmd_margins)
@@ -64,8 +76,25 @@ def cmd_loops(args):
 
 
 def _fmt(vals, f="{:.4g}"):
-    vals = list(vals)
+    vals = [v for v in vals if np.isfinite(v)]
     return ", ".join(f.format(v) for v in vals) if vals else "-"
+
+
+def _num(v, spec=".4g", missing="not defined"):
+    """A number for human output; a non-finite value becomes ``missing`` (never 'nan')."""
+    v = float(v)
+    return format(v, spec) if np.isfinite(v) else missing
+
+
+def _display(name):
+    """``(convert, unit)``: the display unit of a swept parameter or the flow in human output
+    (the unit Table 3 and ``sweep`` use: mm for lengths, L/min for flows, MPa for pressures...)."""
+    from ..parameters import parameter_info
+    if name == "flow":
+        return (lambda v: to_display(v, "m**3/s", "L/min")), "L/min"
+    info = parameter_info(name)
+    du = info["table_unit"] or info["unit"]
+    return (lambda v: to_display(v, info["unit"], du)), ("-" if du == "dimensionless" else du)
 
 
 def cmd_margins(args):
@@ -73,7 +102,10 @@ def cmd_margins(args):
     params, flow = resolve(args)
     sa = stability_analysis(params, flow=flow)
     if args.json:
-        emit_json(sa.to_dict())
+        d = sa.to_dict()
+        d["deciding_view"] = DECIDING_VIEW
+        d["deciding_view_reason"] = DECIDING_REASON
+        emit_json(d)
         return 0
     models = ["original", "contrast"] if args.model == "both" else [args.model]
     rows = []
@@ -83,7 +115,7 @@ def cmd_margins(args):
         m, q = la.margins, la.qualities
         rows.append([name, _fmt(m.gain_crossovers), _fmt(m.phase_margins, "{:.1f}"), _fmt(m.phase_crossovers),
                      _fmt(m.gain_margins_db, "{:.1f}"), "stable" if la.closed_loop_stable else "UNSTABLE",
-                     f"{q.stability:.4f}", f"{q.rapidity:.4g}", f"{q.immunity:.2f}"])
+                     _num(q.stability, ".4f"), _num(q.rapidity), _num(q.immunity, ".2f")])
     emit_table(rows, ["loop", "w_gc [rad/s]", "PM [deg]", "w_pc [rad/s]", "GM [dB]", "closed loop",
                       "stability", "rapidity [rad/s]", "immunity [dB]"],
                title=f"Loops closed on their own at {to_lpm(flow):.4g} L/min")
@@ -92,20 +124,41 @@ def cmd_margins(args):
     for m in models:
         ca = sa.coupled[m]
         for md in ca.modes:
-            rows.append([m, f"{md.pole.real:.6g}", f"{md.pole.imag:+.6g}", f"{md.omega_n:.6g}", f"{md.zeta:.4f}"])
+            rows.append([m, _num(md.pole.real, ".6g"), _num(md.pole.imag, "+.6g"), _num(md.omega_n, ".6g"),
+                         _num(md.zeta, ".4f")])
     emit_table(rows, ["valve", "Re p [rad/s]", "Im p [rad/s]", "natural frequency [rad/s]", "damping"],
                title="Coupled model p_s/Q: poles (pairs listed once)")
     print()
-    rows = [[m, "stable" if sa.coupled[m].stable else "UNSTABLE", f"{sa.coupled[m].qualities.stability:.4f}",
-             f"{sa.coupled[m].qualities.rapidity:.4g}", f"{sa.coupled[m].metrics.resonant_peak_db:.3f}",
-             f"{sa.coupled[m].qualities.immunity:.2f}"] for m in models]
+    rows = [[m, "stable" if sa.coupled[m].stable else "UNSTABLE", _num(sa.coupled[m].qualities.stability, ".4f"),
+             _num(sa.coupled[m].qualities.rapidity), _num(sa.coupled[m].metrics.resonant_peak_db, ".3f", "no peak"),
+             _num(sa.coupled[m].qualities.immunity, ".2f")] for m in models]
     emit_table(rows, ["valve", "coupled", "stability (min damping)", "rapidity (bandwidth) [rad/s]",
                       "resonant peak [dB]", "immunity [dB]"], title="Coupled model: three qualities")
     print()
     for s in sa.statements():
         if any(s.startswith(m) for m in models):
-            print(s)
+            print(re.sub(r"\bnan\b", "not defined", s))
+    print()
+    print(f"Which view decides: the {DECIDING_VIEW} model. Why: {DECIDING_REASON}.")
+    agreement = sa.agreement()
+    for m in models:
+        loop_stable, coupled_stable, agree = agreement[m]
+        print(f"{m} valve: {_verdict_line(sa.coupled[m], coupled_stable)}; "
+              + ("the loop-by-loop view agrees." if agree else
+                 f"the loop-by-loop view says {'stable' if loop_stable else 'unstable'}, "
+                 "which does not decide."))
     return 0
+
+
+def _verdict_line(ca, stable):
+    """``STABLE (coupled model: least damping ratio ... at ... rad/s = ... Hz)`` for one valve."""
+    modes = [md for md in ca.modes if np.isfinite(md.zeta)]
+    where = ""
+    if modes:
+        least = min(modes, key=lambda md: md.zeta)
+        where = (f" of the mode at {_num(least.omega_n)} rad/s = {_num(least.omega_n / (2 * np.pi))} Hz")
+    return (f"{'STABLE' if stable else 'UNSTABLE'} by the coupled model (least damping ratio "
+            f"{_num(ca.qualities.stability, '.4f')}{where}, max Re p = {_num(ca.max_real_part)} rad/s)")
 
 
 def cmd_condition(args):
@@ -128,20 +181,35 @@ def cmd_condition(args):
     th = c.thresholds
     ro = c.roots
     apx = ro.approximations()
-    print(f"omega_c/omega_1 = {c.ratio:.6g}, K_h1/K_m1 = {c.K:.6g}: Condition {c.condition} (exact roots, "
-          f"{100 * tol:g} % tolerance); printed inequalities satisfied: {', '.join(c.printed) or 'none'}")
-    rows = [[k, f"{float(getattr(ro, k)):.6g}", f"{float(apx['I'][i]):.6g}", f"{float(apx['II'][i]):.6g}"]
+    print(f"omega_c/omega_1 = {_num(c.ratio, '.6g')}, K_h1/K_m1 = {_num(c.K, '.6g')}: Condition {c.condition} "
+          f"(exact roots, {100 * tol:g} % tolerance); printed inequalities satisfied: {', '.join(c.printed) or 'none'}")
+    units = {"omega_alpha": "rad/s", "omega_beta": "rad/s", "zeta_beta": "-"}
+    rows = [[f"{k} [{units[k]}]", _num(getattr(ro, k), ".6g"), _num(apx["I"][i], ".6g"), _num(apx["II"][i], ".6g")]
             for i, k in enumerate(("omega_alpha", "omega_beta", "zeta_beta"))]
     emit_table(rows, ["root (Eq. 35)", "exact", "Condition I (Eqs. 42-44)", "Condition II (Eqs. 46-48)"])
-    mm = lambda v: f"{to_mm(v):.4g} mm"  # noqa: E731
-    rows = [["Condition I", f">= {th.printed_I_min:.4g}", f">= {th.condition_I_min:.4g}", f">= {mm(r.condition_I_min)}"],
-            ["Condition II", f"<= {th.printed_II_max:.4g}", f"<= {th.condition_II_max:.4g}",
-             f"<= {mm(r.condition_II_max)}"]]
+    rows = [["Condition I", f">= {_num(th.printed_I_min)}", *_condition_cells(th.condition_I_min, r.condition_I_min,
+                                                                             ">=", tol)],
+            ["Condition II", f"<= {_num(th.printed_II_max)}", *_condition_cells(th.condition_II_max,
+                                                                               r.condition_II_max, "<=", tol)]]
     emit_table(rows, ["", "printed omega_c/omega_1", "exact roots support", "d_r2 range"])
     if th.three_real_roots:
-        print(f"three real roots (no oscillatory quadratic) for omega_c/omega_1 = {th.three_real_roots[0]:.4g} to "
-              f"{th.three_real_roots[1]:.4g}")
+        lo, hi = th.three_real_roots
+        dr = ""
+        if r.three_real_roots and all(np.isfinite(r.three_real_roots)):
+            dr = f" (d_r2 = {to_mm(r.three_real_roots[0]):.4g} to {to_mm(r.three_real_roots[1]):.4g} mm)"
+        print(f"three real roots (no oscillatory quadratic) for omega_c/omega_1 = {_num(lo)} to {_num(hi)}{dr}")
     return 0
+
+
+def _condition_cells(ratio, d_r2, sign, tol):
+    """The "exact roots support" and "d_r2 range" cells of one Condition, in words where it holds nowhere."""
+    from ..normalisation import DR2_BRACKET
+    if not (np.isfinite(ratio) and ratio > 0):
+        return [f"nowhere (within {100 * tol:g} %)", "none"]
+    if not np.isfinite(d_r2):
+        return [f"{sign} {ratio:.4g}", f"not reached for d_r2 in {to_mm(DR2_BRACKET[0]):g} to "
+                                       f"{to_mm(DR2_BRACKET[1]):g} mm"]
+    return [f"{sign} {ratio:.4g}", f"{sign} {to_mm(d_r2):.4g} mm"]
 
 
 def cmd_locus(args):
@@ -157,10 +225,13 @@ def cmd_locus(args):
     if args.json:
         emit_json(loc.to_dict())
         return 0
-    rows = [[f"{v:.6g}", f"{mr:.6g}", f"{z:.4f}"] for v, mr, z in zip(loc.values, loc.max_real_part, loc.min_damping)]
-    emit_table(rows, [f"{name} [{loc.unit}]", "max Re p [rad/s]", "least damping"],
-               title=f"Locus of {name} ({args.model} valve)")
+    conv, du = _display(name)
+    rows = [[f"{conv(v):.6g}", _num(mr, ".6g"), _num(z, ".4f")]
+            for v, mr, z in zip(loc.values, loc.max_real_part, loc.min_damping)]
+    where = "" if name == "flow" else f" at {to_lpm(flow):.4g} L/min"
+    emit_table(rows, [f"{name} [{du}]", "max Re p [rad/s]", "least damping"],
+               title=f"Locus of {name} ({args.model} valve{where})")
     for b in loc.stability_boundaries():
-        print(f"stability boundary at {name} = {b['value']:.6g} {loc.unit} ({b['direction']} for increasing "
-              f"{name}; {b['frequency']:.4g} rad/s)")
+        print(f"stability boundary at {name} = {conv(b['value']):.6g} {du} ({b['direction']} for increasing "
+              f"{name}; {_num(b['frequency'])} rad/s)")
     return 0

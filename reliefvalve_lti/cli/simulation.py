@@ -3,15 +3,18 @@
 ``simulate step`` steps the flow from ``--flow-initial`` (default 0, i.e. from rest) to
 ``--flow`` at ``--t-step`` (Figs. 17-21); ``simulate ramp`` ramps it over ``--t-ramp``
 (Fig. 15).  Times may carry units (``50ms``); a bare number is seconds.  Output: a
-metrics table, or with ``--json`` the metrics, solver statistics and traces (SI);
-``--csv FILE`` also writes the traces.
+metrics table (one display unit per quantity: ms, MPa, %, Hz), or with ``--json`` the
+metrics, solver statistics and traces (SI); ``--csv FILE`` also writes the traces and
+``--png FILE`` draws the response (``SimulationResult.plot``).  The first run after
+installation compiles the simulator: a one-line warning on stderr says so first.
 """
 from __future__ import annotations
 
 import math
+import os
 
 from .common import resolve, emit_json, emit_table, CLIError, parse_flow
-from ..units import to_si, to_lpm, to_mpa
+from ..units import to_si, to_lpm, to_mpa, to_ms
 
 
 def _time(text, name):
@@ -75,7 +78,28 @@ def _solver_parser():
     g.add_argument("--dt", metavar="T", default="1 us", help="step of --method fixed-rk (default 1 us, the paper's)")
     g.add_argument("--dt-out", metavar="T", default="10 us", help="output sampling interval (default 10 us)")
     g.add_argument("--csv", metavar="FILE", default=None, help="also write the traces as CSV (SI units)")
+    g.add_argument("--png", metavar="FILE.png", default=None,
+                   help="also draw the response (p_s, pilot and main openings against time) as a PNG")
     return sp
+
+
+def _png_path(args):
+    """The ``--png`` file, checked before anything runs: a .png name in a folder that exists
+    (or can be created) and is writable."""
+    path = args.png
+    if path is None:
+        return None
+    if not path.strip() or not path.lower().endswith(".png"):
+        raise CLIError(f"--png: {path!r} must be a file name ending in .png")
+    folder = os.path.dirname(os.path.abspath(path))
+    probe = folder
+    while not os.path.exists(probe) and os.path.dirname(probe) != probe:
+        probe = os.path.dirname(probe)
+    if not os.path.isdir(probe) or not os.access(probe, os.W_OK | os.X_OK):
+        raise CLIError(f"--png: folder {folder!r} cannot be written")
+    if os.path.isdir(path):
+        raise CLIError(f"--png: {path!r} is a folder")
+    return path
 
 
 def _solver_kwargs(args):
@@ -98,43 +122,67 @@ def _flow_initial(args):
 
 def cmd_step(args):
     from ..simulation import simulate_step
+    _png_path(args)
     params, flow = resolve(args)
     res = simulate_step(params, model=args.model, flow=flow, t_step=_time(args.t_step, "--t-step"),
                         t_end=_time(args.t_end, "--t-end"), flow_initial=_flow_initial(args), **_solver_kwargs(args))
     return _emit(args, res, f"Step {to_lpm(_flow_initial(args)):.4g} -> {to_lpm(flow):.4g} L/min at "
-                            f"{res.t_step * 1e3:.4g} ms, {args.model} valve")
+                            f"{to_ms(res.t_step):.4g} ms, {args.model} valve")
 
 
 def cmd_ramp(args):
     from ..simulation import simulate_ramp
+    _png_path(args)
     params, flow = resolve(args)
     res = simulate_ramp(params, model=args.model, flow=flow, t_ramp=_time(args.t_ramp, "--t-ramp") or _bad_zero("--t-ramp"),
                         t_hold=_time(args.t_hold, "--t-hold"), flow_initial=_flow_initial(args),
                         **_solver_kwargs(args))
     return _emit(args, res, f"Ramp {to_lpm(_flow_initial(args)):.4g} -> {to_lpm(flow):.4g} L/min over "
-                            f"{(res.profile.times[2] - res.profile.times[1]):.4g} s, {args.model} valve")
+                            f"{to_ms(res.profile.times[2] - res.profile.times[1]):.4g} ms, {args.model} valve")
 
 
-_ENGINEERING = {"Pa": (to_mpa, "MPa"), "s": (lambda v: v * 1e3, "ms"), "-": (lambda v: 100.0 * v, "%"),
-                "rad/s": (lambda v: v / (2 * math.pi), "Hz")}
-"""Engineering display of a metric by its SI unit (the units come from the library's METRIC_UNITS)."""
+_DISPLAY = {"Pa": (to_mpa, "MPa"), "s": (to_ms, "ms"), "-": (lambda v: 100.0 * v, "%"),
+            "rad/s": (lambda v: v / (2 * math.pi), "Hz")}
+"""Display of a metric by its SI unit (the units come from the library's METRIC_UNITS): times in ms,
+pressures in MPa, the overshoot in %, the oscillation frequency in Hz."""
+
+_MISSING = {"reach_time": "not reached", "settling_time": "not settled", "oscillation_frequency": "no oscillation",
+            "overshoot": "none"}
+"""What a NaN metric means, in words (the definitions in reliefvalve_lti.simulation.metrics)."""
 
 
 def _emit(args, res, title):
     from ..simulation import METRIC_UNITS
     if args.csv:
         res.to_csv(args.csv)
+    if args.png:
+        _draw(res, args.png)
     if args.json:
         emit_json(res.to_dict())
         return 0
     rows = []
     for k, v in res.metrics.items():
         si = METRIC_UNITS.get(k, "")
-        conv, u = _ENGINEERING.get(si, (lambda x: x, ""))
-        rows.append([k, f"{v:.6g}", si, f"{conv(v):.4g} {u}" if math.isfinite(v) else "n/a"])
-    emit_table(rows, ["metric", "SI value", "SI unit", "engineering"], title=title)
+        conv, u = _DISPLAY.get(si, (lambda x: x, si))
+        rows.append([k, f"{conv(v):.4g}", u] if math.isfinite(v) else [k, _MISSING.get(k, "not defined"), ""])
+    emit_table(rows, ["metric", "value", "unit"], title=title)
     s = res.solver
-    tol = f"dt = {s['dt']:g} s" if "dt" in s else f"rtol = {s['rtol']:g}, atol = {s['atol']:g}"
+    tol = f"dt = {to_ms(s['dt']):g} ms" if "dt" in s else f"rtol = {s['rtol']:g}, atol = {s['atol']:g}"
     print(f"solver: {s['method']} ({tol}), {s['n_steps']} steps, {s['n_events']} seat events, "
-          f"{s['wall_time'] * 1e3:.1f} ms")
+          f"{to_ms(s['wall_time']):.1f} ms")
+    if args.png:
+        print(f"wrote {args.png}")
     return 0
+
+
+def _draw(res, path):
+    """Draw ``res`` (its ``.plot()``) into ``path`` as a PNG, atomically."""
+    from ..export import atomic_path
+    from ..plotting import close_figure
+    lines = res.plot()
+    fig = next(iter(lines.values())).figure
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=110, format="png")
+    finally:
+        close_figure(fig)

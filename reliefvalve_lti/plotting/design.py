@@ -16,6 +16,7 @@ from matplotlib.colors import TwoSlopeNorm, LogNorm
 from matplotlib.patches import Patch
 
 from ._util import axes as _axes
+from .titles import case_title
 from ..parameters import parameter_info
 from ..units import ureg, to_lpm, to_mm
 
@@ -86,6 +87,13 @@ def _map_axes(ax, m):
     return xv, yv, xlog, ylog
 
 
+def _map_case(m) -> str:
+    """The case line of a map: variant, flow (unless an axis is the flow), what else differs from Table 3."""
+    axes_names = (m.x_name, m.y_name)
+    return case_title(getattr(m, "params", None), model=m.model,
+                      flow=None if "flow" in axes_names else getattr(m, "flow", None), exclude=axes_names)
+
+
 def _seated(ax, m, xv, yv, xlog, ylog):
     closed = ~np.asarray(m.main_open, dtype=bool)
     if closed.any():
@@ -139,7 +147,7 @@ def plot_linear_map(m, ax=None, quantity: str = "min_damping", boundary: bool = 
     cb = fig.colorbar(mesh, ax=ax, label=clabel) if colorbar else None
     if handles:
         ax.legend(handles=handles, loc="lower right", fontsize=7, framealpha=0.85)
-    ax.set_title(f"linear view ({m.model} valve)", fontsize=10)
+    ax.set_title(f"linear view: {_map_case(m)}", fontsize=10)
     return {"mesh": mesh, "boundary": cs, "colorbar": cb}
 
 
@@ -166,7 +174,7 @@ def plot_nonlinear_map(m, ax=None, colorbar: bool = True, floor: float = 1e3):
         handles.append(Patch(facecolor="0.75", label="no result"))
     if handles:
         ax.legend(handles=handles, loc="lower right", fontsize=7)
-    ax.set_title(f"nonlinear view ({m.model} valve; ripple < {floor / 1e3:g} kPa drawn at {floor / 1e3:g} kPa)",
+    ax.set_title(f"nonlinear view: {_map_case(m)}\n(ripple < {floor / 1e3:g} kPa drawn at {floor / 1e3:g} kPa)",
                  fontsize=10)
     return {"mesh": mesh, "colorbar": cb}
 

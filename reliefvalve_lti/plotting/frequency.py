@@ -11,6 +11,7 @@ import matplotlib.pyplot as plt
 from ..lti import damping_ratio
 from ..units import LPM_PER_M3S, MM_PER_M
 from ._util import axes
+from .titles import case_title
 
 __all__ = ["plot_bode", "plot_normalisation", "plot_pole_zero_map", "plot_locus", "plot_locus_damping",
            "bode_axes", "panel_axes", "single_axes"]
@@ -37,7 +38,8 @@ def bode_axes(figsize=(7.0, 6.0)):
 
 
 def plot_bode(data, ax=None, hz: bool = False, styles: dict | None = None, title: str | None = None,
-              magnitude_label: str | None = None, legend_loc: str = "lower left"):
+              magnitude_label: str | None = None, legend_loc: str = "lower left", *, params=None,
+              model: str | None = None, flow=None):
     """Bode diagram of a :class:`~reliefvalve_lti.loops.BodeData`.
 
     Parameters
@@ -51,6 +53,12 @@ def plot_bode(data, ax=None, hz: bool = False, styles: dict | None = None, title
     styles : dict, optional
         ``{label: keyword dict}`` overriding ``data.styles``.
     title, magnitude_label : str, optional
+        Title (default ``data.title``); ``""`` for none.
+    params, model, flow : optional
+        The valve the responses belong to (``ValveParameters``, ``"original"``/``"contrast"``,
+        flow [m^3/s]); when given (or carried by ``data``) a line naming the variant, the flow
+        and the parameters changed from Table 3 (:func:`~reliefvalve_lti.plotting.titles.case_title`)
+        is added under the title.
 
     Returns
     -------
@@ -90,8 +98,14 @@ def plot_bode(data, ax=None, hz: bool = False, styles: dict | None = None, title
         a.grid(True, which="both", alpha=0.25)
         a.set_xlim(f[0], f[-1])
     a_mag.legend(fontsize=8, loc=legend_loc)
-    if title or data.title:
-        a_mag.set_title(title or data.title)
+    params = getattr(data, "params", None) if params is None else params
+    model = getattr(data, "model", None) if model is None else model
+    flow = getattr(data, "flow", None) if flow is None else flow
+    head = data.title if title is None else title
+    case = case_title(params, model=model, flow=flow) if (params is not None or flow is not None) else ""
+    text = "\n".join(t for t in (head, case) if t)
+    if text:
+        a_mag.set_title(text, fontsize=10)
     return drawn
 
 
@@ -157,7 +171,7 @@ def plot_normalisation(curves, which: str = "alpha", ax=None):
 
 
 def plot_pole_zero_map(systems: dict, ax=None, zoom: float | None = 2.5e4,
-                       markers=("x", "+", "1", "2")):
+                       markers=("x", "+", "1", "2"), *, params=None, model: str | None = None, flow=None):
     """Pole-zero maps of several systems: a zoomed complex plane and a damping-frequency panel.
 
     Parameters
@@ -169,6 +183,9 @@ def plot_pole_zero_map(systems: dict, ax=None, zoom: float | None = 2.5e4,
     zoom : float, optional
         Half-width of the complex-plane view [rad/s]; poles and zeros outside it
         appear in the second panel.
+    params, model, flow : optional
+        The valve drawn (``ValveParameters``, model name, flow [m^3/s]); when given, the
+        complex-plane panel's title names the variant, the flow and what differs from Table 3.
 
     Returns
     -------
@@ -208,7 +225,8 @@ def plot_pole_zero_map(systems: dict, ax=None, zoom: float | None = 2.5e4,
     a_pz.set_ylabel("imaginary part [rad/s]")
     a_pz.grid(True, alpha=0.3)
     a_pz.legend(fontsize=7, loc="lower left")
-    a_pz.set_title("poles and zeros (zoom)")
+    case = case_title(params, model=model, flow=flow) if (params is not None or flow is not None) else ""
+    a_pz.set_title("poles and zeros (zoom)" + (f"\n{case}" if case else ""), fontsize=10)
     a_md.set_xscale("log")
     a_md.axhline(0, color="k", lw=0.9)
     a_md.set_xlabel("natural frequency |p| [rad/s]")
@@ -216,7 +234,7 @@ def plot_pole_zero_map(systems: dict, ax=None, zoom: float | None = 2.5e4,
     a_md.set_ylim(-0.1, 1.1)
     a_md.grid(True, which="both", alpha=0.3)
     a_md.legend(fontsize=7, loc="center right")
-    a_md.set_title("every pole (real poles at damping 1)")
+    a_md.set_title("every pole (real poles at damping 1)", fontsize=10)
     return drawn
 
 
@@ -300,9 +318,15 @@ def plot_locus(locus, ax=None, scale: float | None = None, unit_label: str | Non
     ax.grid(True, alpha=0.3)
     if mk:
         ax.legend(fontsize=7, loc="upper left")
-    ax.set_title(f"Poles of the full {locus.model} model as {locus.name} varies "
-                 f"({vals.min():.3g} to {vals.max():.3g} {ul})")
+    ax.set_title(f"poles of the full model as {locus.name} varies ({vals.min():.3g} to {vals.max():.3g} {ul})\n"
+                 f"{_locus_case(locus)}", fontsize=10)
     return {"branches": lines, "points": sc, "marks": mk}
+
+
+def _locus_case(locus) -> str:
+    """Variant, flow (unless the flow is swept) and what else differs from Table 3, for a locus title."""
+    flow = None if locus.name == "flow" else getattr(locus, "flow", None)
+    return case_title(getattr(locus, "params", None), model=locus.model, flow=flow, exclude=(locus.name,))
 
 
 def plot_locus_damping(locus, ax=None, scale: float | None = None, unit_label: str | None = None,
@@ -346,5 +370,5 @@ def plot_locus_damping(locus, ax=None, scale: float | None = None, unit_label: s
     ax.set_ylabel("least damping ratio of the poles [-]")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="lower right")
-    ax.set_title("stability along the sweep")
+    ax.set_title(f"least damping as {locus.name} varies\n{_locus_case(locus)}", fontsize=10)
     return {"damping": line, "boundaries": bnd, "references": refs}

@@ -11,6 +11,7 @@ import numpy as np
 import matplotlib.pyplot as plt
 
 from ._util import axes
+from .titles import case_title
 from ..units import to_lpm, to_mm, to_mpa
 
 _FROM_SI = {"MPa": to_mpa, "mm": to_mm, "L/min": to_lpm, "ms": lambda t: t * 1e3, "m/s": lambda v: v}
@@ -36,8 +37,18 @@ def _axes_list(ax, n, figsize):
     return ax.figure, [ax]
 
 
+def response_title(result) -> str:
+    """``"step 0 -> 90 L/min: original valve, d_r2 = 0.6 mm"``: the scenario and the valve of a
+    :class:`~reliefvalve_lti.simulation.SimulationResult` (:func:`~reliefvalve_lti.plotting.titles.case_title`)."""
+    flows = np.asarray(result.profile.flows, dtype=float)
+    kind = {"step": "step", "ramp": "ramp"}.get(result.scenario, "response")
+    q0, q1 = to_lpm(float(flows[0])), to_lpm(float(flows[-1]))
+    head = f"{kind} {q0:.4g} -> {q1:.4g} L/min" if kind != "response" else "response"
+    return f"{head}: {case_title(result.params, model=result.model)}"
+
+
 def plot_time_response(result, ax=None, quantities=("p_s", "x", "y"), label=None, t_range=None,
-                       mark_metrics=True, paper_reach_time=None, figsize=(7.0, 7.0), **kw):
+                       mark_metrics=True, paper_reach_time=None, figsize=(7.0, 7.0), title=None, **kw):
     """Stacked traces of a :class:`~reliefvalve_lti.simulation.SimulationResult` against time.
 
     Parameters
@@ -57,6 +68,9 @@ def plot_time_response(result, ax=None, quantities=("p_s", "x", "y"), label=None
         Mark the step time, the 98 % threshold and the reach time on the ``p_s`` panel.
     paper_reach_time : float, optional
         The paper's response time [s], marked on the ``p_s`` panel for comparison.
+    title : str, optional
+        Title of the top panel; default :func:`response_title` (scenario, variant, flows and the
+        parameters changed from Table 3); ``""`` for none.
 
     Returns
     -------
@@ -79,9 +93,10 @@ def plot_time_response(result, ax=None, quantities=("p_s", "x", "y"), label=None
         a = axs[quantities.index("p_s")]
         m = result.metrics
         color = lines["p_s"].get_color()
+        event = "ramp starts" if result.scenario == "ramp" else "flow step"
         if mark_metrics:
             a.axvline(result.t_step * 1e3, color="0.5", lw=0.8, ls=":")
-            a.annotate("flow step", (result.t_step * 1e3, 0.5), xycoords=("data", "axes fraction"),
+            a.annotate(event, (result.t_step * 1e3, 0.5), xycoords=("data", "axes fraction"),
                        xytext=(-3, 0), textcoords="offset points", ha="right", fontsize=8, color="0.4",
                        rotation=90, va="center")
             if np.isfinite(m.get("reach_time", np.nan)):
@@ -89,8 +104,10 @@ def plot_time_response(result, ax=None, quantities=("p_s", "x", "y"), label=None
                 p98 = to_mpa(0.98 * m["final_p_s"])
                 a.axhline(p98, color="0.6", lw=0.7, ls="--")
                 a.plot([tr], [p98], "o", color=color, ms=5, mfc="none")
-                a.annotate(f"98 % reached {m['reach_time'] * 1e3:.1f} ms after the step",
-                           (tr, p98), xytext=(8, -16), textcoords="offset points",
+                a.annotate(f"98 % reached {m['reach_time'] * 1e3:.1f} ms after the "
+                           f"{'ramp start' if result.scenario == 'ramp' else 'step'}",
+                           (tr, p98), xytext=(8, -16) if tr < 0.6 * t_ms[-1] else (-8, -16),
+                           textcoords="offset points", ha="left" if tr < 0.6 * t_ms[-1] else "right",
                            fontsize=8, color=color)
         if paper_reach_time is not None:
             tp = (result.t_step + paper_reach_time) * 1e3
@@ -99,6 +116,9 @@ def plot_time_response(result, ax=None, quantities=("p_s", "x", "y"), label=None
                        textcoords="offset points", fontsize=8, color="C3", rotation=90, va="bottom")
     if label is not None:
         axs[0].legend(fontsize=8, loc="best")
+    text = response_title(result) if title is None else title
+    if text:
+        axs[0].set_title(text, fontsize=10)
     return lines
 
 

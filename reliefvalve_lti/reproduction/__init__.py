@@ -66,10 +66,26 @@ class Context:
         self.quiet = quiet or not sys.stderr.isatty()
         self.cache: dict[str, Any] = {}
         self.written: list[str] = []
+        self.elapsed: float | None = None
+        self.readme: str | None = None
 
     @property
     def is_table3(self) -> bool:
         return not self.params.differences()
+
+    def summary(self) -> str:
+        """One line saying what was written where, e.g. ``wrote REPORT.md and 23 figures (24 files) to
+        figures/ in 41 s`` (what ``reliefvalve figures`` prints at the end)."""
+        figures = sum(1 for n in self.written if n.lower().endswith((".png", ".svg", ".pdf")))
+        others = [n for n in self.written if not n.lower().endswith((".png", ".svg", ".pdf"))]
+        what = " and ".join(x for x in (", ".join(others), f"{figures} figure{'s' if figures != 1 else ''}"
+                                        if figures else "") if x) or "nothing"
+        line = f"wrote {what} ({len(self.written)} files) to {os.path.join(self.outdir, '')}"
+        if self.elapsed is not None:
+            line += f" in {self.elapsed:.0f} s"
+        if self.readme is not None:
+            line += f"; updated the summary block of {self.readme}"
+        return line
 
     def path(self, name: str) -> str:
         return os.path.join(self.outdir, name)
@@ -173,7 +189,9 @@ def generate(outdir="figures", params: ValveParameters | None = None, flow: floa
     flow : float, optional
         Operating flow [m^3/s]; default the valve's rated flow (90 L/min for Table 3).
     quiet : bool
-        No progress bars.
+        No progress bar (there is none either when stderr is not a terminal).  The function
+        prints nothing else: ``ctx.summary()`` is the one line ``reliefvalve figures`` prints
+        at the end.
     only : list of str, optional
         Build only these sections (REPORT.md then holds only them).
     readme : path, optional
@@ -182,7 +200,8 @@ def generate(outdir="figures", params: ValveParameters | None = None, flow: floa
     Returns
     -------
     Context
-        With ``.written`` the files written.
+        With ``.written`` the files written, ``.elapsed`` the seconds taken and
+        ``.summary()`` the one-line account of what was written where.
     """
     from ..steady_state import operating_point
     params = resolve_params(params)
@@ -208,6 +227,6 @@ def generate(outdir="figures", params: ValveParameters | None = None, flow: floa
         from .readme import update_readme
         rel = os.path.relpath(os.path.abspath(ctx.outdir), os.path.dirname(os.path.abspath(readme)))
         update_readme(readme, sections, rel.replace(os.sep, "/"))
-    if not ctx.quiet:
-        print(f"wrote {len(ctx.written)} files to {ctx.outdir}", file=sys.stderr)
+        ctx.readme = os.fspath(readme)
+    ctx.elapsed = time.perf_counter() - t0
     return ctx

@@ -57,7 +57,8 @@ Examples
 (23.12, True)
 """
 from .profile import FlowProfile
-from .solvers import METHODS, DEFAULT_RTOL, DEFAULT_ATOL, DEFAULT_DT_FIXED, STATE_SCALE, kernel_constants, warm_up
+from .solvers import (METHODS, DEFAULT_RTOL, DEFAULT_ATOL, DEFAULT_DT_FIXED, STATE_SCALE, kernel_constants, warm_up,
+                      CompilationWarning, COMPILE_SECONDS, kernels_cached)
 from .metrics import step_metrics, METRIC_NAMES, METRIC_UNITS, WINDOW
 from .result import SimulationResult
 from .scenarios import simulate, simulate_step, simulate_ramp
@@ -68,4 +69,5 @@ from .dormand_prince import DP_REAL_STABILITY
 __all__ = ["simulate", "simulate_step", "simulate_ramp", "simulate_batch", "SimulationResult",
            "BatchResult", "FlowProfile", "step_metrics", "METHODS", "DEFAULT_RTOL", "DEFAULT_ATOL",
            "DEFAULT_DT_FIXED", "STATE_SCALE", "METRIC_NAMES", "METRIC_UNITS", "WINDOW", "charging_time_bound",
-           "kernel_constants", "linear_step_comparison", "stiffness_report", "warm_up", "DP_REAL_STABILITY"]
+           "kernel_constants", "linear_step_comparison", "stiffness_report", "warm_up", "DP_REAL_STABILITY",
+           "CompilationWarning", "COMPILE_SECONDS", "kernels_cached"]

@@ -27,8 +27,10 @@ implicit:
     the seat events.  Batches run in parallel over the cores (``numba.prange``).
     Why numba: the right-hand side is ~60 flops, so a Python-level solver spends
     >99 % of its time in interpreter overhead; compiling the whole integrator
-    removes it (see ``bench/bench_simulation.py``).  The compile takes ~10-20 s once
-    and is cached on disk.
+    removes it (see ``bench/bench_simulation.py``).  The compile takes about 40 s
+    once (measured 38 s on a 2-core machine; the fixed-step kernel 5 s more) and is
+    cached on disk; :func:`warm_up` warns (:class:`CompilationWarning`) before a compile,
+    never when the kernels load from the cache.
 ``method="LSODA" | "Radau" | "BDF"``
     ``scipy.integrate.solve_ivp`` on the plain-Python right-hand side
     :class:`reliefvalve_lti.nonlinear_model.PlainRHS`, with the seat contacts as
@@ -66,7 +68,7 @@ from ..steady_state import flow_force_coefficients
 from .profile import FlowProfile
 
 __all__ = ["METHODS", "DEFAULT_RTOL", "DEFAULT_ATOL", "DEFAULT_DT_FIXED", "STATE_SCALE", "kernel_constants",
-           "as_batch", "state_scales", "describe_params", "check_solver_args", "warm_up", "run_compiled",
+           "CompilationWarning", "COMPILE_SECONDS", "kernels_cached", "as_batch", "state_scales", "describe_params", "check_solver_args", "warm_up", "run_compiled",
            "run_compiled_metrics", "run_fixed", "run_scipy", "raise_failure", "solver_info"]
 
 METHODS = ("rodas4", "LSODA", "Radau", "BDF", "fixed-rk")
@@ -169,16 +171,60 @@ def check_solver_args(method, rtol, atol, dt_out):
 # -------------------------------------------------------------------------------------------
 _WARM = set()
 
+COMPILE_SECONDS = {"rodas4": 40.0, "fixed-rk": 5.0}
+"""About how long the first compile of each kernel family takes [s] (measured on a 2-core
+machine: 38 s for RODAS4 and its batch and metrics kernels, 4.6 s for the fixed-step RK);
+loading them from numba's cache takes about 1 s."""
+
+_KERNELS = {"rodas4": ("metrics_many", "metrics_kernel", "integrate_rodas", "integrate_many_metrics",
+                       "integrate_many"),
+            "fixed-rk": ("integrate_fixed",)}
+
+
+class CompilationWarning(UserWarning):
+    """The compiled simulator is being compiled (once; later runs load it from numba's cache)."""
+
+
+def kernels_cached(kind: str = "rodas4", dispatchers=None) -> bool | None:
+    """Whether numba's on-disk cache holds the kernels of ``kind`` for the current source.
+
+    Reads each kernel's cache index (an index written for another version of the source
+    counts as empty, as numba itself treats it).  Returns None when the cache cannot be
+    inspected (another numba version's layout).
+
+    Parameters
+    ----------
+    kind : {"rodas4", "fixed-rk"}
+    dispatchers : sequence, optional
+        numba dispatchers to inspect instead of the kernels of ``kind`` (for tests).
+    """
+    if dispatchers is None:
+        from . import kernels as K
+        dispatchers = [getattr(K, name) for name in _KERNELS[kind]]
+    try:
+        return all(bool(d._cache._cache_file._load_index()) for d in dispatchers)
+    except Exception:         # numba's private cache layout changed: say nothing rather than guess
+        return None
+
 
 def warm_up(kind: str = "rodas4") -> float:
     """Load (or compile, the first time on this machine) a compiled kernel; return the seconds taken.
 
     Called before the first timed run, so ``solver["wall_time"]`` measures the
-    integration alone.  ``kind``: ``"rodas4"`` or ``"fixed-rk"``.
+    integration alone.  ``kind``: ``"rodas4"`` or ``"fixed-rk"``.  When the kernels are
+    not in numba's cache yet (:func:`kernels_cached`), a :class:`CompilationWarning` says
+    first that they are being compiled and about how long it takes
+    (:data:`COMPILE_SECONDS`); the compiled code is cached, so this happens once per
+    installation (and again only after the kernels' source changes).
     """
     if kind in _WARM:
         return 0.0
     from . import kernels as K
+    if kernels_cached(kind) is False:
+        import warnings
+        warnings.warn(f"compiling the {'simulator' if kind == 'rodas4' else 'fixed-step simulator'} "
+                      f"(once; about {COMPILE_SECONDS[kind]:.0f} s on 2 cores), then cached for later runs",
+                      CompilationWarning, stacklevel=2)
     start = time.perf_counter()
     p = ValveParameters()
     prof = FlowProfile((0.0, 1e-6), (0.0, 0.0))
