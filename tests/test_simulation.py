@@ -422,7 +422,7 @@ def test_warm_up_warns_once_before_a_compile(monkeypatch):
     from reliefvalve_lti.simulation import solvers
     monkeypatch.setattr(solvers, "_WARM", set())
     monkeypatch.setattr(solvers, "kernels_cached", lambda kind="rodas4", dispatchers=None: False)
-    with pytest.warns(sim.CompilationWarning, match=r"compiling the simulator \(once; about 40 s on 2 cores\)"):
+    with pytest.warns(sim.CompilationWarning, match=r"compiling the simulator once \(about 40 s on 2 idle cores"):
         solvers.warm_up("rodas4")
     with warnings.catch_warnings():
         warnings.simplefilter("error")

@@ -100,8 +100,8 @@ def test_first_compile_is_announced_once_on_stderr(capsys, monkeypatch):
     monkeypatch.setattr(solvers, "kernels_cached", lambda kind="rodas4", dispatchers=None: cold["v"])
     assert main(["simulate", "step", "--dt-out", "1ms"]) == 0
     err = capsys.readouterr().err
-    assert err.splitlines() == ["reliefvalve: warning: compiling the simulator (once; about 40 s on 2 cores), "
-                                "then cached for later runs"]
+    assert err.splitlines() == ["reliefvalve: warning: compiling the simulator once (about 40 s on 2 idle cores, "
+                                "longer on a busy machine); later runs load it from the cache"]
     assert main(["simulate", "step", "--dt-out", "1ms"]) == 0
     assert capsys.readouterr().err == ""
     monkeypatch.setattr(solvers, "_WARM", set())             # a new process with the cache filled

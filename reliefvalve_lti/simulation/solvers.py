@@ -172,9 +172,9 @@ def check_solver_args(method, rtol, atol, dt_out):
 _WARM = set()
 
 COMPILE_SECONDS = {"rodas4": 40.0, "fixed-rk": 5.0}
-"""About how long the first compile of each kernel family takes [s] (measured on a 2-core
-machine: 38 s for RODAS4 and its batch and metrics kernels, 4.6 s for the fixed-step RK);
-loading them from numba's cache takes about 1 s."""
+"""About how long the first compile of each kernel family takes [s] (measured on an idle 2-core
+machine: 38 s for RODAS4 and its batch and metrics kernels, 4.6 s for the fixed-step RK; 73 s
+for RODAS4 on the same machine under load); loading them from numba's cache takes about 1 s."""
 
 _KERNELS = {"rodas4": ("metrics_many", "metrics_kernel", "integrate_rodas", "integrate_many_metrics",
                        "integrate_many"),
@@ -222,9 +222,9 @@ def warm_up(kind: str = "rodas4") -> float:
     from . import kernels as K
     if kernels_cached(kind) is False:
         import warnings
-        warnings.warn(f"compiling the {'simulator' if kind == 'rodas4' else 'fixed-step simulator'} "
-                      f"(once; about {COMPILE_SECONDS[kind]:.0f} s on 2 cores), then cached for later runs",
-                      CompilationWarning, stacklevel=2)
+        warnings.warn(f"compiling the {'simulator' if kind == 'rodas4' else 'fixed-step simulator'} once "
+                      f"(about {COMPILE_SECONDS[kind]:.0f} s on 2 idle cores, longer on a busy machine); "
+                      "later runs load it from the cache", CompilationWarning, stacklevel=2)
     start = time.perf_counter()
     p = ValveParameters()
     prof = FlowProfile((0.0, 1e-6), (0.0, 0.0))
