@@ -3,7 +3,7 @@
 Nothing here is public API: :mod:`reliefvalve_lti.simulation.solvers` packs the
 parameters, calls these kernels and turns their raw arrays into result objects.  The kernels
 are compiled on first use and cached on disk (``cache=True``), so the compile cost
-(about 10-20 s on a 2-core machine) is paid once per installation.
+(about 40 s on 2 idle cores, announced once by a CompilationWarning) is paid once per installation.
 
 Contents
 --------
