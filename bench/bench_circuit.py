@@ -5,9 +5,11 @@ Every point is its own design: the valve (original, 100 mL inlet chamber, Table 
 order that meets the accuracy target (2 % of A/(rho c) up to 8e3 rad/s; chosen per design).
 Timed in the same run:
 
-* the toolkit: ``poles(batch, circuit=Circuit(line_length=array))`` (one modal model per
-  distinct line, vectorised root search; designs grouped by line order; stacked ``eigvals``);
-* the same map split in two halves over 2 worker processes (the machine's 2 cores);
+* the toolkit's map: ``linear_stability_map(p, x=("line_length", ...), y=("d_r2", ...), circuit=c)``,
+  chunked by ``study.run_points`` on the local cores (threads, one BLAS thread each; the chunks
+  share their lines' modal models, computed once; designs grouped by line order; one stacked
+  ``eigvals`` per group), timed cold (the line-model cache cleared before every run);
+* one serial call ``poles(batch, circuit=Circuit(line_length=array))`` of the whole map;
 * a per-design python-control loop: ``state_space(p, circuit=c)`` (the valve and the line's
   modal model as ``control.StateSpace`` objects joined by ``control.interconnect``) and
   ``control.poles``, timed on a random sample of the grid and scaled to the full map; its least
@@ -27,7 +29,8 @@ import control
 from reliefvalve_lti import ValveParameters
 from reliefvalve_lti.circuit import Circuit
 from reliefvalve_lti.circuit_stability import damping_ratio, nyquist_verdict
-from reliefvalve_lti.linear_model import poles, state_space
+from reliefvalve_lti.linear_model import clear_line_cache, poles, state_space
+from reliefvalve_lti.stability_map import linear_stability_map
 
 LENGTHS = np.geomspace(0.3, 10.0, 100)
 D_R2 = np.linspace(0.4e-3, 2.0e-3, 100)
@@ -43,17 +46,20 @@ def median_time(fn, repeats):
     return statistics.median(ts)
 
 
-def toolkit_map(base):
+def toolkit_poles(base):
+    """The whole map in one serial ``poles`` call (cold line-model cache)."""
+    clear_line_cache()
     b = ValveParameters.batch(base, d_r2=D_R2[:, None])
     pl = poles(b, circuit=Circuit(line_length=LENGTHS))
     return np.nanmin(np.where(np.isnan(pl), np.inf, damping_ratio(pl)), axis=-1)
 
 
-def half_map(d_r2):
-    """Least damping of the rows ``d_r2`` of the map (one worker's share)."""
-    b = ValveParameters.batch(ValveParameters().replace(V_A=V_A), d_r2=np.asarray(d_r2)[:, None])
-    pl = poles(b, circuit=Circuit(line_length=LENGTHS))
-    return np.nanmin(np.where(np.isnan(pl), np.inf, damping_ratio(pl)), axis=-1)
+def toolkit_map(base, executor="threads"):
+    """The map through ``linear_stability_map`` (chunked, on the local cores; cold line-model cache)."""
+    clear_line_cache()
+    m = linear_stability_map(base, x=("line_length", LENGTHS), y=("d_r2", D_R2), circuit=Circuit(line_length=1.0),
+                             executor=executor, progress=False)
+    return m.min_damping
 
 
 def control_design(p, L):
@@ -74,12 +80,9 @@ def main(argv=None):
     t_first = median_time(lambda: toolkit_map(base), 1)
     zeta = toolkit_map(base)
     t_map = median_time(lambda: toolkit_map(base), args.repeats)
-    import concurrent.futures as cf
-    import multiprocessing as mp
-    with cf.ProcessPoolExecutor(2, mp_context=mp.get_context("spawn")) as ex:
-        list(ex.map(half_map, [D_R2[:2], D_R2[2:4]]))                      # warm-up: workers import the toolkit
-        t_proc = median_time(lambda: np.concatenate(list(ex.map(half_map, [D_R2[:50], D_R2[50:]]))), args.repeats)
-        z_proc = np.concatenate(list(ex.map(half_map, [D_R2[:50], D_R2[50:]])))
+    t_serial = median_time(lambda: toolkit_map(base, "serial"), 1)
+    z_poles = toolkit_poles(base)
+    t_poles = median_time(lambda: toolkit_poles(base), 1)
     from reliefvalve_lti.line import modal_line
     orders = modal_line(base, circuit=Circuit(line_length=LENGTHS)).orders
     print(f"line orders (modes) {orders.min()}-{orders.max()}, coupled states {7 + 2 * orders.min()}-{7 + 2 * orders.max()}")
@@ -101,16 +104,16 @@ def main(argv=None):
         t0 = time.perf_counter()
         nyquist_verdict(ValveParameters(), circuit=c)
         ts.append(time.perf_counter() - t0)
-    print(f"toolkit, poles(batch, circuit=...), 100 x 100: {t_map:8.2f} s  (median of {args.repeats}; "
-          f"first call {t_first:.2f} s)")
-    print(f"toolkit, the same map in 2 processes (two halves of the d_r2 axis): {t_proc:8.2f} s; "
-          f"identical least damping: {'yes' if np.array_equal(z_proc, zeta) else 'NO'}")
+    print(f"toolkit, linear_stability_map(circuit=...), 100 x 100 on {os.cpu_count()} cores (threads): "
+          f"{t_map:8.2f} s  (median of {args.repeats}; first call {t_first:.2f} s); serial executor {t_serial:.2f} s")
+    print(f"toolkit, the whole map in one serial poles(batch, circuit=...) call: {t_poles:8.2f} s; "
+          f"identical least damping: {'yes' if np.array_equal(z_poles, zeta) else 'NO'}")
     print(f"python-control loop, interconnect + poles (sample {len(flat)}, scaled): {t_ctrl:8.1f} s   "
           f"ratio {t_ctrl / t_map:6.1f}x (target >= 10x); max |zeta_min difference| {max(diffs):.1e}")
     print(f"one Nyquist verdict (exact line 7.46 m x 16 mm, Table 3): median {statistics.median(ts) * 1e3:.1f} ms, "
           f"best {min(ts) * 1e3:.1f} ms (target < 20 ms)")
     print(f"stable designs in the map: {int(np.sum(zeta > 0))} of {n_pts}")
-    best = min(t_map, t_proc)
+    best = t_map
     ok = best < 10.0 and t_ctrl / best >= 10 and statistics.median(ts) < 0.020
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"map under 10 s: {'yes' if best < 10.0 else 'NO'}; all targets met: {'yes' if ok else 'NO'} "

@@ -49,7 +49,7 @@ import numpy as np
 
 from . import generated_expressions
 from .errors import ReliefValveError
-from .linear_model import check_model, state_matrices
+from .linear_model import check_model, poles, state_matrices
 from .lti import damping_ratio, log_bisect, modal_form
 from .parameters import ParameterBatch, resolve_params
 from .steady_state import operating_point, resolve_flow
@@ -209,7 +209,7 @@ def subset(params, op, *, shape, index):
 
 
 # -- linear stability -----------------------------------------------------------------------
-def evaluate_linear(params=None, *, flow=None, model: str = "original") -> dict:
+def evaluate_linear(params=None, *, flow=None, model: str = "original", circuit=None) -> dict:
     """Linear stability metrics of many designs at once, each at its own operating point.
 
     The operating point (Eqs. 1-7) is solved once per distinct *static* design
@@ -223,10 +223,15 @@ def evaluate_linear(params=None, *, flow=None, model: str = "original") -> dict:
     flow : float or array_like, optional
         Flow ``Q_p - Q_L`` [m^3/s], broadcast against the batch; default the operating flow.
     model : {"original", "contrast"}
+    circuit : Circuit, optional
+        The valve in its circuit (:class:`reliefvalve_lti.circuit.Circuit`; its array fields
+        broadcast against the batch): the poles are those of the coupled valve + line model,
+        :func:`reliefvalve_lti.linear_model.poles` with ``circuit=`` (``V_A`` is then the valve's
+        own inlet chamber).  None (default): the isolated valve, results unchanged.
 
     Returns
     -------
-    dict of ndarray, broadcast shape of ``params`` and ``flow``
+    dict of ndarray, broadcast shape of ``params``, ``flow`` (and ``circuit``)
         ``max_real_part`` [rad/s], ``min_damping`` [-], ``least_damped_frequency``
         (``|p|`` of the least damped pole [rad/s]) and ``main_open`` (bool).  Where the
         main poppet is seated the metrics are NaN.
@@ -242,6 +247,8 @@ def evaluate_linear(params=None, *, flow=None, model: str = "original") -> dict:
     q = np.asarray(resolve_flow(p, flow), dtype=float)
     if not np.all(np.isfinite(q)) or np.any(q <= 0):
         operating_point(p, flow=q, warn=False)                 # raises the toolkit's OperatingPointError
+    if circuit is not None:
+        return _evaluate_linear_circuit(p, q, model, circuit)
     shape = _batch_shape(p, q)
     op = static_operating_point(p, flow=q, shape=shape)
     open_ = np.asarray(op.main_open, dtype=bool)
@@ -267,6 +274,37 @@ def evaluate_linear(params=None, *, flow=None, model: str = "original") -> dict:
         out["max_real_part"][idx] = ev.real.max(axis=-1)
         out["min_damping"][idx] = zeta.min(axis=-1)
         out["least_damped_frequency"][idx] = np.take_along_axis(mag, k[:, None], -1)[:, 0]
+    return {k: v.reshape(shape) for k, v in out.items()}
+
+
+def _flat_circuit(circuit, shape, index):
+    """The circuit with its array fields broadcast to ``shape``, flattened and taken at ``index``."""
+    names = ("line_length", "line_diameter", "source_volume") + (("wall_thickness", "wall_modulus")
+                                                                if circuit.is_hose else ())
+    vals = {n: np.broadcast_to(np.asarray(getattr(circuit, n), dtype=float), shape).ravel()[index] for n in names}
+    return circuit.replace(**vals)
+
+
+def _evaluate_linear_circuit(p, q, model, circuit):
+    """:func:`evaluate_linear` of the valve in its circuit (coupled valve + modal line poles)."""
+    shape = np.broadcast_shapes(_batch_shape(p, q), circuit.shape)
+    op = static_operating_point(p, flow=np.broadcast_to(q, shape), shape=shape)
+    open_ = np.asarray(op.main_open, dtype=bool)
+    n = open_.size
+    out = {k: np.full(n, np.nan) for k in ("max_real_part", "min_damping", "least_damped_frequency")}
+    out["main_open"] = open_.copy()
+    if open_.any():
+        flat_p = (ParameterBatch({k: np.broadcast_to(a, shape).ravel() for k, a in p.to_dict().items()})
+                  if isinstance(p, ParameterBatch) else p)
+        idx = np.nonzero(open_)[0]
+        sub_p, sub_op = subset(flat_p, op, shape=(n,), index=idx)
+        ev = poles(sub_p, model=model, op=sub_op, circuit=_flat_circuit(circuit, shape, idx))
+        pad = np.isnan(ev)                                     # designs with fewer line modes than the largest
+        zeta = np.where(pad, np.inf, damping_ratio(np.where(pad, -1.0, ev)))
+        k = np.argmin(zeta, axis=-1)
+        out["max_real_part"][idx] = np.where(pad, -np.inf, ev.real).max(axis=-1)
+        out["min_damping"][idx] = zeta.min(axis=-1)
+        out["least_damped_frequency"][idx] = np.take_along_axis(np.abs(ev), k[:, None], -1)[:, 0]
     return {k: v.reshape(shape) for k, v in out.items()}
 
 

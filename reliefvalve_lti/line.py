@@ -389,6 +389,10 @@ def _modal_roots(g: LineData, n: int, *, iterations: int = 40):
     theta = _lossless_roots(beta, n)
     s = 1j * theta * (g.c / g.L)[..., None]
     lim = 0.25 * np.pi * (g.c / g.L)[..., None]
+    # every root stops on its own (after its first step below 1e-13 relative): a root's iterates
+    # depend on its own line only, so a line's modes do not depend on the other lines of the batch
+    active = np.ones(s.shape, dtype=bool)
+    last = np.full(s.shape, np.inf + 0j)
     for _ in range(iterations):
         f = _D1(s, g)
         h = 1e-7 * np.abs(s)
@@ -397,9 +401,12 @@ def _modal_roots(g: LineData, n: int, *, iterations: int = 40):
         # keep each root near its lossless neighbour: limit the step to a quarter mode spacing
         mag = np.abs(step)
         step = np.where(mag > lim, step * lim / np.maximum(mag, 1e-300), step)
-        s = s - step
-        if np.all(np.abs(step) <= 1e-13 * np.abs(s)):
+        s = np.where(active, s - step, s)
+        last = np.where(active, step, last)
+        active &= ~(np.abs(step) <= 1e-13 * np.abs(s))
+        if not active.any():
             break
+    step = last
     if not (np.all(np.abs(step) <= 1e-9 * np.abs(s)) and np.all(np.diff(s.imag, axis=-1) > 0)):
         raise ParameterError("line: the modal root search did not converge (line too viscous for the "
                              "modal model?); use the exact frequency-domain model")

@@ -31,7 +31,7 @@ from .parameters import ValveParameters, resolve_params
 from .steady_state import operating_point, OperatingPoint, resolve_flow
 
 __all__ = ["MODELS", "STATE_NAMES", "OUTPUT_NAMES", "state_matrices", "state_space", "poles",
-           "LinearMatrices", "check_model"]
+           "LinearMatrices", "check_model", "clear_line_cache"]
 
 MODELS = ("original", "contrast")
 """The two valves: ``"original"`` (with the dynamic pressure feedback orifice R2, Fig. 5) and
@@ -242,6 +242,65 @@ def poles(params=None, *, flow=None, model: str = "original", op: OperatingPoint
     return _circuit_poles(p, m, circuit, line_options)
 
 
+class _ModalLineCache:
+    """The modal line models of the last few distinct sets of lines (thread-safe).
+
+    The chunks of a design study over the valve in its circuit often hold the same lines (a map
+    line length x d_r2 whose chunks are rows of d_r2 holds every length in every chunk): the line's
+    modal model depends on the fluid, the flow and the circuit only, so it is computed once per
+    distinct set of lines and reused.  A set being computed by one thread is waited for by the
+    others.  The cached models are not modified by their users (:meth:`ModalLine.take` and
+    :meth:`ModalLine.uniform` build new ones), so results are those of a fresh computation."""
+
+    def __init__(self, size: int = 8):
+        import threading
+        from collections import OrderedDict
+        self.size = size
+        self._lock = threading.Lock()
+        self._data = OrderedDict()
+        self._busy = {}
+
+    def get(self, key, build):
+        import threading
+        with self._lock:
+            if key in self._data:
+                self._data.move_to_end(key)
+                return self._data[key]
+            event = self._busy.get(key)
+            owner = event is None
+            if owner:
+                event = self._busy[key] = threading.Event()
+        if not owner:
+            event.wait()
+            with self._lock:
+                if key in self._data:
+                    return self._data[key]
+            return build()                                    # the owner failed: compute (and raise) here
+        try:
+            value = build()
+            with self._lock:
+                self._data[key] = value
+                while len(self._data) > self.size:
+                    self._data.popitem(last=False)
+            return value
+        finally:
+            with self._lock:
+                self._busy.pop(key, None)
+            event.set()
+
+    def clear(self):
+        with self._lock:
+            self._data.clear()
+
+
+_LINE_CACHE = _ModalLineCache()
+
+
+def clear_line_cache() -> None:
+    """Forget the cached modal line models of :func:`poles` with ``circuit=`` (for timing a cold run)."""
+    _LINE_CACHE.clear()
+
+
 def _circuit_poles(p, m: LinearMatrices, circuit, line_options):
     from .line import modal_line
     from .parameters import ParameterBatch
@@ -257,8 +316,10 @@ def _circuit_poles(p, m: LinearMatrices, circuit, line_options):
     sub = Circuit(line_length=u[4], line_diameter=u[5], source_volume=u[6],
                   wall_thickness=u[7] if circuit.is_hose else None, wall_modulus=u[8] if circuit.is_hose else None,
                   line_model=circuit.line_model)
-    sub_fluid = ParameterBatch.from_base(ValveParameters(), E=u[0], rho=u[1], mu=u[2])
-    ml = modal_line(sub_fluid, circuit=sub, flow=u[3], **line_options)
+    key = (uniq.tobytes(), uniq.shape, circuit.line_model, circuit.is_hose, tuple(sorted(line_options.items())))
+    ml = _LINE_CACHE.get(key, lambda: modal_line(ParameterBatch.from_base(ValveParameters(), E=u[0], rho=u[1],
+                                                                          mu=u[2]),
+                                                 circuit=sub, flow=u[3], **line_options))
     nv = m.A.shape[-1]
     A_all = np.broadcast_to(m.A, shape + (nv, nv)).reshape(-1, nv, nv)
     B_all = np.broadcast_to(m.B, shape + (nv, 1)).reshape(-1, nv, 1)

@@ -11,22 +11,31 @@ a minimum-cost assignment (``scipy.optimize.linear_sum_assignment`` on the relat
 distance ``|p - q| / (|p| + |q|)``), so each branch plots as a curve.
 
 Any field of :class:`~reliefvalve_lti.parameters.ValveParameters` can be swept, and
-so can the flow (name ``"flow"``).
+so can the flow (name ``"flow"``).  With ``circuit=`` (:class:`~reliefvalve_lti.circuit.Circuit`)
+the poles are those of the valve in its circuit (coupled valve + modal line model,
+:func:`reliefvalve_lti.linear_model.poles`), and the line's length or bore can be swept too
+(``"line_length"``, ``"line_diameter"`` [m]); every point then carries the same number of line
+modes (the largest order the accuracy target needs over the sweep), so the branches can be
+tracked.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from . import lti
 from .errors import ReliefValveError
-from .linear_model import check_model, state_matrices
+from .linear_model import check_model, poles, state_matrices
 from .parameters import ValveParameters, resolve_name, parameter_info, resolve_params
 from .steady_state import operating_point, resolve_flow
 
-__all__ = ["ParameterLocus", "parameter_locus", "track_branches"]
+__all__ = ["ParameterLocus", "parameter_locus", "track_branches", "CIRCUIT_AXES"]
+
+CIRCUIT_AXES = ("line_length", "line_diameter")
+"""Fields of the circuit a locus can sweep (with ``circuit=``) [m]."""
 
 
 def track_branches(poles: np.ndarray) -> np.ndarray:
@@ -74,6 +83,10 @@ class ParameterLocus:
         The base parameter set.
     flow : float or ndarray
         Flow [m^3/s] (the swept values when ``name == "flow"``).
+    circuit : Circuit or None
+        The base circuit of a locus of the valve in its circuit (None: the isolated valve).
+    line_order : int or None
+        Number of line modes of every point (with a circuit).
     """
 
     name: str
@@ -83,6 +96,8 @@ class ParameterLocus:
     model: str
     params: ValveParameters
     flow: object
+    circuit: Any = field(default=None, repr=False)
+    line_order: Any = None
 
     @property
     def max_real_part(self) -> np.ndarray:
@@ -126,10 +141,14 @@ class ParameterLocus:
         return plot_locus(self, ax=ax, **kwargs)
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "unit": self.unit, "model": self.model, "values": self.values.tolist(),
-                "poles_real": self.poles.real.tolist(), "poles_imag": self.poles.imag.tolist(),
-                "max_real_part": self.max_real_part.tolist(), "min_damping": self.min_damping.tolist(),
-                "stability_boundaries": self.stability_boundaries()}
+        d = {"name": self.name, "unit": self.unit, "model": self.model, "values": self.values.tolist(),
+             "poles_real": self.poles.real.tolist(), "poles_imag": self.poles.imag.tolist(),
+             "max_real_part": self.max_real_part.tolist(), "min_damping": self.min_damping.tolist(),
+             "stability_boundaries": self.stability_boundaries()}
+        if self.circuit is not None:
+            d["circuit"] = self.circuit.to_dict()
+            d["line_order"] = self.line_order
+        return d
 
     def to_csv(self, path=None) -> str:
         """One row per value: the value, then Re and Im of each branch, as CSV text (written
@@ -145,20 +164,30 @@ class ParameterLocus:
 def _sweep_inputs(name, values, params, flow):
     if name == "flow":
         return params, np.asarray(values, dtype=float)
+    if name in CIRCUIT_AXES:
+        return params, flow
     batch = ValveParameters.batch(params, **{name: np.asarray(values, dtype=float)})
     return batch, flow
 
 
-def _raw_poles(name, values, params, flow, model):
+def _sweep_circuit(name, values, circuit):
+    return circuit.replace(**{name: np.asarray(values, dtype=float)}) if name in CIRCUIT_AXES else circuit
+
+
+def _raw_poles(name, values, params, flow, model, circuit=None, order=None):
     p, q = _sweep_inputs(name, values, params, flow)
     op = operating_point(p, flow=q, warn=False)
     op.require_main_open(f"the {name} locus")
-    return np.linalg.eigvals(state_matrices(p, model=model, op=op).A)
+    if circuit is None:
+        return np.linalg.eigvals(state_matrices(p, model=model, op=op).A)
+    c = _sweep_circuit(name, values, circuit)
+    pl = poles(p, model=model, op=op, circuit=c, order=order)
+    return np.broadcast_to(pl, (np.size(values), pl.shape[-1]))
 
 
 def _poles_at(locus, value):
     return _raw_poles(locus.name, np.array([value]), locus.params, locus.flow if locus.name != "flow" else None,
-                      locus.model)[0]
+                      locus.model, locus.circuit, locus.line_order)[0]
 
 
 def _max_real(locus, value):
@@ -166,7 +195,7 @@ def _max_real(locus, value):
 
 
 def parameter_locus(params=None, *, name: str = "d_r2", values=None, flow=None,
-                    model: str = "original") -> ParameterLocus:
+                    model: str = "original", circuit=None) -> ParameterLocus:
     """Poles of the full coupled model as one parameter varies, each point at its own operating point.
 
     Parameters
@@ -181,6 +210,10 @@ def parameter_locus(params=None, *, name: str = "d_r2", values=None, flow=None,
     flow : float, optional
         Flow [m^3/s] (ignored when ``name == "flow"``), default the operating flow.
     model : {"original", "contrast"}
+    circuit : Circuit, optional
+        The valve in its circuit (module docstring; ``V_A`` is the valve's own inlet chamber);
+        ``name`` may then also be ``"line_length"`` or ``"line_diameter"`` [m].  None (default):
+        the isolated valve, results unchanged.
 
     Returns
     -------
@@ -202,7 +235,12 @@ def parameter_locus(params=None, *, name: str = "d_r2", values=None, flow=None,
     """
     check_model(model)
     p = resolve_params(params)
-    if name != "flow":
+    if name in CIRCUIT_AXES:
+        if circuit is None:
+            raise ReliefValveError(f"name: a locus over {name} needs circuit=Circuit(...) (the isolated valve "
+                                   f"has no line)")
+        unit = "m"
+    elif name != "flow":
         name = resolve_name(name)
         unit = parameter_info(name)["unit"].replace("**", "^")
         if name == "d_r2" and model == "contrast":
@@ -218,6 +256,13 @@ def parameter_locus(params=None, *, name: str = "d_r2", values=None, flow=None,
         raise ReliefValveError(f"values: a locus needs at least 2 values of {name!r}, got {values.size}")
     if name != "flow":
         flow = resolve_flow(p, flow)
-    pl = _raw_poles(name, values, p, flow, model)
+    order = None
+    if circuit is not None:
+        from .line import modal_line
+        if name in CIRCUIT_AXES and np.any(values <= 0):
+            raise ReliefValveError(f"values: {name} must be positive [m]")
+        sp, sq = _sweep_inputs(name, values, p, flow)
+        order = modal_line(sp, circuit=_sweep_circuit(name, values, circuit), flow=resolve_flow(sp, sq)).order
+    pl = _raw_poles(name, values, p, flow, model, circuit, order)
     return ParameterLocus(name, values, unit, track_branches(pl), model, p,
-                          values if name == "flow" else flow)
+                          values if name == "flow" else flow, circuit=circuit, line_order=order)

@@ -9,6 +9,7 @@ every edge by bisection and re-checks the answer by direct per-design evaluation
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -65,6 +66,10 @@ class Recommendation:
         at ``d_r2_above`` (fails).
     tol : float
         Bisection tolerance on ``d_r2`` reached [m].
+    circuit : Circuit or None
+        The circuit of a recommendation for the valve in its circuit (None: the isolated valve).
+    line_lengths : ndarray or None
+        The line lengths [m] over which the worst case is also taken (with a circuit).
     """
 
     d_r2: float | None
@@ -81,6 +86,8 @@ class Recommendation:
     grid: dict
     verified: bool
     tol: float = 1e-6
+    circuit: Any = None
+    line_lengths: Any = None
 
     @property
     def feasible(self) -> bool:
@@ -104,7 +111,8 @@ class Recommendation:
                 "above": self.above, "d_r2_above": self.d_r2_above, "limited_by": self.limited_by,
                 "feasible_intervals": [list(i) for i in self.feasible_intervals],
                 "grid": {k: np.asarray(v).tolist() for k, v in self.grid.items()},
-                "verified": self.verified, "tol": self.tol, "units": self.units}
+                "verified": self.verified, "tol": self.tol, "units": self.units,
+                **_circuit_dict(self.circuit, self.line_lengths)}
 
     def to_csv(self, path=None) -> str:
         """The coarse scan as CSV: ``d_r2`` [m] and the worst case of each required metric (SI)."""
@@ -129,10 +137,36 @@ class Recommendation:
         return (f"d_r2 = {to_mm(self.d_r2):.5g} mm meets {req} over {fr} ({', '.join(parts)}); {lim}")
 
 
-def _worst_linear(params, d, flows, model="original"):
-    """Worst-case (over flows) min damping for each diameter in ``d`` (1-D) [-]."""
-    D, F = np.meshgrid(d, flows, indexing="ij")
-    res = evaluate_linear(ParameterBatch.from_base(params, d_r2=D), flow=F, model=model)
+def _circuit_dict(circuit, line_lengths):
+    """``to_dict`` entries of a recommendation for the valve in its circuit (none without one)."""
+    if circuit is None:
+        return {}
+    return {"circuit": circuit.to_dict(),
+            "line_lengths": None if line_lengths is None else np.asarray(line_lengths).tolist()}
+
+
+def _circuits(circuit, line_lengths):
+    """The circuits over which the worst case is taken: ``[None]``, ``[circuit]`` or one per length."""
+    if circuit is None:
+        return [None]
+    if line_lengths is None:
+        return [circuit]
+    return [circuit.replace(line_length=float(v)) for v in np.ravel(line_lengths)]
+
+
+def _worst_linear(params, d, flows, model="original", circuit=None, line_lengths=None):
+    """Worst-case (over flows, and line lengths with a circuit) min damping for each diameter in ``d`` (1-D) [-]."""
+    if circuit is not None:
+        L = np.ravel(circuit.line_length) if line_lengths is None else np.ravel(line_lengths)
+        D, F, LL = np.meshgrid(d, flows, L, indexing="ij")
+        res = evaluate_linear(ParameterBatch.from_base(params, d_r2=D), flow=F, model=model,
+                              circuit=circuit.replace(line_length=LL))
+        res = {k: v.reshape(d.size, -1) for k, v in res.items()}
+        F = F.reshape(d.size, -1)
+        flows = F[0]
+    else:
+        D, F = np.meshgrid(d, flows, indexing="ij")
+        res = evaluate_linear(ParameterBatch.from_base(params, d_r2=D), flow=F, model=model)
     z = res["min_damping"]
     if not res["main_open"].all():
         bad = F[~res["main_open"]].min()
@@ -154,7 +188,8 @@ def _worst_ripple(params, d, flows, model, sim_options):
 
 def recommend(params=None, *, min_damping: float | None = None, max_ripple: float | None = None,
               flow_range=None, n_flows: int = 12, d_r2_range=D_R2_RANGE, n_grid: int = 37, tol: float = 1e-6,
-              ripple_flows: int = 3, ripple_tol: float = 1e-5, sim_options: dict | None = None) -> Recommendation:
+              ripple_flows: int = 3, ripple_tol: float = 1e-5, sim_options: dict | None = None,
+              circuit=None, line_lengths=None) -> Recommendation:
     """The largest orifice diameter ``d_r2`` that meets a requirement over a flow range.
 
     The paper's rule (Sec. 6): R2 small enough for stability, as large as possible for
@@ -194,6 +229,18 @@ def recommend(params=None, *, min_damping: float | None = None, max_ripple: floa
         Bisection tolerance on d_r2 with a ripple requirement [m].
     sim_options : dict, optional
         Passed to the simulator.
+    circuit : Circuit, optional
+        Recommend for the valve in its circuit (:class:`reliefvalve_lti.circuit.Circuit`; ``V_A`` is
+        the valve's own inlet chamber): the damping is that of the coupled valve + line poles
+        (:func:`reliefvalve_lti.batch.evaluate_linear` with ``circuit=``).  The line's own wave
+        modes keep small damping ratios (about 0.001-0.003 for a 16 mm line), so a circuit
+        requirement is usually ``min_damping=0`` (stable) or a small positive value.  The ripple
+        requirement (simulator of the isolated valve) is refused with a circuit.  None (default):
+        the isolated valve, results unchanged.
+    line_lengths : array_like, optional
+        With a circuit: the line lengths [m] over which the worst case is taken as well (every
+        flow at every length): "the largest d_r2 stable over a range of line lengths".  Default
+        the circuit's own length.
 
     Returns
     -------
@@ -208,6 +255,15 @@ def recommend(params=None, *, min_damping: float | None = None, max_ripple: floa
     base = resolve_params(params)
     if min_damping is None and max_ripple is None:
         raise ReliefValveError("requirement: give min_damping and/or max_ripple")
+    if circuit is None and line_lengths is not None:
+        raise ReliefValveError("line_lengths: a range of line lengths needs circuit=Circuit(...)")
+    if circuit is not None and max_ripple is not None:
+        raise ReliefValveError("max_ripple: the simulator models the isolated valve; with a circuit give "
+                               "min_damping only")
+    if line_lengths is not None:
+        line_lengths = np.atleast_1d(np.asarray(line_lengths, dtype=float)).ravel()
+        if line_lengths.size == 0 or not np.all(np.isfinite(line_lengths)) or np.any(line_lengths <= 0):
+            raise ReliefValveError(f"line_lengths: {line_lengths.tolist()!r} m must be positive lengths")
     req = {}
     if min_damping is not None:
         if not np.isfinite(min_damping) or not -1.0 <= min_damping <= 1.0:
@@ -236,7 +292,7 @@ def recommend(params=None, *, min_damping: float | None = None, max_ripple: floa
         d = np.atleast_1d(np.asarray(d, dtype=float))
         out, slack = {}, []
         if "min_damping" in req:
-            z, wf = _worst_linear(base, d, flows)
+            z, wf = _worst_linear(base, d, flows, circuit=circuit, line_lengths=line_lengths)
             out["min_damping"], out["worst_flow_damping"] = z, wf
             slack.append(z - req["min_damping"])
         if "max_ripple" in req:
@@ -278,7 +334,7 @@ def recommend(params=None, *, min_damping: float | None = None, max_ripple: floa
         return Recommendation(d_r2=None, requirement=req, flow_range=(q_lo, q_hi), flows=flows,
                               d_r2_range=(d_lo, d_hi), margin={}, achieved={}, above=None, d_r2_above=None,
                               limited_by="infeasible", feasible_intervals=[], grid=grid_out, verified=False,
-                              tol=step_tol)
+                              tol=step_tol, circuit=circuit, line_lengths=line_lengths)
     j = int(np.nonzero(ok)[0][-1])
     if j == grid.size - 1:
         d_rec, d_above, limited = float(grid[-1]), None, "search range"
@@ -296,33 +352,35 @@ def recommend(params=None, *, min_damping: float | None = None, max_ripple: floa
     if d_above is not None:
         ab, _ = evaluate(d_above)
         above = {k: float(v[0]) for k, v in ab.items()}
-    verified = _verify(base, d_rec, d_above, flows, req, achieved, above)
+    verified = _verify(base, d_rec, d_above, flows, req, achieved, above, _circuits(circuit, line_lengths))
     return Recommendation(d_r2=d_rec, requirement=req, flow_range=(q_lo, q_hi), flows=flows,
                           d_r2_range=(d_lo, d_hi), margin=margin, achieved=achieved, above=above,
                           d_r2_above=d_above, limited_by=limited, feasible_intervals=intervals, grid=grid_out,
-                          verified=verified, tol=step_tol)
+                          verified=verified, tol=step_tol, circuit=circuit, line_lengths=line_lengths)
 
 
-def _direct_min_damping(params, d, flows):
-    """Worst-case damping by the core's per-design route (one ``poles()`` call per flow)."""
+def _direct_min_damping(params, d, flows, circuits=(None,)):
+    """Worst-case damping by the core's per-design route (one ``poles()`` call per flow and circuit)."""
     from .linear_model import poles
     p = params.replace(d_r2=d, allow_implausible=True)
     z = []
-    for q in flows:
-        pl = poles(p, flow=float(q))
-        z.append(float(np.min(-pl.real / np.abs(pl))))
+    for c in circuits:
+        for q in flows:
+            pl = poles(p, flow=float(q)) if c is None else poles(p, flow=float(q), circuit=c)
+            pl = pl[np.isfinite(pl)]
+            z.append(float(np.min(-pl.real / np.abs(pl))))
     return min(z)
 
 
-def _verify(params, d_rec, d_above, flows, req, achieved, above) -> bool:
+def _verify(params, d_rec, d_above, flows, req, achieved, above, circuits=(None,)) -> bool:
     """Re-check the damping requirement per design; the ripple figure is re-used (it is a
     direct evaluation already)."""
     ok = True
     if "min_damping" in req:
-        z = _direct_min_damping(params, d_rec, flows)
+        z = _direct_min_damping(params, d_rec, flows, circuits)
         ok &= z >= req["min_damping"] and abs(z - achieved["min_damping"]) <= 1e-9
         if d_above is not None and above is not None and "min_damping" in above:
-            za = _direct_min_damping(params, d_above, flows)
+            za = _direct_min_damping(params, d_above, flows, circuits)
             # above fails on the combined requirement; with damping alone it must fail on damping
             if "max_ripple" not in req:
                 ok &= za < req["min_damping"]

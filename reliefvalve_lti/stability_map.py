@@ -26,6 +26,7 @@ on local cores or a Dask cluster, optionally resumable from a results file.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -34,17 +35,20 @@ from .errors import ReliefValveError
 from .linear_model import check_model
 from .parameters import ValveParameters, resolve_params
 from .steady_state import RATED_FLOW, resolve_flow
-from .study import (AXIS_FLOW, LINEAR_CHUNK, NONLINEAR_CHUNK, axis_spec, axis_unit, default_axis, grid_points,
-                    run_points, study_description)
+from .study import (AXIS_FLOW, LINEAR_CHUNK, NONLINEAR_CHUNK, axis_spec, axis_unit, check_circuit_axes,
+                    default_axis, grid_points, run_points, study_description)
 from .units import from_lpm  # noqa: F401  (used by the docstring example)
 
 __all__ = ["linear_stability_map", "LinearStabilityMap", "nonlinear_stability_map", "NonlinearStabilityMap"]
 
 
-def _axes(x, y, model, params=None):
-    """Validated axes ``(xa, ya)`` of a map; the contrast valve has no R2 to put on an axis."""
+def _axes(x, y, model, params=None, circuit=None):
+    """Validated axes ``(xa, ya)`` of a map; the contrast valve has no R2 to put on an axis, the
+    isolated valve no line."""
     xa = axis_spec(default_axis(x, params), "x")
     ya = axis_spec(default_axis(y, params), "y")
+    check_circuit_axes([xa[0]], circuit, option="x")
+    check_circuit_axes([ya[0]], circuit, option="y")
     if model == "contrast" and {"d_r2", "l_r2"} & {xa[0], ya[0]}:
         raise ReliefValveError("model: the contrast valve has no orifice R2; an axis over d_r2 or l_r2 needs "
                                "model='original'")
@@ -74,6 +78,9 @@ class LinearStabilityMap:
         Flow of the map when neither axis is the flow [m^3/s].
     params : ValveParameters
         The base parameter set (all fields not on an axis).
+    circuit : Circuit or None
+        The base circuit of a map of the valve in its circuit (its fields not on an axis);
+        None for the isolated valve.
     """
 
     x_name: str
@@ -87,6 +94,7 @@ class LinearStabilityMap:
     model: str = "original"
     flow: float = RATED_FLOW
     params: ValveParameters = field(default_factory=ValveParameters, repr=False)
+    circuit: Any = field(default=None, repr=False)
 
     @property
     def x_unit(self) -> str:
@@ -129,14 +137,17 @@ class LinearStabilityMap:
         return plot_linear_map(self, ax=ax, quantity=quantity, **kw)
 
     def to_dict(self) -> dict:
-        return {"x_name": self.x_name, "x_values": self.x_values.tolist(), "y_name": self.y_name,
-                "y_values": self.y_values.tolist(), "model": self.model, "flow": self.flow,
-                "max_real_part": self.max_real_part.tolist(), "min_damping": self.min_damping.tolist(),
-                "least_damped_frequency": self.least_damped_frequency.tolist(),
-                "main_open": self.main_open.tolist(), "stable_fraction": self.stable_fraction,
-                "boundary": self.boundary(), "units": {"x": self.x_unit, "y": self.y_unit,
-                                                       "max_real_part": "rad/s", "min_damping": "1",
-                                                       "least_damped_frequency": "rad/s"}}
+        d = {"x_name": self.x_name, "x_values": self.x_values.tolist(), "y_name": self.y_name,
+             "y_values": self.y_values.tolist(), "model": self.model, "flow": self.flow,
+             "max_real_part": self.max_real_part.tolist(), "min_damping": self.min_damping.tolist(),
+             "least_damped_frequency": self.least_damped_frequency.tolist(),
+             "main_open": self.main_open.tolist(), "stable_fraction": self.stable_fraction,
+             "boundary": self.boundary(), "units": {"x": self.x_unit, "y": self.y_unit,
+                                                    "max_real_part": "rad/s", "min_damping": "1",
+                                                    "least_damped_frequency": "rad/s"}}
+        if self.circuit is not None:
+            d["circuit"] = self.circuit.to_dict()
+        return d
 
     def to_csv(self, path=None) -> str:
         """Long-format CSV (one row per point, SI); written atomically to ``path`` if given."""
@@ -148,8 +159,8 @@ class LinearStabilityMap:
 
 
 def linear_stability_map(params=None, *, x=("d_r2", None), y=(AXIS_FLOW, None), model: str = "original",
-                         flow=None, executor=None, client=None, results_file=None, progress: bool | None = None,
-                         chunk_size: int = LINEAR_CHUNK) -> LinearStabilityMap:
+                         flow=None, circuit=None, executor=None, client=None, results_file=None,
+                         progress: bool | None = None, chunk_size: int = LINEAR_CHUNK) -> LinearStabilityMap:
     """Linear stability map over two parameters (or a parameter and the flow).
 
     Parameters
@@ -163,6 +174,11 @@ def linear_stability_map(params=None, *, x=("d_r2", None), y=(AXIS_FLOW, None), 
     model : {"original", "contrast"}
     flow : float, optional
         Flow [m^3/s] when neither axis is the flow; default the operating flow (90 L/min).
+    circuit : Circuit, optional
+        Map the valve in its circuit (:class:`reliefvalve_lti.circuit.Circuit`): every point is the
+        coupled valve + line model (``V_A`` is the valve's own inlet chamber), and the axes may
+        also be ``"line_length"`` or ``"line_diameter"`` [m], which replace the circuit's value
+        point by point.  None (default): the isolated valve, results unchanged.
     executor, client
         Where to run (:mod:`reliefvalve_lti.parallel`); default all local cores.
     results_file : path-like, optional
@@ -182,21 +198,31 @@ def linear_stability_map(params=None, *, x=("d_r2", None), y=(AXIS_FLOW, None), 
     >>> m = linear_stability_map(x=("d_r2", [0.2e-3, 0.8e-3]), y=("flow", [from_lpm(90)]), executor="serial")
     >>> m.min_damping.shape, bool(m.stable[0, 1]), bool(m.stable[0, 0])
     ((1, 2), True, False)
+
+    The valve (100 mL inlet chamber) behind a 16 mm line, line length x d_r2:
+
+    >>> from reliefvalve_lti.circuit import Circuit
+    >>> c = linear_stability_map(ValveParameters().replace(V_A=100e-6), x=("line_length", [0.5, 5.0]),
+    ...                          y=("d_r2", [0.8e-3]), circuit=Circuit(line_length=1.0), executor="serial")
+    >>> c.min_damping.shape, c.x_name
+    ((1, 2), 'line_length')
     """
     check_model(model)
     base = resolve_params(params)
     flow = resolve_flow(base, flow)
-    xa, ya = _axes(x, y, model, params)
+    xa, ya = _axes(x, y, model, params, circuit)
     fields, flows, shape = grid_points(base, [ya, xa], flow=flow)
-    study = study_description("linear_stability_map", base, [ya, xa], flow=flow, model=model)
+    extra = None if circuit is None else {"circuit": circuit.to_dict()}
+    study = study_description("linear_stability_map", base, [ya, xa], flow=flow, model=model, extra=extra)
     res = run_points(base, fields=fields, flows=flows, task="linear", model=model, executor=executor, client=client,
                      results_file=results_file, study=study, progress=progress, desc="linear stability map",
-                     chunk_size=chunk_size)
+                     chunk_size=chunk_size, options=extra)
     r = {k: v.reshape(shape) for k, v in res.items()}
     return LinearStabilityMap(x_name=xa[0], x_values=xa[1], y_name=ya[0], y_values=ya[1],
                               max_real_part=r["max_real_part"], min_damping=r["min_damping"],
                               least_damped_frequency=r["least_damped_frequency"],
-                              main_open=r["main_open"].astype(bool), model=model, flow=float(flow), params=base)
+                              main_open=r["main_open"].astype(bool), model=model, flow=float(flow), params=base,
+                              circuit=circuit)
 
 
 

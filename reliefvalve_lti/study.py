@@ -8,8 +8,13 @@ vectorised metrics of :mod:`reliefvalve_lti.batch` through
 :func:`reliefvalve_lti.parallel.run_tasks` (local cores, a Dask cluster, resumable from a
 results file) and concatenates the chunks.
 
-Axes are any field of :class:`ValveParameters` or ``"flow"`` (``Q_p - Q_L`` [m^3/s]);
-values are SI numbers or strings with units (:func:`axis_values`).
+Axes are any field of :class:`ValveParameters`, ``"flow"`` (``Q_p - Q_L`` [m^3/s]) or,
+for a study of the valve in its circuit (``circuit=`` a :class:`~reliefvalve_lti.circuit.Circuit`),
+a field of the circuit: ``"line_length"`` or ``"line_diameter"`` [m] (:data:`CIRCUIT_AXES`);
+values are SI numbers or strings with units (:func:`axis_values`).  With a circuit every
+point is evaluated with the coupled valve + line model
+(:func:`reliefvalve_lti.linear_model.poles` with ``circuit=``; one modal line model per
+distinct line of a chunk, reused by the chunks that share the same lines).
 """
 from __future__ import annotations
 
@@ -19,13 +24,14 @@ from typing import Sequence
 import numpy as np
 
 from . import batch
+from .circuit import Circuit
 from .errors import ParameterError
 from .parallel import run_tasks, chunk_slices
 from .parameters import ParameterBatch, resolve_name, parameter_info, resolve_params
 from .steady_state import default_flows, resolve_flow
 from .units import to_si
 
-__all__ = ["AXIS_FLOW", "FLOW_UNIT", "D_R2_RANGE", "LINEAR_CHUNK", "DESIGN_CHUNK", "NONLINEAR_CHUNK",
+__all__ = ["AXIS_FLOW", "FLOW_UNIT", "CIRCUIT_AXES", "is_circuit_axis", "check_circuit_axes", "D_R2_RANGE", "LINEAR_CHUNK", "DESIGN_CHUNK", "NONLINEAR_CHUNK",
            "TASKS", "axis_unit", "axis_values", "axis_spec", "check_axis_values", "default_axis",
            "grid_points", "study_description", "run_points"]
 
@@ -34,6 +40,15 @@ AXIS_FLOW = "flow"
 
 FLOW_UNIT = "m**3/s"
 """SI unit of the flow axis."""
+
+CIRCUIT_AXES = {
+    "line_length": {"unit": "m", "plausible": (1e-3, 1e3), "table_unit": "m",
+                    "description": "length of the inlet line"},
+    "line_diameter": {"unit": "m", "plausible": (1e-3, 0.3), "table_unit": "mm",
+                      "description": "inner diameter (bore) of the inlet line"},
+}
+"""Axes of a study of the valve in its circuit (fields of :class:`~reliefvalve_lti.circuit.Circuit`):
+SI unit, plausible range [SI] (the CLI's check of a typed range), display unit and meaning."""
 
 D_R2_RANGE = (0.2e-3, 2.0e-3)
 """Default range of the orifice diameter ``d_r2`` of the design studies [m]."""
@@ -63,10 +78,39 @@ def axis_unit(name: str) -> str:
 
     Examples
     --------
-    >>> axis_unit("d_r2"), axis_unit("flow")
-    ('m', 'm**3/s')
+    >>> axis_unit("d_r2"), axis_unit("flow"), axis_unit("line_length")
+    ('m', 'm**3/s', 'm')
     """
-    return FLOW_UNIT if name == AXIS_FLOW else parameter_info(name)["unit"]
+    if name == AXIS_FLOW:
+        return FLOW_UNIT
+    if name in CIRCUIT_AXES:
+        return CIRCUIT_AXES[name]["unit"]
+    return parameter_info(name)["unit"]
+
+
+def is_circuit_axis(name: str) -> bool:
+    """Whether ``name`` is an axis of the circuit (:data:`CIRCUIT_AXES`), not of the valve."""
+    return name in CIRCUIT_AXES
+
+
+def check_circuit_axes(names, circuit, *, option: str = "axis") -> None:
+    """A circuit axis (``line_length``, ``line_diameter``) needs a circuit: raise
+    :class:`~reliefvalve_lti.errors.ParameterError` naming the axis when ``circuit`` is None.
+
+    Parameters
+    ----------
+    names : sequence of str
+        Resolved axis names.
+    circuit : Circuit or None
+    option : str
+        Name of the argument, for the message.
+    """
+    if circuit is not None and not isinstance(circuit, Circuit):
+        raise ParameterError(f"circuit: expected a Circuit or None, got {type(circuit).__name__}")
+    for name in names:
+        if is_circuit_axis(name) and circuit is None:
+            raise ParameterError(f"{option}: an axis over {name} needs circuit=Circuit(...) (the isolated valve "
+                                 f"has no line)")
 
 
 def axis_values(name: str, values, option: str | None = None) -> tuple[str, np.ndarray]:
@@ -75,7 +119,8 @@ def axis_values(name: str, values, option: str | None = None) -> tuple[str, np.n
     Parameters
     ----------
     name : str
-        A field of :class:`ValveParameters` (close misspellings are named in the error) or ``"flow"``.
+        A field of :class:`ValveParameters` (close misspellings are named in the error), ``"flow"``
+        or a circuit axis (:data:`CIRCUIT_AXES`).
     values : float, str or array_like
         SI numbers [unit of the axis] or strings with units (``"20 mL"``).
     option : str, optional
@@ -95,7 +140,7 @@ def axis_values(name: str, values, option: str | None = None) -> tuple[str, np.n
     label = option or name
     if not isinstance(name, str):
         raise ParameterError(f"{label}: axis name must be a parameter name or 'flow', got {name!r}")
-    if name != AXIS_FLOW:
+    if name != AXIS_FLOW and not is_circuit_axis(name):
         name = resolve_name(name, option)
     unit = axis_unit(name)
     vals = np.array([to_si(label, v, unit) if isinstance(v, str) else float(v) for v in np.ravel(values)],
@@ -136,7 +181,7 @@ def check_axis_values(name: str, values, *, option: str, allow_implausible: bool
             raise ParameterError(f"{option}: flow {float(values.max()):g} m^3/s is implausibly large; a value "
                                  f"without a unit is m^3/s: write e.g. 10:120L/min")
         return
-    info = parameter_info(name)
+    info = dict(CIRCUIT_AXES[name], kind="positive") if is_circuit_axis(name) else parameter_info(name)
     lo, hi = info["plausible"]
     if np.any(values <= 0):
         raise ParameterError(f"{option}: {name} must be positive, got {float(values.min()):g} {info['unit']}")
@@ -206,12 +251,31 @@ def study_description(kind: str, base, axes, *, flow, model: str, extra: dict | 
 
 
 # -- running -------------------------------------------------------------------------------------
+def _chunk_circuit(options, fields):
+    """The chunk's circuit: the study's circuit (``options["circuit"]``, a ``Circuit.to_dict()``)
+    with the chunk's values of the circuit axes; None for the isolated valve.  Returns
+    ``(circuit, valve fields)``."""
+    cdict = options.get("circuit")
+    valve_fields = {k: v for k, v in fields.items() if not is_circuit_axis(k)}
+    if cdict is None:
+        return None, valve_fields
+    cfields = {k: np.asarray(v, dtype=float) for k, v in fields.items() if is_circuit_axis(k)}
+    values = {k: (np.asarray(v, dtype=float) if isinstance(v, list) else v) for k, v in cdict.items()}
+    values.update(cfields)
+    return Circuit(**values), valve_fields
+
+
 def _run_chunk(payload):
     """One task: the chosen metric of one chunk of points (module level, so processes can run it)."""
     task, base, fields, flows, model, options = payload
+    circuit, fields = _chunk_circuit(options, fields)
     p = ParameterBatch.from_base(base, **fields) if fields else base
     sim_options = dict(options.get("sim_options") or {})
-    if task == "linear":
+    if circuit is not None:
+        if task != "linear":
+            raise ParameterError(f"task: {task!r} is not available for the valve in its circuit (only 'linear')")
+        res = batch.evaluate_linear(p, flow=flows, model=model, circuit=circuit)
+    elif task == "linear":
         res = batch.evaluate_linear(p, flow=flows, model=model)
     elif task == "design":
         res = batch.evaluate_design(p, flow=flows, model=model)
@@ -240,7 +304,13 @@ def run_points(base, *, fields: dict, flows, task: str = "linear", model: str = 
     model : {"original", "contrast"}
     options : dict, optional
         ``nonlinear`` (bool, with ``task="design"``), ``t_end`` [s] (with ``task="nonlinear"``)
-        and ``sim_options`` (passed to the simulator).
+        and ``sim_options`` (passed to the simulator); ``circuit``: the study's circuit as
+        ``Circuit.to_dict()`` (None or absent: the isolated valve).  With a circuit, only
+        ``task="linear"`` is available; ``fields`` may then hold the circuit axes
+        (:data:`CIRCUIT_AXES`), which replace the circuit's values point by point, and the
+        tasks run with one BLAS thread each (the stacked eigenvalue problems of the coupled
+        model are many times slower with a threaded BLAS; see
+        :mod:`reliefvalve_lti.linear_model`).
     executor, client, results_file, progress, desc
         See :func:`reliefvalve_lti.parallel.run_tasks`.
     study : dict, optional
@@ -258,6 +328,11 @@ def run_points(base, *, fields: dict, flows, task: str = "linear", model: str = 
     if task not in TASKS:
         raise ParameterError(f"task: {task!r} is not one of {', '.join(TASKS)}")
     options = dict(options or {})
+    if options.get("circuit") is None:
+        options.pop("circuit", None)                          # the isolated valve: options as before
+        check_circuit_axes(list(fields), None, option="fields")
+    elif task != "linear":
+        raise ParameterError(f"task: {task!r} is not available for the valve in its circuit (only 'linear')")
     options["sim_options"] = dict(options.get("sim_options") or {})
     if chunk_size is None:
         nonlinear = task == "nonlinear" or (task == "design" and options.get("nonlinear"))
@@ -268,6 +343,32 @@ def run_points(base, *, fields: dict, flows, task: str = "linear", model: str = 
     keys = [f"{s.start}-{s.stop}" for s in slices]
     if study is not None:
         study = dict(study, chunk_size=chunk_size, task=task, options=options)
-    parts = run_tasks(_run_chunk, payloads, keys=keys, executor=executor, client=client,
-                      results_file=results_file, study=study, progress=progress, desc=desc)
+    with _blas_limit(options.get("circuit") is not None):
+        parts = run_tasks(_run_chunk, payloads, keys=keys, executor=executor, client=client,
+                          results_file=results_file, study=study, progress=progress, desc=desc)
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+class _blas_limit:
+    """One BLAS thread for the whole study (worker threads share the process-wide BLAS setting,
+    so the limit is set once around them, not per task); a no-op when ``on`` is False or
+    threadpoolctl is missing."""
+
+    def __init__(self, on: bool):
+        self.on = on
+        self._ctx = None
+
+    def __enter__(self):
+        if self.on:
+            try:
+                from threadpoolctl import threadpool_limits
+            except ImportError:                               # optional: without it, BLAS decides
+                return self
+            self._ctx = threadpool_limits(1, user_api="blas")
+            self._ctx.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        if self._ctx is not None:
+            self._ctx.__exit__(*exc)
+        return False

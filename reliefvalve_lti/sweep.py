@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -21,7 +22,8 @@ from .errors import ReliefValveError, ParameterError
 from .export import write_csv
 from .linear_model import check_model
 from .parameters import ValveParameters, resolve_params
-from .study import AXIS_FLOW, D_R2_RANGE, axis_unit, axis_values, run_points, study_description
+from .study import (AXIS_FLOW, D_R2_RANGE, axis_unit, axis_values, check_circuit_axes, run_points,
+                    study_description)
 from .steady_state import default_flow_range, resolve_flow
 
 __all__ = ["parameter_sweep", "orifice_tradeoff", "SweepResult", "SWEEP_POINTS", "SWEEP_FLOWS"]
@@ -54,6 +56,8 @@ class SweepResult:
         Base parameter set.
     flow_immunity_band : (float, float)
         Band of the ``flow_immunity`` metric [rad/s].
+    circuit : Circuit or None
+        The base circuit of a sweep of the valve in its circuit (None: the isolated valve).
     """
 
     name: str
@@ -64,6 +68,7 @@ class SweepResult:
     model: str = "original"
     params: ValveParameters = field(default_factory=ValveParameters, repr=False)
     flow_immunity_band: tuple = FLOW_IMMUNITY_BAND
+    circuit: Any = field(default=None, repr=False)
 
     def worst(self, metric: str) -> np.ndarray:
         """Worst case of ``metric`` over the flows (direction from :data:`~reliefvalve_lti.batch.METRIC_INFO`), shape (n,)."""
@@ -102,12 +107,15 @@ class SweepResult:
         return plot_tradeoff(self, ax=ax, **kw)
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "values": self.values.tolist(), "flows": self.flows.tolist(),
-                "model": self.model, "unit": self.unit,
-                "metrics": {k: v.tolist() for k, v in self.metrics.items()},
-                "worst_case": {k: self.worst(k).tolist() for k in self.metrics if METRIC_INFO[k][2]},
-                "main_open": self.main_open.tolist(),
-                "units": self.metric_units}
+        d = {"name": self.name, "values": self.values.tolist(), "flows": self.flows.tolist(),
+             "model": self.model, "unit": self.unit,
+             "metrics": {k: v.tolist() for k, v in self.metrics.items()},
+             "worst_case": {k: self.worst(k).tolist() for k in self.metrics if METRIC_INFO[k][2]},
+             "main_open": self.main_open.tolist(),
+             "units": self.metric_units}
+        if self.circuit is not None:
+            d["circuit"] = self.circuit.to_dict()
+        return d
 
     def to_csv(self, path=None) -> str:
         """Long-format CSV, one row per (value, flow), SI units."""
@@ -118,8 +126,9 @@ class SweepResult:
 
 
 def parameter_sweep(params=None, *, name: str = "d_r2", values=None, flows=None, model: str = "original",
-                    nonlinear: bool = False, sim_options: dict | None = None, executor=None, client=None,
-                    results_file=None, progress: bool | None = None, chunk_size: int | None = None) -> SweepResult:
+                    nonlinear: bool = False, sim_options: dict | None = None, circuit=None, executor=None,
+                    client=None, results_file=None, progress: bool | None = None,
+                    chunk_size: int | None = None) -> SweepResult:
     """Sweep one parameter over a set of flows: stability, rapidity, immunity (and, with
     ``nonlinear=True``, step-response metrics from the batch simulator).
 
@@ -128,7 +137,8 @@ def parameter_sweep(params=None, *, name: str = "d_r2", values=None, flows=None,
     params : ValveParameters, optional
         Base parameter set, default Table 3.
     name : str
-        The swept parameter (a field of :class:`ValveParameters`).
+        The swept parameter (a field of :class:`ValveParameters`, or with a circuit
+        ``"line_length"`` or ``"line_diameter"``).
     values : array_like, optional
         Its values (SI numbers or strings with units) [SI unit of the parameter]; default
         for ``d_r2``: 0.2-2.0 mm, 37 points.
@@ -140,6 +150,13 @@ def parameter_sweep(params=None, *, name: str = "d_r2", values=None, flows=None,
         ``settling_time``, ``ripple``).
     sim_options : dict, optional
         Passed to the simulator.
+    circuit : Circuit, optional
+        Sweep the valve in its circuit (:class:`reliefvalve_lti.circuit.Circuit`; ``V_A`` is the
+        valve's own inlet chamber): the metrics are then the stability metrics of the coupled valve
+        + line poles only (``max_real_part``, ``min_damping``, ``least_damped_frequency``; the
+        paper's loop margins, bandwidths and immunities are those of the isolated valve and the
+        simulator has no line, so ``nonlinear=True`` is refused).  None (default): the isolated
+        valve, results unchanged.
     executor, client, results_file, progress, chunk_size
         See :func:`reliefvalve_lti.study.run_points`.
 
@@ -162,6 +179,10 @@ def parameter_sweep(params=None, *, name: str = "d_r2", values=None, flows=None,
     name, values = axis_values(name, values, "name" if name == AXIS_FLOW else None)
     if name == AXIS_FLOW:
         raise ParameterError("name: sweep a parameter; flows are given with flows=")
+    check_circuit_axes([name], circuit, option="name")
+    if circuit is not None and nonlinear:
+        raise ParameterError("nonlinear: the simulator models the isolated valve; a sweep with a circuit is "
+                             "linear only")
     if model == "contrast" and name in ("d_r2", "l_r2"):
         raise ReliefValveError(f"model: the contrast valve has no orifice R2, so sweeping {name} needs "
                                f"model='original'")
@@ -170,17 +191,24 @@ def parameter_sweep(params=None, *, name: str = "d_r2", values=None, flows=None,
     _, flows = axis_values(AXIS_FLOW, flows, "flows")
     F, V = np.meshgrid(flows, values, indexing="ij")
     fields = {name: V.ravel().copy()}
-    study = study_description("parameter_sweep", base, [[AXIS_FLOW, flows], [name, values]],
-                              flow=resolve_flow(base), model=model)
-    res = run_points(base, fields=fields, flows=F.ravel().copy(), task="design", model=model,
-                     options={"nonlinear": bool(nonlinear), "sim_options": sim_options}, executor=executor,
+    if circuit is None:
+        study = study_description("parameter_sweep", base, [[AXIS_FLOW, flows], [name, values]],
+                                  flow=resolve_flow(base), model=model)
+        task, options = "design", {"nonlinear": bool(nonlinear), "sim_options": sim_options}
+    else:
+        options = {"circuit": circuit.to_dict()}
+        study = study_description("parameter_sweep", base, [[AXIS_FLOW, flows], [name, values]],
+                                  flow=resolve_flow(base), model=model, extra=options)
+        task = "linear"
+    res = run_points(base, fields=fields, flows=F.ravel().copy(), task=task, model=model,
+                     options=options, executor=executor,
                      client=client, results_file=results_file, study=study, progress=progress,
                      desc=f"sweep {name}", chunk_size=chunk_size)
     shape = F.shape
     main_open = res.pop("main_open").reshape(shape).astype(bool)
     metrics = {k: v.reshape(shape) for k, v in res.items()}
     return SweepResult(name=name, values=values, flows=flows, metrics=metrics, main_open=main_open,
-                       model=model, params=base)
+                       model=model, params=base, circuit=circuit)
 
 
 def orifice_tradeoff(params=None, *, d_r2=None, flows=None, nonlinear: bool = False, **kw) -> SweepResult:

@@ -13,34 +13,17 @@ def register(sub, common):
                                    "(exact line, minor-loop gain Z_valve * Y_line), the critical mode and the "
                                    "minor-loop margins, for the original and contrast valves. A [circuit] table "
                                    "in --params supplies defaults.")
-    p.add_argument("--line-length", metavar="L", default=None, help="line length, e.g. '7.5 m'")
-    p.add_argument("--line-diameter", metavar="D", default=None, help="line bore (default 16 mm)")
-    p.add_argument("--source-volume", metavar="V", default=None, help="pump-side volume (default 0)")
-    p.add_argument("--line-model", choices=["dissipative", "lossless"], default=None,
-                   help="line model (default dissipative)")
-    p.set_defaults(func=cmd_circuit)
-
-
-def _circuit(args):
-    from ..circuit import circuit_from_mapping, load_circuit
-    from ..errors import ParameterError
-    base = load_circuit(args.params) if args.params else None
-    values = base.to_dict() if base is not None else {}
-    values = {k: v for k, v in values.items() if v is not None}
-    for key in ("line_length", "line_diameter", "source_volume", "line_model"):
-        v = getattr(args, key)
-        if v is not None:
-            values[key] = v
-    if "line_length" not in values:
-        raise ParameterError("--line-length: a circuit needs a line length, e.g. '7.5 m' (or a [circuit] table)")
-    return circuit_from_mapping(values, source="the command line")
+    p.set_defaults(func=cmd_circuit, circuit_ok=True)
 
 
 def cmd_circuit(args):
     from ..circuit_stability import circuit_stability
     from ..units import to_mm
+    from ..errors import ParameterError
     params, flow = resolve(args)
-    circuit = _circuit(args)
+    circuit = args.circuit
+    if circuit is None:
+        raise ParameterError("--line-length: a circuit needs a line length, e.g. '7.5 m' (or a [circuit] table)")
     results = {m: circuit_stability(params, circuit=circuit, flow=flow, model=m) for m in ("original", "contrast")}
     if args.json:
         emit_json({m: r.to_dict() for m, r in results.items()})

@@ -17,8 +17,16 @@ from ..steady_state import check_plausible
 from ..units import to_si
 from ..export import atomic_write_text, write_csv as _write_csv
 
-__all__ = ["common_parser", "resolve", "emit_json", "emit_table", "write_csv", "parse_flow",
-           "CLIError", "atomic_write_text", "parse_range"]
+__all__ = ["common_parser", "resolve", "resolve_circuit", "emit_json", "emit_table", "write_csv", "parse_flow",
+           "CLIError", "atomic_write_text", "parse_range", "describe_circuit", "CIRCUIT_OPTIONS", "CIRCUIT_COMMANDS"]
+
+CIRCUIT_OPTIONS = {"line_length": "--line-length", "line_diameter": "--line-diameter",
+                   "source_volume": "--source-volume", "line_model": "--line-model"}
+"""Circuit field -> its command-line option (shared by every subcommand)."""
+
+CIRCUIT_COMMANDS = ("poles", "margins", "locus", "map", "sweep", "recommend", "circuit")
+"""The subcommands that analyse the valve in its circuit (they set ``circuit_ok``); the others
+analyse the isolated valve and refuse a line option."""
 
 
 class CLIError(ReliefValveError):
@@ -42,6 +50,19 @@ def common_parser() -> argparse.ArgumentParser:
                         "and operating points outside the model's assumptions (flow above 4 x rated_flow, "
                         "p_s above 63 MPa, openings not small against the port diameters)")
     g.add_argument("--json", action="store_true", help="print JSON (SI units) instead of a table")
+    g = p.add_argument_group("the valve in its circuit (" + ", ".join(CIRCUIT_COMMANDS) + "; with a line, "
+                             "V_A is the valve's own inlet chamber, e.g. --set V_A=100mL; a [circuit] table in "
+                             "--params gives defaults)")
+    g.add_argument("--line-length", metavar="L", default=None,
+                   help="length of the inlet line from the pump, e.g. '7.5 m' (a bare number is m); without it "
+                        "the valve is analysed alone")
+    g.add_argument("--line-diameter", metavar="D", default=None,
+                   help="bore of the inlet line, e.g. '16 mm' (a bare number is m; default 16 mm)")
+    g.add_argument("--source-volume", metavar="V", default=None,
+                   help="pump-side volume before the line, e.g. '0.1 L' (a bare number is m^3; default 0)")
+    g.add_argument("--line-model", choices=["dissipative", "lossless"], default=None,
+                   help="line model (default dissipative: laminar frequency-dependent friction with the "
+                        "turbulent correction)")
     return p
 
 
@@ -96,15 +117,75 @@ def _parse_sets(items: Iterable[str]) -> dict:
     return out
 
 
-def resolve(args, *, check: bool = True) -> tuple[ValveParameters, float]:
-    """Effective parameters and flow.
+def resolve_circuit(args, *, line_axes=()):
+    """The circuit of the command line: the ``[circuit]`` table of ``--params`` < ``--line-length``,
+    ``--line-diameter``, ``--source-volume``, ``--line-model``; None when no line is given.
+
+    A subcommand that analyses the isolated valve (no ``circuit_ok`` default) refuses a line
+    option (its ``[circuit]`` table is not used).  ``line_axes`` are the circuit axes of a study
+    (``"line_length"``, ``"line_diameter"``): with one, a circuit is always built, and an axis over
+    ``line_length`` needs no ``--line-length``.  Lengths and bores are checked for plausibility
+    unless ``--allow-implausible``.
+    """
+    from ..circuit import circuit_from_mapping, load_circuit
+    given = {k: getattr(args, k, None) for k in CIRCUIT_OPTIONS}
+    given = {k: v for k, v in given.items() if v is not None}
+    if getattr(args, "circuit_ok", False):
+        for k, unit in (("line_length", "m"), ("line_diameter", "m"), ("source_volume", "m**3")):
+            if k in given:
+                v = to_si(CIRCUIT_OPTIONS[k], given[k], unit)
+                if not math.isfinite(v) or v < 0 or (v == 0 and k != "source_volume"):
+                    need = ">= 0" if k == "source_volume" else "positive"
+                    raise CLIError(f"{CIRCUIT_OPTIONS[k]}: {given[k]!r} must be {need} and finite ({k} [{unit}])")
+                given[k] = v
+    if not getattr(args, "circuit_ok", False):
+        if given:
+            k = next(iter(given))
+            raise CLIError(f"{CIRCUIT_OPTIONS[k]}: {getattr(args, 'command', None) or 'this subcommand'} analyses "
+                           f"the isolated valve; a line applies to {', '.join(CIRCUIT_COMMANDS)}")
+        return None
+    table = load_circuit(args.params) if getattr(args, "params", None) else None
+    values = {k: v for k, v in (table.to_dict() if table is not None else {}).items() if v is not None}
+    values.update(given)
+    if not given and table is None and not line_axes:
+        return None
+    if "line_length" not in values:
+        if "line_length" not in line_axes:
+            raise CLIError("--line-length: a circuit needs a line length, e.g. '7.5 m' (or a [circuit] table "
+                           "in --params)")
+        values["line_length"] = 1.0                        # placeholder: the axis gives every point its length
+    circuit = circuit_from_mapping(values, source="the command line" if given else args.params)
+    if not getattr(args, "allow_implausible", False):
+        from ..study import check_axis_values
+        for name in ("line_length", "line_diameter"):
+            if name not in line_axes or name not in given:
+                check_axis_values(name, np.atleast_1d(getattr(circuit, name)),
+                                  option=CIRCUIT_OPTIONS[name] if name in given else name)
+    return circuit
+
+
+def describe_circuit(circuit, line_axes=()) -> str:
+    """The circuit in words (m, mm, L) for a title; a length on an axis is not stated."""
+    if "line_length" in line_axes or "line_diameter" in line_axes:
+        from ..units import to_mm
+        bore = "varied bore" if "line_diameter" in line_axes else f"{to_mm(circuit.line_diameter):.3g} mm bore"
+        length = "varied length" if "line_length" in line_axes else f"{circuit.line_length:.4g} m"
+        return (f"line of {length} x {bore} ({circuit.line_model}), source volume "
+                f"{circuit.source_volume * 1e3:.3g} L")
+    return circuit.describe()
+
+
+def resolve(args, *, check: bool = True, line_axes=()) -> tuple[ValveParameters, float]:
+    """Effective parameters and flow; sets ``args.circuit`` (:func:`resolve_circuit`).
 
     Parameters: Table 3 < parameter file < ``--set``.  Flow: ``--flow``, else the valve's
     ``rated_flow`` (from the file or ``--set rated_flow=...``).  Unless ``--allow-implausible``
     is given, the operating point at that flow is checked with
     :func:`reliefvalve_lti.steady_state.check_plausible` (``check=False`` skips it, for
-    subcommands that run no analysis).
+    subcommands that run no analysis).  ``args.circuit`` is the circuit of the line options
+    (None: the isolated valve).
     """
+    args.circuit = resolve_circuit(args, line_axes=line_axes)
     values = {}
     if getattr(args, "params", None):
         values = load_parameter_file(args.params)

@@ -43,7 +43,7 @@ def register(sub, common):
     p.add_argument("--model", choices=["original", "contrast"], default="original",
                    help="original (with R2) or contrast (no R2) valve (default: original)")
     p.add_argument("--csv", metavar="FILE", default=None, help="also write the poles as CSV")
-    p.set_defaults(func=cmd_poles)
+    p.set_defaults(func=cmd_poles, circuit_ok=True)
 
     p = sub.add_parser("static", parents=[common], help="static p-Q characteristic, Eqs. (1)-(7), and cracking pressures",
                        description="Static pressure-flow characteristic from the steady state at each flow.")
@@ -138,10 +138,43 @@ def cmd_coefficients(args):
     return 0
 
 
+def _circuit_title(circuit) -> str:
+    """The circuit in words for a title (m, mm, L)."""
+    return f"behind a {circuit.describe()}"
+
+
+def _cmd_poles_circuit(args, params, flow):
+    """``poles`` of the valve in its circuit: the coupled valve + modal line poles, the critical mode."""
+    from ..circuit_stability import circuit_stability
+    r = circuit_stability(params, circuit=args.circuit, flow=flow, model=args.model)
+    pl = np.asarray(r.poles)
+    zeta = -pl.real / np.abs(pl)
+    verdict = (f"{'stable' if r.stable_eigen else 'UNSTABLE'} (least damping {r.least_damping:.4g}, critical mode "
+               f"{r.critical_frequency:.5g} rad/s, {r.critical_kind}; {r.line_order} line modes)")
+    if args.csv:
+        write_csv(args.csv, ["real_rad_s", "imag_rad_s", "natural_frequency_rad_s", "damping_ratio"],
+                  [pl.real, pl.imag, np.abs(pl), zeta])
+    if args.json:
+        emit_json({"model": args.model, "flow": flow, "circuit": args.circuit.to_dict(),
+                   "poles": [[float(z.real), float(z.imag)] for z in pl], "stable": bool(r.stable_eigen),
+                   "least_damping": r.least_damping, "critical_frequency": r.critical_frequency,
+                   "critical_kind": r.critical_kind, "line_order": r.line_order})
+        return 0
+    rows = [[f"{z.real:.6g}", f"{z.imag:+.6g}", f"{abs(z):.6g}", f"{abs(z.imag) / (2 * np.pi):.4g}", f"{zt:.4f}"]
+            for z, zt in zip(pl, zeta)]
+    emit_table(rows, ["Re [rad/s]", "Im [rad/s]", "|p| [rad/s]", "f [Hz]", "damping ratio"],
+               title=f"Poles of the {args.model} valve (V_A = {params.V_A * 1e3:.4g} L) at {to_lpm(flow):.4g} L/min "
+                     f"{_circuit_title(args.circuit)}")
+    print(f"verdict: {verdict}")
+    return 0
+
+
 def cmd_poles(args):
     from ..linear_model import poles
     from ..modes import modes
     params, flow = resolve(args)
+    if args.circuit is not None:
+        return _cmd_poles_circuit(args, params, flow)
     pl = poles(params, flow=flow, model=args.model)
     md = modes(params, flow=flow, model=args.model)
     names = md.names

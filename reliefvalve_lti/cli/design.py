@@ -16,10 +16,10 @@ import re
 
 import numpy as np
 
-from .common import resolve, emit_json, emit_table, CLIError, parse_range
+from .common import resolve, emit_json, emit_table, CLIError, parse_range, describe_circuit
 from ..parameters import parameter_info, resolve_name
 from ..steady_state import default_flow_range
-from ..study import AXIS_FLOW, axis_unit, check_axis_values
+from ..study import AXIS_FLOW, CIRCUIT_AXES, axis_unit, check_axis_values, is_circuit_axis
 from ..units import to_si, to_lpm, to_mm, to_mpa
 
 _NUM = re.compile(r"^\s*[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?\s*$")
@@ -31,7 +31,7 @@ def parse_axis(option: str, text: str, allow_implausible: bool = False):
     if text is None or "=" not in text:
         raise CLIError(f"{option}: {text!r} is not NAME=A:B:N (e.g. d_r2=0.3mm:2mm:100 or flow=10:120L/min:100)")
     name, rng = (s.strip() for s in text.split("=", 1))
-    if name != AXIS_FLOW:
+    if name != AXIS_FLOW and not is_circuit_axis(name):
         name = resolve_name(name, option)
     log = False
     if rng.lower().endswith(":log"):
@@ -149,19 +149,22 @@ def register(sub, common):
                                    "part of the full coupled poles, loop margins, bandwidth and immunity (and, with "
                                    "--nonlinear, step-response ripple and response times); worst case over the flows.")
     p.add_argument("--param", metavar="NAME=A:B:N", default="d_r2=0.2mm:2mm:37",
-                   help="swept parameter and range (default d_r2=0.2mm:2mm:37; append :log for geometric spacing)")
+                   help="swept parameter and range (default d_r2=0.2mm:2mm:37; append :log for geometric spacing); "
+                        "with a line also line_length or line_diameter (e.g. line_length=0.5m:10m:40)")
     _study_options(p)
-    p.set_defaults(func=cmd_sweep)
+    p.set_defaults(func=cmd_sweep, circuit_ok=True)
 
     p = sub.add_parser("map", parents=[common], help="two-parameter stability map (linear; --nonlinear adds the ripple map)",
                        description="Stability map over two parameters or a parameter and the flow: largest real part "
                                    "and smallest damping ratio of the full coupled poles at every point (its own "
                                    "operating point); with --nonlinear also the sustained ripple from batch simulation.")
-    p.add_argument("--x", metavar="NAME=A:B:N", default="d_r2=0.3mm:2mm:100", help="x axis (default d_r2=0.3mm:2mm:100)")
+    p.add_argument("--x", metavar="NAME=A:B:N", default="d_r2=0.3mm:2mm:100",
+                   help="x axis (default d_r2=0.3mm:2mm:100); a parameter, flow, or with a line line_length / "
+                        "line_diameter (e.g. line_length=0.3m:10m:100:log)")
     p.add_argument("--y", metavar="NAME=A:B:N", default="flow=10:120L/min:100", help="y axis (default flow=10:120L/min:100)")
     p.add_argument("--png", metavar="FILE", default=None, help="also draw the map(s) into a PNG file")
     _study_options(p, flows=False)
-    p.set_defaults(func=cmd_map)
+    p.set_defaults(func=cmd_map, circuit_ok=True)
 
     p = sub.add_parser("uncertainty", parents=[common],
                        help="Latin-hypercube Monte Carlo: probability of stability per candidate d_r2, sensitivity ranking",
@@ -191,7 +194,11 @@ def register(sub, common):
     p.add_argument("--grid", metavar="N", default="37", help="diameters of the coarse scan (default 37)")
     p.add_argument("--csv", metavar="FILE", default=None,
                    help="also write the coarse scan (d_r2 and the worst case of each required metric, SI) as CSV")
-    p.set_defaults(func=cmd_recommend)
+    p.add_argument("--line-lengths", metavar="LIST", default=None,
+                   help="with a line: also take the worst case over these line lengths, a list (1m,2m,5m) or a "
+                        "range A:B:N (0.5m:5m:10); the line's own modes stay lightly damped, so ask e.g. "
+                        "--min-damping 0")
+    p.set_defaults(func=cmd_recommend, circuit_ok=True)
 
 
 # -- commands --------------------------------------------------------------------------------
@@ -202,28 +209,44 @@ def _fmt(v, scale=1.0, digits=4):
     return f"{v * scale:.{digits}g}"
 
 
+def _line_axes(*texts):
+    """The circuit axes (``line_length``, ``line_diameter``) named by ``NAME=A:B:N`` option values."""
+    names = [str(t).split("=", 1)[0].strip() for t in texts if t is not None]
+    return tuple(n for n in names if is_circuit_axis(n))
+
+
+def _refuse_nonlinear_in_circuit(args):
+    if args.circuit is not None and getattr(args, "nonlinear", False):
+        raise CLIError("--nonlinear: the simulator models the isolated valve; with a line the study is linear only")
+
+
 def cmd_sweep(args):
     from ..sweep import parameter_sweep
-    params, flow = resolve(args)
+    line_axes = _line_axes(args.param)
+    params, flow = resolve(args, line_axes=line_axes)
+    _refuse_nonlinear_in_circuit(args)
     name, values = parse_axis("--param", args.param, args.allow_implausible)
     if name == "flow":
         raise CLIError("--param: sweep a parameter; flows are set with --flow-range and --flows")
     flows = _flows(args, params, flow, args.flow is not None)
     with _executor(args) as kw:
         res = parameter_sweep(params, name=name, values=values, flows=flows, model=args.model, nonlinear=args.nonlinear,
-                              results_file=args.results, progress=False if args.quiet else None, **kw)
+                              circuit=args.circuit, results_file=args.results,
+                              progress=False if args.quiet else None, **kw)
     if args.csv:
         res.to_csv(args.csv)
     if args.json:
         emit_json(res.to_dict())
         return 0
-    info = parameter_info(name)
+    info = dict(CIRCUIT_AXES[name]) if is_circuit_axis(name) else parameter_info(name)
     du = info["table_unit"] or info["unit"]
     from ..units import format_quantity
     cols = ["min_damping", "max_real_part", "phase_margin_main", "gain_margin_main", "bandwidth", "flow_bandwidth",
             "immunity", "flow_immunity"]
     headers = [f"{name} [{du}]", "zeta_min", "max Re p [rad/s]", "PM main [deg]", "GM main [dB]",
                "bw p_s/Q [rad/s]", "bw T [rad/s]", "immunity [dB]", "flow immunity [dB]"]
+    if args.circuit is not None:                              # the coupled model: stability metrics only
+        cols, headers = cols[:2] + ["least_damped_frequency"], headers[:3] + ["least damped |p| [rad/s]"]
     if "ripple" in res.metrics:
         cols += ["reach_time", "settling_time", "ripple"]
         headers += ["reach [ms]", "settle [ms]", "ripple [MPa]"]
@@ -233,14 +256,17 @@ def cmd_sweep(args):
     for i, v in enumerate(values):
         shown = format_quantity(v, info["unit"], du, digits=4).split(" ")[0]
         rows.append([shown] + [_fmt(worst[c][i], scale.get(c, 1.0)) for c in cols])
-    emit_table(rows, headers, title=f"Sweep of {name}, {args.model} valve; worst case over {res.flows.size} flows, "
-                                    f"{to_lpm(res.flows.min()):.4g}-{to_lpm(res.flows.max()):.4g} L/min")
+    where = "" if args.circuit is None else f" behind a {describe_circuit(args.circuit, line_axes)}"
+    emit_table(rows, headers, title=f"Sweep of {name}, {args.model} valve{where}; worst case over {res.flows.size} "
+                                    f"flows, {to_lpm(res.flows.min()):.4g}-{to_lpm(res.flows.max()):.4g} L/min")
     return 0
 
 
 def cmd_map(args):
     from ..stability_map import linear_stability_map
-    params, flow = resolve(args)
+    line_axes = _line_axes(args.x, args.y)
+    params, flow = resolve(args, line_axes=line_axes)
+    _refuse_nonlinear_in_circuit(args)
     x = parse_axis("--x", args.x, args.allow_implausible)
     y = parse_axis("--y", args.y, args.allow_implausible)
     if x[0] == y[0]:
@@ -248,8 +274,8 @@ def cmd_map(args):
     progress = False if args.quiet else None
     nl = None
     with _executor(args) as kw:
-        lm = linear_stability_map(params, x=x, y=y, model=args.model, flow=flow, results_file=args.results,
-                                  progress=progress, **kw)
+        lm = linear_stability_map(params, x=x, y=y, model=args.model, flow=flow, circuit=args.circuit,
+                                  results_file=args.results, progress=progress, **kw)
         if args.nonlinear:
             from ..stability_map import nonlinear_stability_map
             nl_file = None if args.results is None else args.results + ".nonlinear"
@@ -277,7 +303,8 @@ def cmd_map(args):
             ["stability boundary points", f"{len(lm.boundary())}"]]
     if nl is not None:
         rows.append(["largest ripple [MPa]", _fmt(np.nanmax(nl.ripple), 1e-6)])
-    emit_table(rows, ["quantity", "value"], title=f"Stability map, {args.model} valve")
+    where = "" if args.circuit is None else f" behind a {describe_circuit(args.circuit, line_axes)}"
+    emit_table(rows, ["quantity", "value"], title=f"Stability map, {args.model} valve{where}")
     return 0
 
 
@@ -340,15 +367,28 @@ def cmd_recommend(args):
     dr = parse_pair("--d-r2-range", args.d_r2_range, "d_r2")
     if dr[1] <= dr[0]:
         raise CLIError(f"--d-r2-range: {args.d_r2_range!r} needs A < B")
+    lengths = None
+    if args.line_lengths is not None:
+        if args.circuit is None:
+            raise CLIError("--line-lengths: give the line with --line-length (or a [circuit] table)")
+        lengths = parse_list("--line-lengths", args.line_lengths, "line_length", args.allow_implausible)
+    if args.circuit is not None and r is not None:
+        raise CLIError("--max-ripple: the simulator models the isolated valve; with a line give --min-damping only")
     rec = recommend(params, min_damping=z, max_ripple=r, flow_range=fr,
                     n_flows=_positive_int("--flows", args.flows, 1, 10_000), d_r2_range=dr,
-                    n_grid=_positive_int("--grid", args.grid, 3, 100_000))
+                    n_grid=_positive_int("--grid", args.grid, 3, 100_000), circuit=args.circuit,
+                    line_lengths=lengths)
     if args.csv:
         rec.to_csv(args.csv)
     if args.json:
         emit_json(rec.to_dict())
         return 0
     print(rec.summary())
+    if args.circuit is not None:
+        ls = (f"line lengths {', '.join(f'{v:.4g}' for v in lengths)} m" if lengths is not None
+              else f"line length {args.circuit.line_length:.4g} m")
+        print(f"the valve (V_A = {params.V_A * 1e3:.4g} L) behind a {describe_circuit(args.circuit, ('line_length',))}; "
+              f"worst case also over {ls}")
     rows = []
     if rec.feasible:
         rows.append(["recommended d_r2", f"{to_mm(rec.d_r2):.5g} mm"])

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..units import to_lpm, to_mm
-from .common import resolve, emit_json, emit_table, CLIError, parse_range
+from .common import resolve, emit_json, emit_table, CLIError, parse_range, describe_circuit
 
 
 def register(sub, common):
@@ -23,7 +23,7 @@ def register(sub, common):
                                    "says where the two views disagree about stability.")
     p.add_argument("--model", choices=["original", "contrast", "both"], default="both",
                    help="which valve's loops and coupled model to print in the table (default: both; JSON has all)")
-    p.set_defaults(func=cmd_margins)
+    p.set_defaults(func=cmd_margins, circuit_ok=True)
 
     p = sub.add_parser("condition", parents=[common],
                        help="Condition I / II of the main stage (Eqs. 35-49) from the exact roots",
@@ -38,12 +38,13 @@ def register(sub, common):
                        help="poles of the full model as one parameter varies (each point at its own operating point)",
                        description="Parameter locus of the full coupled linear model: NAME is any parameter of "
                                    "Table 3 or 'flow'; every point is at its own operating point.")
-    p.add_argument("--param", metavar="NAME", default="d_r2", help="parameter swept (default d_r2)")
+    p.add_argument("--param", metavar="NAME", default="d_r2",
+                   help="parameter swept (default d_r2); with a line also line_length or line_diameter")
     p.add_argument("--range", metavar="A:B:N", default="0.1mm:2mm:200", dest="range_",
                    help="values swept, e.g. 0.1mm:2mm:200 or 10:120L/min:50 (default 0.1mm:2mm:200)")
     p.add_argument("--model", choices=["original", "contrast"], default="original")
     p.add_argument("--csv", metavar="FILE", default=None, help="write the tracked branches as CSV")
-    p.set_defaults(func=cmd_locus)
+    p.set_defaults(func=cmd_locus, circuit_ok=True)
 
 
 def cmd_loops(args):
@@ -68,9 +69,30 @@ def _fmt(vals, f="{:.4g}"):
     return ", ".join(f.format(v) for v in vals) if vals else "-"
 
 
+def _cmd_margins_circuit(args, params, flow):
+    """``margins`` of the valve in its circuit: the minor loop Z_valve * Y_line, both verdicts."""
+    from ..circuit_stability import circuit_stability
+    models = ["original", "contrast"] if args.model == "both" else [args.model]
+    results = {m: circuit_stability(params, circuit=args.circuit, flow=flow, model=m) for m in models}
+    if args.json:
+        emit_json({"flow": flow, "circuit": args.circuit.to_dict(), **{m: r.to_dict() for m, r in results.items()}})
+        return 0
+    word = {True: "stable", False: "UNSTABLE", None: "n/a"}
+    rows = [[m, f"{r.gain_margin:.4g}", f"{r.omega_phase_crossover:.5g}", f"{r.phase_margin:.4g}",
+             f"{r.omega_gain_crossover:.5g}", word[r.stable_eigen], word[r.stable_nyquist], f"{r.least_damping:.4g}",
+             f"{r.critical_frequency:.5g}", r.critical_kind] for m, r in results.items()]
+    emit_table(rows, ["valve", "GM [-]", "w_pc [rad/s]", "PM [deg]", "w_gc [rad/s]", "eigenvalues", "Nyquist",
+                      "least damping", "critical mode [rad/s]", "kind"],
+               title=f"Minor loop Z_valve * Y_line at {to_lpm(flow):.4g} L/min, valve (V_A = {params.V_A * 1e3:.4g} L) "
+                     f"behind a {args.circuit.describe()}")
+    return 0
+
+
 def cmd_margins(args):
     from ..margins import stability_analysis
     params, flow = resolve(args)
+    if args.circuit is not None:
+        return _cmd_margins_circuit(args, params, flow)
     sa = stability_analysis(params, flow=flow)
     if args.json:
         emit_json(sa.to_dict())
@@ -147,19 +169,28 @@ def cmd_condition(args):
 def cmd_locus(args):
     from ..locus import parameter_locus
     from ..parameters import resolve_name, parameter_info
-    params, flow = resolve(args)
-    name = args.param if args.param == "flow" else resolve_name(args.param, "--param")
-    unit = "m**3/s" if name == "flow" else parameter_info(name)["unit"]
+    from ..locus import CIRCUIT_AXES
+    line_axis = args.param in CIRCUIT_AXES
+    params, flow = resolve(args, line_axes=(args.param,) if line_axis else ())
+    if line_axis:
+        name, unit = args.param, "m"
+    else:
+        name = args.param if args.param == "flow" else resolve_name(args.param, "--param")
+        unit = "m**3/s" if name == "flow" else parameter_info(name)["unit"]
     values = parse_range("--range", args.range_, unit)
-    loc = parameter_locus(params, name=name, values=values, flow=flow, model=args.model)
+    if line_axis:
+        from ..study import check_axis_values
+        check_axis_values(name, values, option="--range", allow_implausible=args.allow_implausible)
+    loc = parameter_locus(params, name=name, values=values, flow=flow, model=args.model, circuit=args.circuit)
     if args.csv:
         loc.to_csv(args.csv)
     if args.json:
         emit_json(loc.to_dict())
         return 0
     rows = [[f"{v:.6g}", f"{mr:.6g}", f"{z:.4f}"] for v, mr, z in zip(loc.values, loc.max_real_part, loc.min_damping)]
+    where = "" if args.circuit is None else f", behind a {describe_circuit(args.circuit, (name,))}"
     emit_table(rows, [f"{name} [{loc.unit}]", "max Re p [rad/s]", "least damping"],
-               title=f"Locus of {name} ({args.model} valve)")
+               title=f"Locus of {name} ({args.model} valve{where})")
     for b in loc.stability_boundaries():
         print(f"stability boundary at {name} = {b['value']:.6g} {loc.unit} ({b['direction']} for increasing "
               f"{name}; {b['frequency']:.4g} rad/s)")
