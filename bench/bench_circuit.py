@@ -79,7 +79,9 @@ def main(argv=None):
           f"designs (d_r2 x line length {LENGTHS[0]:.2g}-{LENGTHS[-1]:.2g} m), original valve, V_A = {V_A * 1e6:.0f} mL")
     t_first = median_time(lambda: toolkit_map(base), 1)
     zeta = toolkit_map(base)
+    c0 = time.process_time()
     t_map = median_time(lambda: toolkit_map(base), args.repeats)
+    cpu_map = (time.process_time() - c0) / args.repeats                 # CPU seconds of all threads, per run
     t_serial = median_time(lambda: toolkit_map(base, "serial"), 1)
     z_poles = toolkit_poles(base)
     t_poles = median_time(lambda: toolkit_poles(base), 1)
@@ -105,7 +107,8 @@ def main(argv=None):
         nyquist_verdict(ValveParameters(), circuit=c)
         ts.append(time.perf_counter() - t0)
     print(f"toolkit, linear_stability_map(circuit=...), 100 x 100 on {os.cpu_count()} cores (threads): "
-          f"{t_map:8.2f} s  (median of {args.repeats}; first call {t_first:.2f} s); serial executor {t_serial:.2f} s")
+          f"{t_map:8.2f} s  (median of {args.repeats}; first call {t_first:.2f} s; {cpu_map:.2f} CPU s per run); "
+          f"serial executor {t_serial:.2f} s")
     print(f"toolkit, the whole map in one serial poles(batch, circuit=...) call: {t_poles:8.2f} s; "
           f"identical least damping: {'yes' if np.array_equal(z_poles, zeta) else 'NO'}")
     print(f"python-control loop, interconnect + poles (sample {len(flat)}, scaled): {t_ctrl:8.1f} s   "

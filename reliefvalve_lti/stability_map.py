@@ -36,7 +36,7 @@ from .linear_model import check_model
 from .parameters import ValveParameters, resolve_params
 from .steady_state import RATED_FLOW, resolve_flow
 from .study import (AXIS_FLOW, LINEAR_CHUNK, NONLINEAR_CHUNK, axis_spec, axis_unit, check_circuit_axes,
-                    default_axis, grid_points, run_points, study_description)
+                    default_axis, grid_points, is_circuit_axis, run_points, study_description)
 from .units import from_lpm  # noqa: F401  (used by the docstring example)
 
 __all__ = ["linear_stability_map", "LinearStabilityMap", "nonlinear_stability_map", "NonlinearStabilityMap"]
@@ -211,13 +211,17 @@ def linear_stability_map(params=None, *, x=("d_r2", None), y=(AXIS_FLOW, None), 
     base = resolve_params(params)
     flow = resolve_flow(base, flow)
     xa, ya = _axes(x, y, model, params, circuit)
-    fields, flows, shape = grid_points(base, [ya, xa], flow=flow)
+    # a circuit axis on x only: the points run line by line (the slow axis), so that each chunk holds
+    # its own lines (computed once, in parallel, each chunk with the modal order its lines need)
+    by_line = circuit is not None and is_circuit_axis(xa[0]) and not is_circuit_axis(ya[0])
+    axes = [xa, ya] if by_line else [ya, xa]
+    fields, flows, shape = grid_points(base, axes, flow=flow)
     extra = None if circuit is None else {"circuit": circuit.to_dict()}
-    study = study_description("linear_stability_map", base, [ya, xa], flow=flow, model=model, extra=extra)
+    study = study_description("linear_stability_map", base, axes, flow=flow, model=model, extra=extra)
     res = run_points(base, fields=fields, flows=flows, task="linear", model=model, executor=executor, client=client,
                      results_file=results_file, study=study, progress=progress, desc="linear stability map",
                      chunk_size=chunk_size, options=extra)
-    r = {k: v.reshape(shape) for k, v in res.items()}
+    r = {k: (np.ascontiguousarray(v.reshape(shape).T) if by_line else v.reshape(shape)) for k, v in res.items()}
     return LinearStabilityMap(x_name=xa[0], x_values=xa[1], y_name=ya[0], y_values=ya[1],
                               max_real_part=r["max_real_part"], min_damping=r["min_damping"],
                               least_damped_frequency=r["least_damped_frequency"],
