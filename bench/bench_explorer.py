@@ -11,6 +11,13 @@ document, so no browser time is counted).  Baselines in the same run:
 * the separate CLI calls (``reliefvalve margins``, ``condition``, ``simulate step``), each a new
   process, timed once.
 
+With an inlet line: a drag of the line-length slider over 50 positions (0.2 to 10 m, 16 mm bore,
+d_r2 = 0.8 mm), the linear views of the valve coupled with the modal line, and the worst corner of
+the sliders' ranges (10 m x 12 mm, the largest modal line model) timed 10 times.  Its baseline:
+the library's one-shot circuit analyses for every position, ``circuit_stability`` (eigenvalues
+and Nyquist) and python-control's frequency response of ``p_s/Q`` of ``state_space(circuit=)``
+on the same 400 frequencies; timed over every 10th position (5 of them, 0.2 to 8 m).
+
     python bench/bench_explorer.py [N]
 """
 import statistics
@@ -21,7 +28,10 @@ import time
 import numpy as np
 
 from reliefvalve_lti import ValveParameters
-from reliefvalve_lti.explorer import Explorer
+from reliefvalve_lti.circuit import Circuit
+from reliefvalve_lti.circuit_stability import circuit_stability
+from reliefvalve_lti.explorer import DEFAULT_OMEGA, Explorer
+from reliefvalve_lti.linear_model import state_space
 from reliefvalve_lti.loops import bode_data, loop_transfer_functions
 from reliefvalve_lti.margins import stability_analysis
 from reliefvalve_lti.normalisation import classify
@@ -46,6 +56,43 @@ def naive(d_r2_mm, flow_lpm=90.0):
     tfs = loop_transfer_functions(p, flow=q)
     b = bode_data({"main": tfs["main-original"], "pilot": tfs["pilot-original"]}, omega=np.logspace(0, 6, 400))
     return s, c, b
+
+
+def naive_line(length_m, bore_mm=16.0):
+    import control
+    c = Circuit(line_length=length_m, line_diameter=from_mm(bore_mm))
+    r = circuit_stability(circuit=c)
+    sys = state_space(circuit=c)
+    h = control.frequency_response(sys[sys.output_labels.index("p_s"), 0], DEFAULT_OMEGA)
+    return r, h
+
+
+def _timed_linear(ex, app, models, values):
+    out = []
+    for v in values:
+        t0 = time.perf_counter()
+        r = ex.linear(v)
+        if app is not None:
+            app.draw_linear(r, models)
+        out.append(time.perf_counter() - t0)
+        if isinstance(r, str):
+            raise RuntimeError(f"{v}: {r}")
+    return out
+
+
+def with_line(ex, app, models, n):
+    lengths = np.round(np.linspace(0.2, 10.0, n), 3)
+    values = [dict(ex.values, line_length=float(L), line_diameter=16.0) for L in lengths]
+    _timed_linear(ex, app, models, values[:1])                      # warm
+    lin = _timed_linear(ex, app, models, values)
+    worst = _timed_linear(ex, app, models, [dict(ex.values, line_length=10.0, line_diameter=12.0)] * 10)
+    naive_line(0.2)
+    nv = []
+    for L in lengths[::10]:
+        t0 = time.perf_counter()
+        naive_line(float(L))
+        nv.append(time.perf_counter() - t0)
+    return lin, worst, nv
 
 
 def cli_seconds(args):
@@ -80,6 +127,7 @@ def main(n=50):
         t0 = time.perf_counter()
         naive(v["d_r2"])
         nv.append(time.perf_counter() - t0)
+    line_lin, line_worst, line_nv = with_line(ex, app, models, n)
     cli = {" ".join(a): cli_seconds(a) for a in (["margins"], ["condition"], ["simulate", "step"])}
     m_lin, m_stp, m_nv = statistics.median(lin), statistics.median(stp), statistics.median(nv)
     what = "callback + Bokeh models" if app is not None else "callback only (no 'explore' extra)"
@@ -92,7 +140,16 @@ def main(n=50):
           f"ratio naive / linear views: {m_nv / m_lin:.0f}x")
     print("separate CLI calls (new process each): " + ", ".join(f"`reliefvalve {k}` {v:.1f} s" for k, v in cli.items())
           + f"; together {sum(cli.values()):.1f} s per slider position")
-    return m_lin, m_stp, m_nv, cli
+    m_ll, m_lw, m_lnv = statistics.median(line_lin), statistics.median(line_worst), statistics.median(line_nv)
+    print(f"with an inlet line, {n} moves of the line length (0.2 to 10 m, 16 mm bore): linear views (coupled "
+          f"valve + modal line poles and modes, Bode, verdict): median {1e3 * m_ll:.1f} ms, max "
+          f"{1e3 * max(line_lin):.1f} ms; target < {1e3 * TARGET:.0f} ms: {'met' if m_ll < TARGET else 'MISSED'}")
+    print(f"with an inlet line, the largest model of the slider ranges (10 m x 12 mm bore), 10 updates: median "
+          f"{1e3 * m_lw:.1f} ms, max {1e3 * max(line_worst):.1f} ms; target < {1e3 * TARGET:.0f} ms: "
+          f"{'met' if m_lw < TARGET else 'MISSED'}")
+    print(f"naive recomputation with a line (circuit_stability + python-control frequency response of p_s/Q), "
+          f"every 10th move: median {1e3 * m_lnv:.0f} ms; ratio naive / linear views: {m_lnv / m_ll:.0f}x")
+    return m_lin, m_stp, m_nv, cli, m_ll, m_lw, m_lnv
 
 
 if __name__ == "__main__":

@@ -24,9 +24,17 @@ Sliders
 -------
 :data:`SLIDERS` describes each slider (name, label, display unit, range, and how its value
 enters the analysis); :func:`apply_values` turns slider values into ``(params, flow, model)``.
-A slider of another kind (e.g. the line length and diameter of a hydraulic circuit) is one more
-:class:`SliderSpec` with its own ``kind`` and a branch in :func:`apply_values`; the app draws
-whatever :data:`SLIDERS` holds.
+The inlet line's length and bore are sliders of kind ``"circuit"``: they make a
+:class:`~reliefvalve_lti.circuit.Circuit` (pump -> line -> chamber A), and a length of 0 means no
+line, the isolated valve of the paper (the default, with every number as without the sliders).
+With a line the linear views are those of the valve coupled with the modal line model
+(:func:`reliefvalve_lti.linear_model.state_space` with ``circuit=``; ``V_A`` is then the valve's
+own inlet chamber): the poles, with the modes whose participation lies mostly in the line's
+states named line modes (as :func:`reliefvalve_lti.circuit_stability.circuit_stability` decides
+its critical mode), the Bode plot of ``p_s/Q`` from the pump flow through the line, and the
+verdict; the main and pilot loops stay the valve's.  The step view stays the isolated valve's
+nonlinear step (the nonlinear simulator has no line) and says so.  The app draws whatever
+:data:`SLIDERS` holds.
 
 Throttling
 ----------
@@ -38,6 +46,7 @@ wait for the slower one.
 from __future__ import annotations
 
 import concurrent.futures
+import dataclasses
 import functools
 import os
 import tempfile
@@ -47,6 +56,7 @@ from typing import Callable
 
 import numpy as np
 
+from .circuit import Circuit
 from .errors import ReliefValveError
 from .export import write_csv
 from .linear_model import MODELS, OUTPUT_NAMES, check_model, poles as _poles, state_space
@@ -58,6 +68,11 @@ from .simulation import simulate_step
 from .steady_state import operating_point, resolve_flow
 from .units import from_lpm, from_mm, to_lpm, to_mm, to_mpa, to_si
 
+try:   # the valve's parts, to name the valve modes of the circuit model as the modes module names them
+    from .modes import PARTS as _PARTS, SECOND_PART_SHARE as _SECOND_SHARE
+except ImportError:
+    _PARTS, _SECOND_SHARE = None, 0.25
+
 try:   # modes named by the parts of the valve that move in them (participation factors)
     from .modes import modes as _named_modes
 except ImportError:   # a package without that module: modes are described by kind and frequency
@@ -65,7 +80,8 @@ except ImportError:   # a package without that module: modes are described by ki
 
 __all__ = ["SliderSpec", "SLIDERS", "apply_values", "initial_values", "Mode", "Verdict", "LinearViews",
            "StepView", "linear_views", "step_view", "verdict", "Explorer", "LatestOnly", "explorer_app",
-           "serve", "missing_dependencies", "load_params", "EXPLORE_EXTRA", "DEFAULT_OMEGA"]
+           "serve", "missing_dependencies", "load_params", "EXPLORE_EXTRA", "DEFAULT_OMEGA",
+           "STEP_WITHOUT_LINE", "NO_LINE_DIAMETER"]
 
 DEFAULT_OMEGA = np.logspace(0.0, 6.0, 400)
 """Frequencies of the Bode views [rad/s] (1 to 1e6 rad/s, every corner of the loops at Table 3
@@ -102,8 +118,8 @@ class SliderSpec:
     start, end, step : float
         Range and step in the display unit.
     kind : str
-        ``"parameter"`` (a field of the valve), ``"flow"`` (the operating flow); further
-        kinds (e.g. ``"circuit"``) are handled by :func:`apply_values`.
+        ``"parameter"`` (a field of the valve), ``"flow"`` (the operating flow) or ``"circuit"``
+        (a field of the :class:`~reliefvalve_lti.circuit.Circuit`; ``line_length`` 0 is no line).
     to_display, from_display : callable
         SI -> display unit and back (through :mod:`reliefvalve_lti.units`).
     """
@@ -124,11 +140,32 @@ SLIDERS = (
     SliderSpec("flow", "flow Q [L/min]", "L/min", 10.0, 120.0, 1.0, "flow", to_lpm, from_lpm),
     SliderSpec("V_A", "V_A, chamber A [mL]", "mL", 100.0, 5000.0, 50.0, "parameter",
                lambda v: v * _ml(), lambda v: to_si("V_A", f"{v!r} mL", "m**3")),
+    SliderSpec("line_length", "inlet line length L [m] (0: no line)", "m", 0.0, 10.0, 0.1, "circuit",
+               float, float),
+    SliderSpec("line_diameter", "inlet line bore d [mm]", "mm", 12.0, 32.0, 0.5, "circuit", to_mm, from_mm),
 )
-"""The sliders, in display order.  The valve variant (``"model"``) is a choice beside them."""
+"""The sliders, in display order.  The valve variant (``"model"``) is a choice beside them.  The line
+length ends at 10 m (2 L in the 16 mm bore, above the paper's lumped 1.5 L) and the bore starts at
+12 mm: the modal line model grows with the length and the friction of a narrow bore (below 12 mm
+at 10 m no modal order up to 400 meets its tolerance), and within these ranges an update stays
+within the 200 ms the views aim at.  A value outside (typed, or from a file) is computed all the same."""
+
+NO_LINE_DIAMETER = 16e-3
+"""Bore shown by the diameter slider when there is no line [m] (the :class:`Circuit` default)."""
+
+STEP_WITHOUT_LINE = ("the step response is the valve alone: the nonlinear simulator has no inlet line, "
+                     "so the line set on the sliders is not in it")
+"""What the step view says when a line is set."""
 
 
-def initial_values(params=None, *, flow=None, model: str = "original") -> dict:
+def _circuit_si(circuit):
+    """``{line_length, line_diameter}`` [m] of a circuit (None: length 0, the default bore)."""
+    if circuit is None:
+        return {"line_length": 0.0, "line_diameter": NO_LINE_DIAMETER}
+    return {"line_length": float(circuit.line_length), "line_diameter": float(circuit.line_diameter)}
+
+
+def initial_values(params=None, *, flow=None, model: str = "original", circuit=None) -> dict:
     """Slider values (display units) of a valve: ``{name: value, ..., "model": model}``.
 
     Parameters
@@ -138,17 +175,20 @@ def initial_values(params=None, *, flow=None, model: str = "original") -> dict:
     flow : float, optional
         Flow [m^3/s]; default the operating flow (:func:`~reliefvalve_lti.steady_state.resolve_flow`).
     model : {"original", "contrast"}
+    circuit : Circuit, optional
+        The inlet line; None (default) for the isolated valve (line length 0).
 
     Examples
     --------
     >>> initial_values()
-    {'d_r2': 0.8, 'flow': 90.0, 'V_A': 1500.0, 'model': 'original'}
+    {'d_r2': 0.8, 'flow': 90.0, 'V_A': 1500.0, 'line_length': 0.0, 'line_diameter': 16.0, 'model': 'original'}
     """
     p = resolve_params(params)
     q = resolve_flow(p, flow)
+    line = _circuit_si(circuit)
     out = {}
     for s in SLIDERS:
-        si = q if s.kind == "flow" else getattr(p, s.name)
+        si = q if s.kind == "flow" else line[s.name] if s.kind == "circuit" else getattr(p, s.name)
         out[s.name] = float(np.round(s.to_display(si), 10))
     out["model"] = check_model(model)
     return out
@@ -164,12 +204,22 @@ def apply_values(params=None, *, values: dict) -> tuple:
         their value.
     values : dict
         ``{slider name: value in its display unit, "model": variant}``; missing names keep
-        the valve's value (flow: the operating flow; model: ``"original"``).
+        the valve's value (flow: the operating flow; model: ``"original"``; line length: 0,
+        no line; line bore: 16 mm).
 
     Returns
     -------
-    (ValveParameters, float, str)
-        Parameters, flow [m^3/s] and model.
+    (ValveParameters, float, str, Circuit or None)
+        Parameters, flow [m^3/s], model, and the inlet line (None for a line length of 0:
+        the isolated valve).
+
+    Examples
+    --------
+    >>> p, q, m, c = apply_values(values={"line_length": 7.46, "line_diameter": 16.0})
+    >>> c.describe()
+    'line 7.46 m x 16 mm bore (dissipative), source volume 0 L, rigid pipe'
+    >>> apply_values(values={"line_length": 0.0})[3] is None
+    True
 
     Raises
     ------
@@ -184,7 +234,7 @@ def apply_values(params=None, *, values: dict) -> tuple:
     if unknown:
         raise ReliefValveError(f"explorer: unknown slider {unknown[0]!r}; known: "
                                f"{', '.join(list(specs) + ['model'])}")
-    changes, flow = {}, None
+    changes, flow, line = {}, None, _circuit_si(None)
     for name, v in values.items():
         if name == "model":
             continue
@@ -194,11 +244,16 @@ def apply_values(params=None, *, values: dict) -> tuple:
             flow = si
         elif s.kind == "parameter":
             changes[name] = si
+        elif s.kind == "circuit":
+            line[name] = si
         else:  # pragma: no cover - a new kind needs its branch here
             raise ReliefValveError(f"explorer: slider kind {s.kind!r} is not handled")
     if changes:
         p = p.replace(**changes)
-    return p, resolve_flow(p, flow), check_model(values.get("model", "original"))
+    if line["line_length"] < 0:
+        raise ReliefValveError(f"line_length: {line['line_length']!r} m is negative (0 means no line)")
+    circuit = Circuit(**line) if line["line_length"] > 0 else None
+    return p, resolve_flow(p, flow), check_model(values.get("model", "original")), circuit
 
 
 # -- linear views -------------------------------------------------------------------------------
@@ -222,7 +277,10 @@ class Mode:
         ``"pair"`` or ``"real"``.
     part : str
         The part(s) of the valve that move in the mode (``"pilot poppet"``, ``"main poppet +
-        chamber A"``, ...; participation factors), or ``""`` where not named.
+        chamber A"``, ...; participation factors), ``"line"`` for a line mode (with a line),
+        or ``""`` where not named.
+    line_share : float
+        Share of the participation that lies in the line's states [-] (0 without a line).
     """
 
     name: str
@@ -231,6 +289,7 @@ class Mode:
     zeta: float
     kind: str
     part: str = ""
+    line_share: float = 0.0
 
     @property
     def frequency_hz(self) -> float:
@@ -247,17 +306,79 @@ def _part_names(p, q, model, op, poles):
     return [named.names[int(np.argmin(np.abs(named.poles - z)))] for z in poles]
 
 
-def _modes(poles, parts=None) -> list:
+def _modes(poles, parts=None, line_shares=None) -> list:
     """Real poles and pairs (:func:`~reliefvalve_lti.margins.pole_modes`) with their names."""
     out = []
     poles = np.asarray(poles)
     for m in pole_modes(poles):
         where = (f"pair at {m.omega_n:.4g} rad/s ({m.omega_n / (2 * np.pi):.4g} Hz)" if m.kind == "pair"
                  else f"real pole at {m.pole.real:.4g} rad/s")
-        part = parts[int(np.argmin(np.abs(poles - m.pole)))] if parts is not None else ""
+        i = int(np.argmin(np.abs(poles - m.pole)))
+        part = parts[i] if parts is not None else ""
         name = f"{part} mode, {where}" if part else where
-        out.append(Mode(name, complex(m.pole), float(m.omega_n), float(m.zeta), m.kind, part))
+        share = float(line_shares[i]) if line_shares is not None else 0.0
+        out.append(Mode(name, complex(m.pole), float(m.omega_n), float(m.zeta), m.kind, part, share))
     return out
+
+
+def _single_blas_thread():
+    """A context with one BLAS thread: for the ~100-state coupled models a threaded OpenBLAS is many
+    times slower on the 2-core machine (see ``linear_model``); without threadpoolctl, BLAS decides."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:                                     # optional
+        import contextlib
+        return contextlib.nullcontext()
+    return threadpool_limits(1, user_api="blas")
+
+
+def _circuit_model(p, q, model, op, circuit, omega):
+    """Poles, their names and line shares, and ``p_s/Q`` of the valve coupled with the modal line.
+
+    The state space is :func:`~reliefvalve_lti.linear_model.state_space` with ``circuit=`` (states
+    ``valve_<state>`` and ``line_mode<k>_re/_im``, input the pump flow ``q_p``).  One eigen-
+    decomposition ``A = V diag(p) V^-1`` gives the poles, the participation factors
+    ``|v_ki w_ik|`` (shares per mode summing to 1, as :mod:`reliefvalve_lti.modes`) and the modal
+    form of ``p_s/q_p`` (``sum_k r_k / (j omega - p_k)``, as :func:`reliefvalve_lti.lti.modal_form`).
+    A mode is named after the group of states with the largest share: the valve's parts
+    (:data:`reliefvalve_lti.modes.PARTS`) or ``"line"`` (every line state), with the second group
+    where it has at least ``SECOND_PART_SHARE``; a mode with a line share above 0.5 is a line mode,
+    as in :func:`reliefvalve_lti.circuit_stability.circuit_stability`.
+    """
+    sys = state_space(p, flow=q, model=model, op=op, circuit=circuit)
+    A, B = np.asarray(sys.A), np.asarray(sys.B)
+    c_ps = np.asarray(sys.C)[sys.output_labels.index("p_s")]
+    lam, V = np.linalg.eig(A)
+    W = np.linalg.inv(V)                                    # rows: left eigenvectors, w_i v_i = 1
+    order = np.argsort(np.abs(lam) + 1e-9 * lam.imag)       # as linear_model.poles sorts them
+    lam, V, W = lam[order], V[:, order], W[order, :]
+    share = np.abs(V * W.T)
+    share = share / share.sum(axis=0, keepdims=True)
+    labels = list(sys.state_labels)
+    is_line = np.array([n.startswith("line_") for n in labels])
+    groups = {}
+    if _PARTS is not None:
+        for part, states in _PARTS.items():
+            rows = [labels.index(f"valve_{n}") for n in states if f"valve_{n}" in labels]
+            if rows:
+                groups[part] = share[rows].sum(axis=0)
+    else:
+        groups["valve"] = share[~is_line].sum(axis=0)
+    groups["line"] = share[is_line].sum(axis=0)
+    names_ = list(groups)
+    stack = np.stack([groups[k] for k in names_])            # (groups, modes)
+    parts = []
+    for i in range(len(lam)):
+        first, second = np.argsort(-stack[:, i])[:2]
+        name = names_[first]
+        if stack[second, i] >= _SECOND_SHARE:
+            a, b = sorted((first, second))
+            name = f"{names_[a]} + {names_[b]}"
+        parts.append(name)
+    resid = (c_ps @ V) * (W @ B[:, 0])                       # residues of p_s/q_p
+    h = np.sum(resid[None, :] / (1j * np.asarray(omega)[:, None] - lam[None, :]), axis=-1)
+    dc = float(-c_ps @ np.linalg.solve(A, B[:, 0]))          # p_s/q_p at DC, solved directly
+    return lam, parts, groups["line"], h, dc
 
 
 @dataclass(frozen=True)
@@ -280,6 +401,9 @@ class Verdict:
     model : str
     flow : float
         [m^3/s].
+    circuit : Circuit or None
+        The inlet line of the coupled model (None: the isolated valve).  The Condition is the
+        valve's main stage either way.
     """
 
     stable: bool
@@ -289,6 +413,7 @@ class Verdict:
     ratio: float
     model: str
     flow: float
+    circuit: Circuit | None = None
 
     @property
     def text(self) -> str:
@@ -297,7 +422,9 @@ class Verdict:
         cond = ("no Condition (no R2 in the contrast valve)" if self.condition == "n/a"
                 else f"Condition {self.condition} (omega_c/omega_1 = {self.ratio:.3g})" if self.condition != "neither"
                 else f"neither Condition I nor II (omega_c/omega_1 = {self.ratio:.3g})")
-        return (f"{head} ({self.model} valve, {to_lpm(self.flow):.4g} L/min): least damping ratio "
+        line = ("" if self.circuit is None else
+                f", with a {self.circuit.line_length:.4g} m x {to_mm(self.circuit.line_diameter):.3g} mm inlet line")
+        return (f"{head} ({self.model} valve, {to_lpm(self.flow):.4g} L/min{line}): least damping ratio "
                 f"{self.least_damping:.4f} at the {self.mode.name}; {cond}")
 
 
@@ -319,7 +446,7 @@ def _condition(p, op, tol=DEFAULT_TOLERANCE):
     return cond, R
 
 
-def verdict(params=None, *, flow=None, model: str = "original", poles=None) -> Verdict:
+def verdict(params=None, *, flow=None, model: str = "original", poles=None, circuit=None) -> Verdict:
     """The one-line verdict at one operating point.
 
     Parameters
@@ -330,7 +457,9 @@ def verdict(params=None, *, flow=None, model: str = "original", poles=None) -> V
         Flow [m^3/s]; default the operating flow.
     model : {"original", "contrast"}
     poles : array_like, optional
-        Poles of the coupled model [rad/s], if already computed.
+        Poles of the coupled model [rad/s], if already computed (without a circuit).
+    circuit : Circuit, optional
+        The inlet line (default None: the isolated valve).
 
     Returns
     -------
@@ -346,19 +475,23 @@ def verdict(params=None, *, flow=None, model: str = "original", poles=None) -> V
     q = resolve_flow(p, flow)
     check_model(model)
     op = operating_point(p, flow=q)
+    if circuit is not None:
+        with _single_blas_thread():
+            lam, parts, shares, _, _ = _circuit_model(p, q, model, op, circuit, np.array([1.0]))
+        return _verdict(p, q, model, op, lam, _modes(lam, parts, shares), circuit)
     if poles is None:
         poles = _poles(p, flow=q, model=model, op=op)
     poles = np.asarray(poles)
     return _verdict(p, q, model, op, poles, _modes(poles, _part_names(p, q, model, op, poles)))
 
 
-def _verdict(p, q, model, op, poles, modes):
+def _verdict(p, q, model, op, poles, modes, circuit=None):
     least = min(modes, key=lambda m: m.zeta)
     if model == "original":
         cond, R = _condition(p, op)
     else:
         cond, R = "n/a", float("nan")
-    return Verdict(bool(np.all(poles.real < 0)), float(least.zeta), least, cond, R, model, float(q))
+    return Verdict(bool(np.all(poles.real < 0)), float(least.zeta), least, cond, R, model, float(q), circuit)
 
 
 @dataclass(frozen=True)
@@ -377,14 +510,17 @@ class LinearViews:
         Sorted by natural frequency.
     bode : BodeData
         On :data:`DEFAULT_OMEGA` [rad/s]: ``"main loop"`` and ``"pilot loop"`` (dimensionless
-        loop gains of the model's variant), ``"p_s/Q (re DC)"`` (the coupled response divided
-        by its DC gain, dimensionless).
+        loop gains of the model's variant, the valve's own also with a line), ``"p_s/Q (re
+        DC)"`` (the coupled response divided by its DC gain, dimensionless; with a line the
+        response of ``p_s`` to the pump flow through the line).
     coupled_dc_gain : float
         ``|p_s/Q(0)|`` [Pa/(m^3/s)].
     loop_names : dict
         ``{"main loop": loop name, "pilot loop": loop name}`` (keys of
         :data:`reliefvalve_lti.loops.LOOP_NAMES`).
     verdict : Verdict
+    circuit : Circuit or None
+        The inlet line (None: the isolated valve).
     """
 
     params: ValveParameters = field(repr=False)
@@ -396,6 +532,7 @@ class LinearViews:
     coupled_dc_gain: float
     loop_names: dict
     verdict: Verdict
+    circuit: Circuit | None = None
 
     def plot(self, ax=None, **kwargs):
         """Bode plot of the loops and of ``p_s/Q`` (:meth:`BodeData.plot`); returns what it drew."""
@@ -420,7 +557,7 @@ class LinearViews:
         return out
 
 
-def linear_views(params=None, *, flow=None, model: str = "original", omega=None) -> LinearViews:
+def linear_views(params=None, *, flow=None, model: str = "original", omega=None, circuit=None) -> LinearViews:
     """Poles with modes, Bode data of the loops and of ``p_s/Q``, and the verdict.
 
     Parameters
@@ -432,6 +569,10 @@ def linear_views(params=None, *, flow=None, model: str = "original", omega=None)
     model : {"original", "contrast"}
     omega : array_like, optional
         Frequencies of the Bode data [rad/s]; default :data:`DEFAULT_OMEGA`.
+    circuit : Circuit, optional
+        The inlet line; None (default) for the isolated valve.  With a line the poles, modes,
+        ``p_s/Q`` and the verdict are those of the valve coupled with the modal line model
+        (``V_A`` is then the valve's own inlet chamber); the loops stay the valve's.
 
     Returns
     -------
@@ -447,23 +588,37 @@ def linear_views(params=None, *, flow=None, model: str = "original", omega=None)
     >>> v = linear_views()
     >>> [round(m.omega_n) for m in v.modes[:2]]
     [478, 5616]
+    >>> from reliefvalve_lti.circuit import Circuit
+    >>> c = linear_views(circuit=Circuit(line_length=7.46, line_diameter=16e-3))
+    >>> c.verdict.mode.part, round(c.verdict.least_damping, 5)
+    ('line', 0.00138)
     """
+    import control
     p = resolve_params(params)
     q = resolve_flow(p, flow)
     check_model(model)
     w = DEFAULT_OMEGA if omega is None else np.asarray(omega, dtype=float)
     op = operating_point(p, flow=q)
-    poles = _poles(p, flow=q, model=model, op=op)
-    modes = _modes(poles, _part_names(p, q, model, op, poles))
     tfs = loop_transfer_functions(p, flow=q, op=op)
     names = {"main loop": f"main-{model}", "pilot loop": f"pilot-{model}"}
-    ps_q = state_space(p, flow=q, model=model, op=op)[OUTPUT_NAMES[model].index("p_s"), 0]
-    dc = abs(float(np.real(ps_q.dcgain())))
     systems = {k: tfs[v] for k, v in names.items()}
-    systems["p_s/Q (re DC)"] = ps_q * (1.0 / dc)
-    bode = bode_data(systems, omega=w, units="-",
-                     title=f"{model} valve, {to_lpm(q):.4g} L/min, d_r2 = {to_mm(p.d_r2):.3g} mm")
-    return LinearViews(p, float(q), model, poles, modes, bode, dc, names, _verdict(p, q, model, op, poles, modes))
+    title = f"{model} valve, {to_lpm(q):.4g} L/min, d_r2 = {to_mm(p.d_r2):.3g} mm"
+    if circuit is None:
+        poles = _poles(p, flow=q, model=model, op=op)
+        modes = _modes(poles, _part_names(p, q, model, op, poles))
+        ps_q = state_space(p, flow=q, model=model, op=op)[OUTPUT_NAMES[model].index("p_s"), 0]
+        dc = abs(float(np.real(ps_q.dcgain())))
+        systems["p_s/Q (re DC)"] = ps_q * (1.0 / dc)
+    else:
+        with _single_blas_thread():
+            poles, parts, shares, h, dc = _circuit_model(p, q, model, op, circuit, w)
+        modes = _modes(poles, parts, shares)
+        dc = abs(dc)
+        systems["p_s/Q (re DC)"] = control.FrequencyResponseData(h / dc, w, name="p_s/Q with line")
+        title += f", line {circuit.line_length:.4g} m x {to_mm(circuit.line_diameter):.3g} mm"
+    bode = bode_data(systems, omega=w, units="-", title=title)
+    return LinearViews(p, float(q), model, poles, modes, bode, dc, names,
+                       _verdict(p, q, model, op, poles, modes, circuit), circuit)
 
 
 # -- step view ----------------------------------------------------------------------------------
@@ -486,6 +641,8 @@ class StepView:
     model : str
     flow : float
         [m^3/s].
+    note : str
+        Said before the metrics (e.g. :data:`STEP_WITHOUT_LINE` when a line is set); ``""`` by default.
     """
 
     t: np.ndarray
@@ -494,6 +651,7 @@ class StepView:
     t_step: float
     model: str
     flow: float
+    note: str = ""
 
     def plot(self, ax=None, **kwargs):
         """``p_s(t)`` (:func:`reliefvalve_lti.plotting.explorer.plot_step_view`); returns the line."""
@@ -515,7 +673,8 @@ class StepView:
         m = self.metrics
         reach = (f"reach time {1e3 * m['reach_time']:.1f} ms" if np.isfinite(m["reach_time"])
                  else "not reached in the run")
-        return (f"step from rest to {to_lpm(self.flow):.4g} L/min ({self.model} valve): {reach}, overshoot "
+        head = f"{self.note}. " if self.note else ""
+        return (f"{head}step from rest to {to_lpm(self.flow):.4g} L/min ({self.model} valve): {reach}, overshoot "
                 f"{100 * m['overshoot']:.1f} %, final p_s {to_mpa(m['final_p_s']):.3f} MPa, ripple "
                 f"{to_mpa(m['ripple']):.3g} MPa")
 
@@ -553,6 +712,8 @@ class Explorer:
     flow : float, optional
         Initial flow [m^3/s]; default the operating flow.
     model : {"original", "contrast"}
+    circuit : Circuit, optional
+        Initial inlet line (length and bore on the sliders); default None, no line.
 
     Each callback takes the slider values (display units, as :func:`initial_values`) and
     returns the data of its view, or an error message (str) when the values have no answer
@@ -568,9 +729,9 @@ class Explorer:
     sliders = SLIDERS
     models = MODELS
 
-    def __init__(self, params=None, *, flow=None, model: str = "original"):
+    def __init__(self, params=None, *, flow=None, model: str = "original", circuit=None):
         self.params = resolve_params(params)
-        self.values = initial_values(self.params, flow=flow, model=model)
+        self.values = initial_values(self.params, flow=flow, model=model, circuit=circuit)
 
     def load_file(self, data: bytes, name: str = "parameters.toml") -> dict:
         """Start from the valve of a TOML parameter file (its content, e.g. an upload).
@@ -598,27 +759,30 @@ class Explorer:
                 fh.write(data)
             p = ValveParameters.from_toml(path)
         flow = next(s for s in SLIDERS if s.kind == "flow").from_display(self.values["flow"])
+        line = {s.name: self.values[s.name] for s in SLIDERS if s.kind == "circuit"}   # the line stays
         self.params = p
-        self.values = initial_values(p, flow=flow, model=self.values["model"])
+        self.values = dict(initial_values(p, flow=flow, model=self.values["model"]), **line)
         return dict(self.values)
 
     def resolve(self, values: dict) -> tuple:
-        """``(params, flow, model)`` of the values (see :func:`apply_values`)."""
+        """``(params, flow, model, circuit)`` of the values (see :func:`apply_values`)."""
         return apply_values(self.params, values=values)
 
     def linear(self, values: dict):
         """Data of the linear views (:class:`LinearViews`), or the error message (str)."""
         try:
-            p, q, m = self.resolve(values)
-            return linear_views(p, flow=q, model=m)
+            p, q, m, c = self.resolve(values)
+            return linear_views(p, flow=q, model=m, circuit=c)
         except ReliefValveError as exc:
             return f"no linear model here: {exc}"
 
     def step(self, values: dict):
-        """Data of the step view (:class:`StepView`), or the error message (str)."""
+        """Data of the step view (:class:`StepView`, the isolated valve's step also when a line is
+        set, with :data:`STEP_WITHOUT_LINE` as its note then), or the error message (str)."""
         try:
-            p, q, m = self.resolve(values)
-            return step_view(p, flow=q, model=m)
+            p, q, m, c = self.resolve(values)
+            view = step_view(p, flow=q, model=m)
+            return view if c is None else dataclasses.replace(view, note=STEP_WITHOUT_LINE)
         except ReliefValveError as exc:
             return f"no step response here: {exc}"
 
@@ -720,7 +884,7 @@ def load_params(params=None):
     return resolve_params(params)
 
 
-def explorer_app(params=None, *, flow=None, model: str = "original"):
+def explorer_app(params=None, *, flow=None, model: str = "original", circuit=None):
     """The explorer as a Panel layout (shows in Jupyter; served by :func:`serve`).
 
     Parameters
@@ -732,6 +896,8 @@ def explorer_app(params=None, *, flow=None, model: str = "original"):
         Initial flow [m^3/s]; default the operating flow.
     model : {"original", "contrast"}
         Initial valve variant.
+    circuit : Circuit, optional
+        Initial inlet line; default None (no line, line length 0 on its slider).
 
     Returns
     -------
@@ -746,7 +912,7 @@ def explorer_app(params=None, *, flow=None, model: str = "original"):
     """
     _require()
     from .plotting.explorer import build_app
-    ex = Explorer(load_params(params), flow=flow, model=model)
+    ex = Explorer(load_params(params), flow=flow, model=model, circuit=circuit)
     return build_app(ex, runner=LatestOnly)
 
 

@@ -13,7 +13,9 @@ from reliefvalve_lti import explorer as ex_mod
 from reliefvalve_lti.errors import ReliefValveError
 from reliefvalve_lti.explorer import (Explorer, LatestOnly, SLIDERS, apply_values, initial_values, linear_views,
                                       step_view, verdict)
-from reliefvalve_lti.linear_model import poles
+from reliefvalve_lti.circuit import Circuit
+from reliefvalve_lti.circuit_stability import circuit_stability
+from reliefvalve_lti.linear_model import poles, state_space
 from reliefvalve_lti.loops import bode_data, loop_transfer_functions
 from reliefvalve_lti.margins import coupled_response, min_damping
 from reliefvalve_lti.normalisation import classify
@@ -27,18 +29,27 @@ HAS_MODES = importlib.util.find_spec("reliefvalve_lti.modes") is not None
 
 def test_initial_values_are_table_3():
     """Table 3: d_r2 = 0.8 mm, V_A = 1500 mL; the operating flow 90 L/min (Table 4)."""
-    assert initial_values() == {"d_r2": 0.8, "flow": 90.0, "V_A": 1500.0, "model": "original"}
+    assert initial_values() == {"d_r2": 0.8, "flow": 90.0, "V_A": 1500.0, "line_length": 0.0, "line_diameter": 16.0, "model": "original"}
     assert initial_values(ValveParameters(d_r2=1.2e-3), flow=from_lpm(60), model="contrast") == {
-        "d_r2": 1.2, "flow": 60.0, "V_A": 1500.0, "model": "contrast"}
+        "d_r2": 1.2, "flow": 60.0, "V_A": 1500.0, "line_length": 0.0, "line_diameter": 16.0, "model": "contrast"}
+    # no line (length 0) by default; a circuit puts its length [m] and bore [mm] on the sliders
+    assert initial_values(circuit=Circuit(line_length=7.46, line_diameter=20e-3)) == {
+        "d_r2": 0.8, "flow": 90.0, "V_A": 1500.0, "line_length": 7.46, "line_diameter": 20.0, "model": "original"}
 
 
 def test_apply_values_converts_display_units_to_si():
-    p, q, m = apply_values(values={"d_r2": 1.2, "flow": 60.0, "V_A": 750.0, "model": "contrast"})
-    assert p.d_r2 == from_mm(1.2) and q == from_lpm(60.0) and m == "contrast"
+    p, q, m, c = apply_values(values={"d_r2": 1.2, "flow": 60.0, "V_A": 750.0, "model": "contrast"})
+    assert p.d_r2 == from_mm(1.2) and q == from_lpm(60.0) and m == "contrast" and c is None
     assert p.V_A == pytest.approx(750e-6, rel=1e-15)
     assert p.replace(d_r2=0.8e-3, V_A=1.5e-3) == ValveParameters()   # nothing else changed
-    p0, q0, m0 = apply_values(values={})
-    assert (p0, q0, m0) == (ValveParameters(), from_lpm(90), "original")
+    p0, q0, m0, c0 = apply_values(values={})
+    assert (p0, q0, m0, c0) == (ValveParameters(), from_lpm(90), "original", None)
+    _, _, _, c = apply_values(values={"line_length": 7.5, "line_diameter": 20.0})
+    assert (c.line_length, c.line_diameter) == (7.5, from_mm(20.0))
+    assert c == Circuit(line_length=7.5, line_diameter=20e-3)            # the Circuit defaults otherwise
+    assert apply_values(values={"line_length": 0.0, "line_diameter": 20.0})[3] is None   # 0: no line
+    with pytest.raises(ReliefValveError, match="line_length.*negative"):
+        apply_values(values={"line_length": -1.0})
 
 
 def test_apply_values_rejects_unknown_sliders_and_models():
@@ -163,7 +174,7 @@ def test_explorer_starts_from_a_parameter_file(tmp_path):
     f = tmp_path / "valve.toml"
     f.write_text('d_r2 = "0.5 mm"\nV_A = "1 L"\n')
     p = ex_mod.load_params(f)
-    assert Explorer(p).values == {"d_r2": 0.5, "flow": 90.0, "V_A": 1000.0, "model": "original"}
+    assert Explorer(p).values == {"d_r2": 0.5, "flow": 90.0, "V_A": 1000.0, "line_length": 0.0, "line_diameter": 16.0, "model": "original"}
 
 
 def test_latest_only_skips_values_replaced_while_busy():
@@ -288,7 +299,10 @@ def test_cli_help_names_the_extra(capsys):
 def test_load_file_starts_from_the_files_valve():
     ex = Explorer()
     new = ex.load_file(b'd_r2 = "0.5 mm"\nV_A = "1 L"\n', "mine.toml")
-    assert new == {"d_r2": 0.5, "flow": 90.0, "V_A": 1000.0, "model": "original"}
+    assert new == {"d_r2": 0.5, "flow": 90.0, "V_A": 1000.0, "line_length": 0.0, "line_diameter": 16.0, "model": "original"}
+    other = Explorer()
+    other.values["line_length"] = 3.0                 # the line on the sliders stays through a new file
+    assert other.load_file(b'd_r2 = "0.6 mm"\n', "mine.toml")["line_length"] == 3.0
     assert ex.params == ValveParameters().replace(d_r2="0.5 mm", V_A="1 L")    # as from_toml reads it
     with pytest.raises(ReliefValveError, match="mine.toml.*not valid TOML"):
         ex.load_file(b"d_r2 = = 1", "mine.toml")
@@ -327,3 +341,93 @@ def test_views_export_and_plot(tmp_path):
     np.testing.assert_array_equal(line.get_ydata(), to_mpa(s.p_s))
     drawn = v.plot()
     assert set(drawn) == {"main loop", "pilot loop", "p_s/Q (re DC)"}
+
+
+# -- with an inlet line (the circuit sliders) ---------------------------------------------------
+
+@pytest.mark.parametrize("length_m, bore_mm, d_r2_mm, model", [(7.46, 16.0, 0.8, "original"),
+                                                               (2.0, 20.0, 0.5, "original"),
+                                                               (10.0, 12.0, 0.8, "original"),
+                                                               (4.0, 16.0, 0.8, "contrast")])
+def test_linear_views_with_a_line_equal_the_library(length_m, bore_mm, d_r2_mm, model):
+    """Poles, least damping and critical mode, p_s/Q of the valve coupled with the modal line: as
+    linear_model.poles / state_space and circuit_stability compute them for the same Circuit."""
+    import control
+    ex = Explorer()
+    vals = dict(ex.values, d_r2=d_r2_mm, model=model, line_length=length_m, line_diameter=bore_mm)
+    v = ex.linear(vals)
+    p = ValveParameters(d_r2=from_mm(d_r2_mm))
+    c = Circuit(line_length=length_m, line_diameter=from_mm(bore_mm))
+    ref = poles(p, flow=from_lpm(90), model=model, circuit=c)
+    assert v.circuit == c and v.verdict.circuit == c and len(v.poles) == len(ref)
+    np.testing.assert_allclose(v.poles, ref, rtol=1e-9, atol=1e-9 * np.max(np.abs(ref)))
+    cs = circuit_stability(p, circuit=c, flow=from_lpm(90), model=model)
+    assert v.verdict.stable == cs.stable_eigen
+    assert v.verdict.least_damping == pytest.approx(cs.least_damping, rel=1e-9)
+    assert v.verdict.mode.pole == pytest.approx(cs.critical_pole, rel=1e-9)
+    assert v.verdict.mode.line_share == pytest.approx(cs.line_share, rel=1e-9)
+    assert (v.verdict.mode.part == "line") == (cs.critical_kind == "line mode")
+    assert f"with a {length_m:.4g} m x {bore_mm:.3g} mm inlet line" in v.verdict.text
+    # p_s/Q from the pump flow through the line: control's frequency response of the same model
+    sys = state_space(p, flow=from_lpm(90), model=model, circuit=c)
+    w = v.bode.omega[::20]
+    h = control.frequency_response(sys[sys.output_labels.index("p_s"), 0], w).frdata[0, 0]
+    dc = abs(float(np.real(sys[sys.output_labels.index("p_s"), 0].dcgain())))
+    assert v.coupled_dc_gain == pytest.approx(dc, rel=1e-9)
+    np.testing.assert_allclose(v.bode.response["p_s/Q (re DC)"][::20], h / dc, rtol=1e-7)
+    # the loops stay the isolated valve's (Eqs. 28-34)
+    tfs = loop_transfer_functions(p, flow=from_lpm(90))
+    ref_b = bode_data({"main loop": tfs[f"main-{model}"]}, omega=v.bode.omega)
+    np.testing.assert_allclose(v.bode.response["main loop"], ref_b.response["main loop"], rtol=1e-12)
+
+
+def test_line_modes_are_named_as_line_modes():
+    """A 7.46 m x 16 mm line (1.5 L, the paper's lumped inlet volume): the pairs whose participation
+    lies mostly in the line's states are line modes; the valve's pilot pair is still named after the
+    pilot poppet; the least damped mode is a line mode (circuit_stability: 'line mode', share > 0.99)."""
+    c = Circuit(line_length=7.46, line_diameter=16e-3)
+    v = linear_views(circuit=c)
+    line = [m for m in v.modes if m.part == "line"]
+    assert len(line) >= 30 and all(m.line_share > 0.5 and m.name.startswith("line mode, ") for m in line)
+    assert v.verdict.mode.part == "line" and v.verdict.mode.line_share > 0.99
+    assert "at the line mode, pair at" in v.verdict.text
+    if HAS_MODES:
+        assert any(m.part == "pilot poppet" for m in v.modes)
+
+
+def test_no_line_leaves_every_number_unchanged():
+    """Length 0 on the line slider is the isolated valve: the same views as without the sliders."""
+    ex = Explorer()
+    a = ex.linear(dict(ex.values, line_length=0.0, line_diameter=25.0))
+    b = linear_views()
+    assert a.circuit is None and a.verdict == b.verdict and a.verdict.text == b.verdict.text
+    np.testing.assert_array_equal(a.poles, b.poles)
+    # (threaded BLAS may round the state-space response differently from call to call, ~1e-14)
+    np.testing.assert_allclose(a.bode.response["p_s/Q (re DC)"], b.bode.response["p_s/Q (re DC)"], rtol=1e-12)
+    s = ex.step(dict(ex.values, line_length=0.0))
+    assert s.note == "" and s.text == step_view().text      # metrics as printed (to 1e-3 MPa)
+
+
+def test_step_view_with_a_line_is_the_valve_alone_and_says_so():
+    ex = Explorer()
+    s = ex.step(dict(ex.values, line_length=5.0))
+    r = ex.step(dict(ex.values))                      # the same sliders without a line
+    np.testing.assert_array_equal(s.p_s, r.p_s)
+    assert r.note == ""
+    assert s.note == ex_mod.STEP_WITHOUT_LINE
+    assert s.text == ex_mod.STEP_WITHOUT_LINE + ". " + r.text
+    assert "no inlet line" in s.text
+
+
+@needs_panel
+def test_app_mode_table_with_a_line_lists_the_first_modes_and_the_least_damped():
+    from reliefvalve_lti.plotting.explorer import draw_linear, draw_step, make_models
+    m = make_models()
+    v = linear_views(circuit=Circuit(line_length=7.46, line_diameter=16e-3))
+    draw_linear(v, m)
+    assert m["verdict"].text == v.verdict.text
+    assert len(m["poles"].data["re"]) == len(v.poles) == 81         # 7 valve + 74 line states
+    assert m["modes"].text.count("<tr>") == 1 + 10 + 1 + 1        # header, 10 first, least damped, summary
+    assert f"{len(v.modes) - 11} more modes" in m["modes"].text
+    draw_step(Explorer().step(dict(Explorer().values, line_length=7.46)), m)
+    assert "the valve alone" in m["step_plot"].title.text and "no inlet line" in m["step_text"].text

@@ -1,6 +1,7 @@
 """The explorer in a real browser: `reliefvalve explore` serves it, headless Chromium opens it, the
 d_r2 slider is dragged, and the verdict and the plotted data become what the library computes for
-the new d_r2.  The server is stopped by its process id at the end, whatever happens."""
+the new d_r2; then the line-length slider is moved once, and the verdict becomes the library's for
+the valve with that inlet line.  The server is stopped by its process id at the end, whatever happens."""
 import html
 import os
 
@@ -9,7 +10,8 @@ import pytest
 
 import _browser
 from reliefvalve_lti import ValveParameters
-from reliefvalve_lti.explorer import linear_views, step_view
+from reliefvalve_lti.circuit import Circuit
+from reliefvalve_lti.explorer import STEP_WITHOUT_LINE, linear_views, step_view
 from reliefvalve_lti.units import from_mm, to_mpa
 
 pytest.importorskip("panel", reason="the explorer needs the 'explore' extra: pip install 'reliefvalve_lti[explore]'")
@@ -69,5 +71,21 @@ def test_dragging_d_r2_updates_the_views(tmp_path):
             shot = tmp_path / "explorer_moved.png"
             driver.save_screenshot(os.fspath(shot))
             assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+            # one move of the line-length slider (from 0, no line): the verdict of the valve with the line
+            handle = _browser.slider_handle(driver, "slider-line_length")
+            assert handle is not None, "no line-length slider handle on the page"
+            ActionChains(driver).click_and_hold(handle).move_by_offset(60, 0).release().perform()
+            length = _browser.wait_until(lambda: (lambda v: v if v else None)(
+                _browser.slider_value(driver, "slider-line_length")), 20)
+            assert length is not None and 0.0 < length <= 10.0, length
+            p = ValveParameters().replace(d_r2=from_mm(d_new))
+            with_line = linear_views(p, circuit=Circuit(line_length=length, line_diameter=16e-3))
+            assert with_line.verdict.text != lin.verdict.text
+            shown = _browser.wait_until(
+                lambda: _browser.model_text(driver, "verdict") == html.escape(with_line.verdict.text, quote=False)
+                and STEP_WITHOUT_LINE in (_browser.model_text(driver, "step_text") or ""), 60)
+            assert shown, (length, _browser.model_text(driver, "verdict"), with_line.verdict.text)
+            driver.save_screenshot(os.fspath(tmp_path / "explorer_line.png"))
         assert proc.poll() is None          # the server served the whole session
     assert proc.returncode == 0 and "reliefvalve explorer: stopped" in proc.stderr_text

@@ -37,6 +37,7 @@ BODE_KEYS = {"main": "main loop", "pilot": "pilot loop", "coupled": "p_s/Q (re D
 _COLORS = {"main": "#1f77b4", "pilot": "#ff7f0e", "coupled": "#2ca02c"}
 _WIDTH, _HEIGHT = 470, 300
 _FAR = 1.0e5   # poles beyond this |p| [rad/s] are listed, not framed, in the pole map
+_TABLE_ROWS = 10   # modes listed by frequency in the table; with a line the rest are summarised
 
 
 def free_port() -> int:
@@ -117,10 +118,19 @@ def draw_linear(views, m):
     v = views.verdict
     m["verdict"].text = html.escape(v.text, quote=False)
     m["verdict"].styles = {"font-size": "15px", "font-weight": "bold", "color": "#2ca02c" if v.stable else "#d62728"}
-    rows = "".join(f"<tr><td>{html.escape(md.name, quote=False)}</td><td>{md.zeta:.4f}</td></tr>" for md in views.modes)
+    shown = list(views.modes)
+    more = ""
+    if len(shown) > _TABLE_ROWS + 2:      # a line adds a mode per line harmonic: list the first ones
+        rest = shown[_TABLE_ROWS:]
+        shown = shown[:_TABLE_ROWS] + ([v.mode] if v.mode in rest else [])
+        n_more = len(views.modes) - len(shown)
+        top = max(md.omega_n for md in views.modes)
+        more = (f"<tr><td colspan='2'><i>{n_more} more modes up to {top:.4g} rad/s "
+                f"(every pole is in the pole map's data)</i></td></tr>")
+    rows = "".join(f"<tr><td>{html.escape(md.name, quote=False)}</td><td>{md.zeta:.4f}</td></tr>" for md in shown)
     m["modes"].text = ("<table style='font-size:12px'><tr><th align='left'>mode</th>"
                        "<th style='white-space:nowrap'>damping ratio</th></tr>"
-                       f"{rows}</table>")
+                       f"{rows}{more}</table>")
 
 
 def draw_step(view, m):
@@ -131,7 +141,9 @@ def draw_step(view, m):
         return
     t, p = view.trace()
     m["step"].data = dict(t=t, p_s=to_mpa(p))
-    m["step_plot"].title.text = f"nonlinear step response of p_s (flow step from rest at t = {view.t_step:g} s)"
+    alone = ", the valve alone: no inlet line in the nonlinear model" if getattr(view, "note", "") else ""
+    m["step_plot"].title.text = (f"nonlinear step response of p_s (flow step from rest at t = {view.t_step:g} s"
+                                 f"{alone})")
     m["step_text"].text = html.escape(view.text, quote=False)
 
 
