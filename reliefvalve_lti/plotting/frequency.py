@@ -64,7 +64,7 @@ def plot_bode(data, ax=None, hz: bool = False, styles: dict | None = None, title
     -------
     dict
         ``{label: (magnitude line, phase line)}``; the lines hold the frequency (rad/s
-        or Hz), 20 log10 |G| [dB] and the unwrapped phase [deg].
+        or Hz), ``20 log10 |G|`` [dB] and the unwrapped phase [deg].
     """
     if ax is None:
         _, ax = bode_axes()
