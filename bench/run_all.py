@@ -20,6 +20,9 @@ BENCHES = [
     ("Nonlinear simulation: one step and a batch of 1000", "bench_simulation.py"),
     ("Linear stability map 100 x 100 and nonlinear ripple map 20 x 20", "bench_stability_map.py"),
     ("Start-up of the command line and of the import, as whole processes", "bench_startup.py"),
+    ("The valve in its circuit: 100 x 100 map line length x d_r2, one Nyquist verdict", "bench_circuit.py"),
+    ("Calibration: a 2-parameter fit of a 0.15 s step", "bench_calibration.py"),
+    ("Interactive explorer: update times over 50 slider moves", "bench_explorer.py"),
 ]
 BEGIN = "<!-- BEGIN GENERATED: python bench/run_all.py --readme README.md -->"
 END = "<!-- END GENERATED BENCH -->"
