@@ -119,6 +119,10 @@ class ValveReport:
         Metrics of the nonlinear 0 -> ``flow`` step (:data:`reliefvalve_lti.simulation.METRIC_NAMES`, SI).
     recommendation : Recommendation
         The orifice choice.
+    circuit : dict or None
+        With an inlet line: the coupled valve + line stability at ``flow`` by both routes
+        (:meth:`reliefvalve_lti.circuit_stability.CircuitStability.to_dict`) and the circuit; None
+        for the isolated valve.
     statements : list of str
         The answers, one sentence each, in the order of the report.
     markdown : str
@@ -142,6 +146,7 @@ class ValveReport:
     loop_view: dict
     step: dict
     recommendation: object
+    circuit: dict | None = None
     statements: list = field(default_factory=list)
     markdown: str = ""
     outdir: str = ""
@@ -154,7 +159,8 @@ class ValveReport:
                 "stable": self.stable, "min_damping": self.min_damping, "worst_flow": self.worst_flow,
                 "max_real_part": self.max_real_part, "mode": self.mode, "mode_frequency": self.mode_frequency,
                 "loop_view": self.loop_view, "step": {k: float(v) for k, v in self.step.items()},
-                "recommendation": self.recommendation.to_dict(), "statements": list(self.statements),
+                "recommendation": self.recommendation.to_dict(), "circuit": self.circuit,
+                "statements": list(self.statements),
                 "units": {"flow": "m^3/s", "max_real_part": "rad/s", "mode_frequency": "rad/s",
                           "step": "s, Pa, -", "d_r2": "m"}}
 
@@ -204,7 +210,8 @@ def _loop_text(stage, d):
 
 # -- the report ------------------------------------------------------------------------------------
 def valve_report(params=None, *, out, flow=None, flow_range=None, min_damping: float = DEFAULT_MIN_DAMPING,
-                 tolerance=None, sizes=None, quiet: bool = False, grid: dict | None = None) -> ValveReport:
+                 tolerance=None, sizes=None, quiet: bool = False, grid: dict | None = None,
+                 circuit=None) -> ValveReport:
     """Write a design report of one valve (``REPORT.md``, figures, ``report.json``) into ``out``.
 
     Parameters
@@ -228,6 +235,12 @@ def valve_report(params=None, *, out, flow=None, flow_range=None, min_damping: f
         No progress bar (it is also off when stderr is not a terminal).
     grid : dict, optional
         Overrides of :data:`REPORT_GRID` (smaller grids for tests).
+    circuit : Circuit, optional
+        The valve's inlet line (:class:`reliefvalve_lti.circuit.Circuit`; ``V_A`` is then the
+        valve's own inlet chamber): the report adds the stability of the valve in this circuit at
+        ``flow``, by the eigenvalues of the coupled model and by the Nyquist criterion
+        (:func:`reliefvalve_lti.circuit_stability.circuit_stability`).  The rest of the report
+        is the isolated valve's.
 
     Returns
     -------
@@ -322,6 +335,18 @@ def valve_report(params=None, *, out, flow=None, flow_range=None, min_damping: f
     s_orifice += (f" The present d_r2 = {to_mm(p.d_r2):.3f} mm has {z_now:.4f} at the sampled flows "
                   f"({'meets' if z_now >= min_damping else 'misses'} the requirement).")
     statements = [s_stab, s_view, s_speed, s_orifice]
+    circ = None
+    if circuit is not None:
+        from .circuit_stability import circuit_stability
+        cs = circuit_stability(p, circuit=circuit, flow=q_rated, model="original")
+        circ = {"circuit": circuit.to_dict(), **cs.to_dict()}
+        word = {True: "stable", False: "UNSTABLE", None: "not decided"}
+        statements.insert(1, (
+            f"**In its circuit** ({circuit.describe()}) at {_lpm(q_rated)}: the coupled valve + line model is "
+            f"**{word[cs.stable_eigen]}** by its eigenvalues and {word[cs.stable_nyquist]} by the Nyquist criterion "
+            f"on the minor loop; least damping ratio {cs.least_damping:.4f} in a {cs.critical_kind} at "
+            f"{cs.critical_frequency:.4g} rad/s ({cs.critical_frequency / (2 * np.pi):.4g} Hz). The rest of this "
+            "report is the valve alone (V_A its own inlet chamber)."))
 
     # -- figures ------------------------------------------------------------------------------------
     step(steps[5])
@@ -334,7 +359,7 @@ def valve_report(params=None, *, out, flow=None, flow_range=None, min_damping: f
     text = _markdown(p, variant, q_rated, fr_text, statements, md, q_worst, rec, metrics)
     report = ValveReport(params=p, variant=variant, flow=q_rated, flow_range=fr, flows=flows, stable=stable,
                          min_damping=z_worst, worst_flow=q_worst, max_real_part=max_re, mode=mode_name,
-                         mode_frequency=mode_w, loop_view=lv, step=metrics, recommendation=rec,
+                         mode_frequency=mode_w, loop_view=lv, step=metrics, recommendation=rec, circuit=circ,
                          statements=statements, markdown=text, outdir=ctx.outdir)
     ctx.write_text("REPORT.md", text)
     ctx.write_text("report.json", json.dumps(report.to_dict(), indent=1, default=_json_default) + "\n")

@@ -174,3 +174,27 @@ def test_cli_report_bad_input_writes_nothing(tmp_path, capsys):
     assert main(["report", "--out", str(out), "--min-damping", "3"]) == 2
     o, err = capsys.readouterr()
     assert "--min-damping" in err and not out.exists()
+
+
+@pytest.mark.slow
+def test_report_of_the_valve_in_its_circuit(tmp_path, capsys):
+    """``report --line-length``: the statement and report.json carry the coupled valve + line verdict
+    of circuit_stability (both routes), the rest stays the valve alone's."""
+    from reliefvalve_lti.circuit import Circuit
+    from reliefvalve_lti.circuit_stability import circuit_stability
+    out = tmp_path / "r"
+    code = main(["report", "--set", "V_A=100mL", "--line-length", "7.46 m", "--line-diameter", "16 mm",
+                 "--out", str(out), "--quiet", "--sizes", "0.6mm,0.8mm"])
+    o, err = capsys.readouterr()
+    assert code == 0, err
+    d = json.loads((out / "report.json").read_text())
+    p = ValveParameters().replace(V_A="100 mL")
+    cs = circuit_stability(p, circuit=Circuit(line_length=7.46, line_diameter=16e-3))
+    assert d["circuit"]["circuit"]["line_length"] == pytest.approx(7.46)
+    assert d["circuit"]["least_damping"] == pytest.approx(cs.least_damping, rel=1e-9)
+    assert d["circuit"]["stable_eigen"] == cs.stable_eigen
+    text = (out / "REPORT.md").read_text()
+    word = "stable" if cs.stable_eigen else "UNSTABLE"
+    assert f"**In its circuit**" in text and f"**{word}** by its eigenvalues" in text
+    assert f"least damping ratio {cs.least_damping:.4f}" in text
+    assert "The rest of this report is the valve alone" in text

@@ -36,7 +36,7 @@ def register(sub, common):
                    help="available sizes, a list (0.5mm,0.6mm) or a range A:B:N (default: the 0.05 mm drill series, "
                         "0.2-2 mm)")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no closing line")
-    p.set_defaults(func=cmd_report)
+    p.set_defaults(func=cmd_report, circuit_ok=True)
 
 
 def cmd_report(args):
@@ -55,7 +55,7 @@ def cmd_report(args):
     sizes = parse_list("--sizes", args.sizes, "d_r2", args.allow_implausible) if args.sizes else None
     fr = parse_pair("--flow-range", args.flow_range, "flow") if args.flow_range else None
     rep = valve_report(params, out=args.out, flow=flow, flow_range=fr, min_damping=z, tolerance=tol, sizes=sizes,
-                       quiet=args.quiet)
+                       quiet=args.quiet, circuit=args.circuit)
     if args.json:
         emit_json(rep.to_dict())
     if not args.quiet:
