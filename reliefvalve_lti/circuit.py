@@ -240,21 +240,10 @@ def load_circuit(path) -> Circuit | None:
         source_volume = "0.1 L"
         line_model = "dissipative"
     """
-    try:
-        import tomllib
-    except ModuleNotFoundError:  # Python < 3.11
-        import tomli as tomllib
     import os
+    from .parameters import read_toml
     path = os.fspath(path)
-    try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError:
-        raise ParameterFileError(f"parameter file {path!r} does not exist") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ParameterFileError(f"parameter file {path!r} cannot be read: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterFileError(f"parameter file {path!r} is not valid TOML: {exc}") from None
+    data = read_toml(path)
     table = data.get("circuit")
     if table is None:
         return None

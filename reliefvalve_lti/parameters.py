@@ -32,7 +32,7 @@ import numpy as np
 from .errors import ParameterError, ParameterFileError
 from .units import to_si, format_quantity
 
-__all__ = ["ValveParameters", "ParameterBatch", "PARAMETER_NAMES", "parameter_info", "resolve_params",
+__all__ = ["ValveParameters", "ParameterBatch", "PARAMETER_NAMES", "parameter_info", "resolve_params", "read_toml",
            "load_parameter_file", "resolve_name", "parameter_table_markdown", "FLOW_ALIAS"]
 
 _ALLOW_IMPLAUSIBLE = contextvars.ContextVar("allow_implausible", default=False)
@@ -345,11 +345,14 @@ FLOW_ALIAS = "flow"
 """Key of older parameter files read as ``rated_flow``."""
 
 
-def load_parameter_file(path) -> dict:
-    """Read a TOML parameter file; return ``{key: value}`` as written (units not applied).
+def read_toml(path) -> dict:
+    """The contents of a TOML parameter file, as written; one-line :class:`ParameterFileError`
+    for a missing, unreadable or malformed file.
 
-    The alias ``flow`` is renamed ``rated_flow``.  Raises :class:`ParameterFileError`
-    for a missing or malformed file, or one that has both ``flow`` and ``rated_flow``.
+    Parameters
+    ----------
+    path : str or path-like
+        The file.
     """
     try:
         import tomllib
@@ -365,10 +368,23 @@ def load_parameter_file(path) -> dict:
         raise ParameterFileError(f"parameter file {path!r} is a directory, expected a TOML file") from None
     except PermissionError:
         raise ParameterFileError(f"parameter file {path!r} cannot be read (permission denied)") from None
+    except OSError as exc:
+        raise ParameterFileError(f"parameter file {path!r} cannot be read: {exc.strerror or exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ParameterFileError(f"parameter file {path!r} is not valid TOML: {exc}") from None
     except UnicodeDecodeError:
         raise ParameterFileError(f"parameter file {path!r} is not valid TOML: not UTF-8 text") from None
+    return data
+
+
+def load_parameter_file(path) -> dict:
+    """Read a TOML parameter file; return ``{key: value}`` as written (units not applied).
+
+    The alias ``flow`` is renamed ``rated_flow``.  Raises :class:`ParameterFileError`
+    for a missing or malformed file, or one that has both ``flow`` and ``rated_flow``.
+    """
+    data = read_toml(path)
+    path = os.fspath(path)
     if "parameters" in data and isinstance(data["parameters"], dict):
         extra = {k: v for k, v in data.items() if k != "parameters"}
         data = {**data["parameters"], **extra}

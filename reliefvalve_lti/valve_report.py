@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .batch import evaluate_linear, simulation_end_time
-from .errors import OperatingPointError, OutputError, ReliefValveError
+from .errors import OperatingPointError, ReliefValveError
 from .locus import parameter_locus
 from .linear_model import OUTPUT_NAMES, state_space
 from .loops import bode_data
@@ -38,7 +38,7 @@ from .margins import stability_analysis
 from .modes import modes
 from .parameters import ValveParameters, parameter_info, resolve_params
 from .recommend import recommend
-from .reproduction import Context
+from .reproduction import Context, check_outdir
 from .simulation import simulate_step
 from .stability_map import linear_stability_map
 from .steady_state import default_flow_range, operating_point, resolve_flow
@@ -253,7 +253,7 @@ def valve_report(params=None, *, out, flow=None, flow_range=None, min_damping: f
     if not (0 < fr[0] <= fr[1]) or not np.isfinite(fr[1]):
         raise ReliefValveError(f"flow range: ({fr[0]!r}, {fr[1]!r}) m^3/s must satisfy 0 < low <= high")
     g = dict(REPORT_GRID, **(grid or {}))
-    _make_outdir(out)
+    check_outdir(out)
     ctx = Context(out, params=p, flow=q_rated, quiet=quiet)
     variant = variant_label(p)
     steps = ["stability over the range", "modes", "loop view", "step response", "orifice choice", "figures",
@@ -367,19 +367,6 @@ def valve_report(params=None, *, out, flow=None, flow_range=None, min_damping: f
     bar.close()
     report.written = list(ctx.written)
     return report
-
-
-def _make_outdir(out):
-    """Create the output folder; a file in its place or an unwritable folder is an error before any work."""
-    out = os.fspath(out)
-    if os.path.exists(out) and not os.path.isdir(out):
-        raise OutputError(f"--out: {out!r} exists and is not a folder")
-    try:
-        os.makedirs(out, exist_ok=True)
-    except OSError as exc:
-        raise OutputError(f"--out: folder {out!r} cannot be created: {exc.strerror or exc}") from None
-    if not os.access(out, os.W_OK | os.X_OK):
-        raise OutputError(f"--out: folder {out!r} is not writable")
 
 
 def _json_default(o):

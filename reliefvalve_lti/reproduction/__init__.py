@@ -23,7 +23,7 @@ from ..parameters import ValveParameters, resolve_params
 from ..steady_state import resolve_flow
 from ..units import to_lpm
 
-__all__ = ["Context", "Section", "Verdict", "generate", "SECTIONS", "render_report"]
+__all__ = ["Context", "Section", "Verdict", "generate", "SECTIONS", "render_report", "check_outdir"]
 
 SECTIONS = ["core", "frequency", "simulation", "design", "circuit", "calibration", "conclusions"]
 """Report sections in order; each is a module ``reliefvalve_lti.reproduction.<name>``."""
@@ -121,7 +121,9 @@ def _unlink(path):
         pass
 
 
-def _check_outdir(outdir):
+def check_outdir(outdir):
+    """Create the output folder ``outdir``; a file in its place or a folder that cannot be written
+    is an :class:`~reliefvalve_lti.errors.OutputError` before any work is done."""
     outdir = os.fspath(outdir)
     if os.path.exists(outdir) and not os.path.isdir(outdir):
         raise OutputError(f"--out: {outdir!r} exists and is not a folder")
@@ -207,7 +209,7 @@ def generate(outdir="figures", params: ValveParameters | None = None, flow: floa
     params = resolve_params(params)
     flow = resolve_flow(params, flow)
     operating_point(params, flow=flow).require_main_open("the reproduction report")   # before anything is written
-    _check_outdir(outdir)
+    check_outdir(outdir)
     _remove_stale_temporaries(outdir)
     ctx = Context(outdir, params, flow, quiet)
     names = SECTIONS if not only else [n for n in SECTIONS if n in only]
