@@ -89,3 +89,22 @@ def test_schematic_labels_every_chamber_orifice_and_state():
     for label in ("chamber A", "chamber B", "chamber C", "R1", "R2", "main\npoppet", "pilot poppet",
                   "p_s", "p_b", "p_c", "x", "y", "k_1", "k_2", "V_A", "V_B", "V_C", "d_r2", "d_r1"):
         assert label in texts, label
+
+
+def test_quoted_verdict_and_ringing_numbers_come_from_the_code(readme, capsys):
+    """The README's "Read the verdict" section: the quoted verdict line is what `reliefvalve poles`
+    prints for Table 3, and the overshoot / settling numbers follow from the textbook second-order
+    formulas exp(-pi zeta / sqrt(1 - zeta^2)) and 4 / (zeta |p|) with the library's pilot mode."""
+    import math
+    import reliefvalve_lti as rv
+    assert main(["poles"]) == 0
+    verdict = capsys.readouterr().out.strip().splitlines()[-1]
+    assert f"```\n{verdict}\n```" in readme
+    for zeta, pct in ((0.1, 73), (0.2, 53), (0.3, 37)):
+        overshoot = 100 * math.exp(-math.pi * zeta / math.sqrt(1 - zeta ** 2))
+        assert round(overshoot) == pct
+        assert f"{pct} %" in readme
+    m = rv.modes(rv.ValveParameters())
+    i = m.least_damped()
+    settle_ms = 4.0 / (m.damping_ratio[i] * m.natural_frequency[i]) * 1e3
+    assert f"{settle_ms:.1f} ms for the paper's pilot mode" in readme
