@@ -74,7 +74,7 @@ def main(n=10_000, repeats=5, sample=300):
     t_ours, t_loop = statistics.median(ours), statistics.median(loop)
     print(f"designs: {n} (random d_r2, V_B, flow); repeats: {repeats}")
     print(f"toolkit, vectorised (operating point + state matrices + eigvals): median {t_ours:.3f} s "
-          f"(first call incl. sympy derivation/lambdify: {cold:.2f} s)")
+          f"(first call, incl. loading the generated expressions: {cold:.2f} s)")
     print(f"per-design loop (fsolve + numpy matrix + eigvals), scaled from {sample}: median {t_loop:.2f} s")
     print(f"ratio loop / toolkit: {t_loop / t_ours:.0f}x; largest relative pole difference between routes: {err:.1e}")
     return t_ours, t_loop
