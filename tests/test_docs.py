@@ -117,3 +117,16 @@ def test_cli_reference_is_generated_from_the_parser():
         text = fh.read()
     assert ":module: reliefvalve_lti.cli" in text and ":func: build_parser" in text
     assert "operating-point" not in text  # no copied subcommand list
+
+
+def test_command_tour_lists_every_subcommand():
+    """docs/commands.md (the tour, written by hand) has one row per subcommand of the parser, in
+    any order, and no row for a subcommand that does not exist."""
+    import argparse
+    from reliefvalve_lti.cli import build_parser
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    with open(os.path.join(DOCS, "commands.md"), encoding="utf-8") as fh:
+        text = fh.read()
+    rows = re.findall(r"^\| `([a-z-]+)[ `]", text, flags=re.M)
+    assert sorted(rows) == sorted(sub.choices), (sorted(set(sub.choices) - set(rows)), sorted(set(rows) - set(sub.choices)))

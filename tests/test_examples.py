@@ -45,15 +45,37 @@ def test_small_orifice_file(capsys):
     assert d["flow"] == pytest.approx(1e-3)
 
 
-def test_readme_library_example_runs():
+def _python_block(text, after):
+    """The first ```python block after the heading text ``after``."""
+    return text.split(after, 1)[1].split("```python", 1)[1].split("```", 1)[0]
+
+
+def test_readme_library_example_runs(capsys):
+    """The README's short example: the operating point at the rated 90 L/min (p_s = 23.12 MPa,
+    report row "Table 4 p_s"), the main stage open, and the recommended d_r2 (0.7078 mm, as
+    `reliefvalve recommend --min-damping 0.107 --flow-range 30:120L/min`)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     with open(os.path.join(ROOT, "README.md"), encoding="utf-8") as fh:
-        text = fh.read()
-    code = text.split("## Library example", 1)[1].split("```python", 1)[1].split("```", 1)[0]
+        code = _python_block(fh.read(), "## Library example")
     ns = {}
     exec(compile(code, "README.md", "exec"), ns)
+    assert ns["op"].main_open and ns["op"].p_s == pytest.approx(23.12e6, rel=2e-4)
+    assert ns["rec"].d_r2 == pytest.approx(0.7078e-3, rel=1e-3)
+    assert capsys.readouterr().out.splitlines()[0].startswith("23.1")
+    plt.close("all")
+
+
+def test_getting_started_library_example_runs():
+    """The longer tour on docs/getting_started.md (it was the README's example) runs as printed."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    with open(os.path.join(ROOT, "docs", "getting_started.md"), encoding="utf-8") as fh:
+        code = _python_block(fh.read(), "## From Python")
+    ns = {}
+    exec(compile(code, "getting_started.md", "exec"), ns)
     assert ns["op"].main_open and ns["rec"].d_r2 == pytest.approx(0.7078e-3, rel=1e-3)
     assert ns["m"].min_damping.shape == (100, 100)
     plt.close("all")

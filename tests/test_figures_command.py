@@ -63,6 +63,27 @@ def test_readme_block_is_generated(report_run):
     assert _untimed(current_block(text)) == _untimed(readme_block(ctx.cache["sections"], "figures"))
 
 
+def test_readme_digest_counts_and_headline_rows(report_run):
+    """The digest's count of reproduced results is the count of the report's verdict rows, each
+    section's headline is its first key finding, and every row of the paper's conclusions is shown
+    with its verdict and reason."""
+    _, ctx = report_run
+    sections = ctx.cache["sections"]
+    block = readme_block(sections, "figures")
+    rows = [v for s in sections for v in s.verdicts]
+    ok = sum(v.verdict == "reproduced" for v in rows)
+    assert block.startswith(f"Of the {len(rows)} results of the paper that the toolkit checks, {ok} ")
+    assert f"reproduced and {len(rows) - ok} differ" in block
+    for s in sections:
+        if s.key == "conclusions":
+            for v in s.verdicts:
+                assert f"| {v.item} | {v.toolkit} | {v.verdict} | {v.reason} |" in block
+        elif s.readme.strip():
+            first = " ".join(s.readme.strip()[2:].split("\n- ", 1)[0].split())
+            assert f"**{s.title}**" in block and first in block
+    assert block.rstrip().endswith("[`figures/REPORT.md`](figures/REPORT.md).")
+
+
 def _untimed(text):
     """The text with its wall-clock timings ("in about 3 ms") replaced by a placeholder."""
     return re.sub(r"in about \d+(\.\d+)? (ms|s)\b", "in about <time>", text)
@@ -121,15 +142,56 @@ def test_output_folder_errors(tmp_path, capsys):
     assert rc == 2 and "unknown section" in err
 
 
+def _run_all():
+    import runpy
+    return runpy.run_path(os.path.join(ROOT, "bench", "run_all.py"), run_name="run_all")
+
+
 def test_readme_benchmark_block_is_generated():
-    """The README's performance numbers are the ones bench/run_all.py wrote to bench/RESULTS.md."""
+    """The README's performance lines are the headline lines bench/run_all.py takes from
+    bench/RESULTS.md (what the benchmarks printed): no typed number."""
+    run_all = _run_all()
     with open(os.path.join(ROOT, "README.md"), encoding="utf-8") as fh:
         readme = fh.read()
-    with open(os.path.join(ROOT, "bench", "RESULTS.md"), encoding="utf-8") as fh:
-        results = fh.read()
-    begin = "<!-- BEGIN GENERATED: python bench/run_all.py --readme README.md -->\n"
-    block = readme.split(begin, 1)[1].split("<!-- END GENERATED BENCH -->", 1)[0]
-    assert block.strip() and block in results
+    begin = run_all["BEGIN"] + "\n"
+    block = readme.split(begin, 1)[1].split(run_all["END"], 1)[0]
+    results = run_all["read_results"]()
+    assert block == run_all["readme_block"](results)
+    # each headline clause is copied from one line of RESULTS.md (after its label)
+    for bullet in [b for b in block.splitlines() if b.startswith("- **")]:
+        for clause in bullet.split("`): ", 1)[1].split("; "):
+            tail = clause.rsplit(": ratio", 1)[-1] if ": ratio" in clause else clause
+            assert tail in " ".join(results.split()), clause
+    assert "ratio loop / toolkit" in block and "all start-up targets met" in block
+
+
+def test_benchmark_headlines_of_a_known_output():
+    """headlines() on a made-up output: the ratio clauses with their labels, an indented line with
+    its parent's label, the targets line; nothing else."""
+    out = ("toolkit: median 1.0 s\n"
+           "baseline loop (sample 3, scaled): 9.0 s ratio 9.0x (target >= 5x); max difference 1e-15\n"
+           "batch of 10: toolkit 0.1 s\n"
+           "  ratio = 20x  (target >= 10x)\n"
+           "map under 2 s: yes; all targets met: yes")
+    assert _run_all()["headlines"](out) == ["baseline loop (sample 3, scaled): ratio 9.0x (target >= 5x)",
+                                            "batch of 10: ratio = 20x (target >= 10x)",
+                                            "all targets met: yes"]
+
+
+def test_run_all_no_run_rewrites_the_readme_block_only(tmp_path):
+    """`python bench/run_all.py --readme README.md --no-run` writes the README block from the
+    committed bench/RESULTS.md without running a benchmark: on a copy of the README whose block
+    is emptied, it restores the committed README exactly."""
+    run_all = _run_all()
+    with open(os.path.join(ROOT, "README.md"), encoding="utf-8") as fh:
+        readme = fh.read()
+    copy = tmp_path / "README.md"
+    copy.write_text(run_all["replace_block"](readme, ""), encoding="utf-8")
+    assert copy.read_text(encoding="utf-8") != readme
+    proc = subprocess.run([sys.executable, os.path.join(ROOT, "bench", "run_all.py"), "--readme", str(copy),
+                           "--no-run"], capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert copy.read_text(encoding="utf-8") == readme
 
 
 class _Terminal:
