@@ -1,8 +1,8 @@
 """Sphinx directives that generate documentation tables from the code (never copied by hand).
 
 ``.. rv-parameters::``
-    Table 3 from :class:`reliefvalve_lti.ValveParameters`'s field metadata: symbol, meaning,
-    SI unit, the value in the unit Table 3 prints, and the plausible range.
+    The plausible range of every field of :class:`reliefvalve_lti.ValveParameters`, from its
+    metadata (symbol, SI unit, range; the range check of a value uses the same metadata).
 ``.. rv-table2::``
     The reconstructed Table 2 from :func:`reliefvalve_lti.symbolic.table2_entries`, with its
     value at Table 3 and 90 L/min from :func:`reliefvalve_lti.coefficients`.
@@ -70,7 +70,8 @@ def _unit(text):
 
 
 class ParametersDirective(SphinxDirective):
-    """Table 3 from the metadata of ValveParameters."""
+    """The plausible range of every parameter, from the metadata of ValveParameters (the page
+    shows the full parameter table from the same metadata, parameter_table_markdown())."""
 
     def run(self):
         import dataclasses
@@ -78,12 +79,10 @@ class ParametersDirective(SphinxDirective):
         rows = []
         for f in dataclasses.fields(ValveParameters):
             m = f.metadata
-            shown = f"{m['table_value']:g} {_unit(m['table_unit'])}".strip()
             lo, hi = m["plausible"]
-            rows.append([_literal(f.name), m["description"], _unit(m["unit"]), shown,
+            rows.append([_literal(f.name), _unit(m["unit"]),
                          f"{lo:g} to {hi:g}" if m["kind"] == "positive" else m["kind"]])
-        return [_table(["symbol", "meaning", "SI unit", "Table 3", "plausible range (SI)"], rows,
-                       [10, 40, 10, 12, 18])]
+        return [_table(["symbol", "SI unit", "plausible range (SI)"], rows, [10, 10, 20])]
 
 
 class Table2Directive(SphinxDirective):
