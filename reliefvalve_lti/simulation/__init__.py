@@ -63,10 +63,11 @@ from .metrics import step_metrics, METRIC_NAMES, METRIC_UNITS, WINDOW
 from .result import SimulationResult
 from .scenarios import simulate, simulate_step, simulate_ramp
 from .batch import simulate_batch, BatchResult
+from .inlet_line import simulate_line
 from .checks import linear_step_comparison, charging_time_bound, stiffness_report
 from .dormand_prince import DP_REAL_STABILITY
 
-__all__ = ["simulate", "simulate_step", "simulate_ramp", "simulate_batch", "SimulationResult",
+__all__ = ["simulate", "simulate_step", "simulate_ramp", "simulate_batch", "simulate_line", "SimulationResult",
            "BatchResult", "FlowProfile", "step_metrics", "METHODS", "DEFAULT_RTOL", "DEFAULT_ATOL",
            "DEFAULT_DT_FIXED", "STATE_SCALE", "METRIC_NAMES", "METRIC_UNITS", "WINDOW", "charging_time_bound",
            "kernel_constants", "linear_step_comparison", "stiffness_report", "warm_up", "DP_REAL_STABILITY",

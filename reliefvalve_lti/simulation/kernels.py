@@ -49,6 +49,10 @@ I_FM1, I_FT1, I_FM2, I_FT2 = 18, 19, 20, 21       # damping: f = f_m + f_t sqrt(
 I_REG = 22                                        # regularisation pressure of the square roots [Pa]
 NC = 23
 
+# -- model codes, and the constants of the orifice model (model 2: the line ended by a fixed orifice) --
+MODEL_ORIGINAL, MODEL_CONTRAST, MODEL_ORIFICE = 0, 1, 2
+O_EV, O_CO, O_TCLOSE = 0, 1, 2                    # 1/compliance [Pa/m^3], orifice coefficient [m^3/(s sqrt(Pa))], closing time [s]
+
 # -- statistics vector layout ----------------------------------------------------------------
 S_STATUS, S_STEPS, S_ACCEPT, S_REJECT, S_FEV, S_JEV, S_EVENTS, S_TLAST, S_HLAST, S_PMIN, S_SEATY, S_SEATX = range(12)
 NSTAT = 12
@@ -201,6 +205,31 @@ def rhs_jac(c, model, z, q, seat_y, seat_x, f, J, want_jac):
         J[ivx, ivx] = -f2 / m2
 
 
+@njit(cache=True)
+def orifice_rhs_jac(c, z, q, closed, f, J, want_jac):
+    """Right-hand side of the orifice model (model 2) and its Jacobian.
+
+    One state, the pressure ``p_2`` of the chamber at the line's downstream end:
+    ``dp_2/dt = (q - C_o ssqrt(p_2)) / C_ch`` with ``C_o = c[O_CO]`` (0 once ``closed``) and
+    ``1/C_ch = c[O_EV]``; ``q`` is the line's flow ``Q_2`` into the chamber [m^3/s]."""
+    reg = c[I_REG]
+    s_p, ds_p = _ssqrt(z[0], reg)
+    co = 0.0 if closed else c[O_CO]
+    f[0] = c[O_EV] * (q - co * s_p)
+    if want_jac:
+        J[0, 0] = -c[O_EV] * co * ds_p
+
+
+@njit(cache=True, inline="always")
+def _model_rhs(c, model, z, q, sy, sx, f, J, want_jac):
+    """:func:`rhs_jac` for the valves (models 0, 1), :func:`orifice_rhs_jac` for model 2
+    (``sy`` is then the orifice's closed flag)."""
+    if model == MODEL_ORIFICE:
+        orifice_rhs_jac(c, z, q, sy, f, J, want_jac)
+    else:
+        rhs_jac(c, model, z, q, sy, sx, f, J, want_jac)
+
+
 @njit(cache=True, inline="always")
 def _force_y(c, model, z):
     """Net force on the main poppet without damping, Eq. (9) [N]."""
@@ -272,21 +301,113 @@ def _lu_solve(a, piv, b, n):
 
 
 @njit(cache=True)
-def _fu(c, model, u, sc, q, sy, sx, fu, Ju, zt, ft, Jt, want_jac, n):
-    """Scaled right-hand side: ``u = z / sc``; ``fu = f(sc u) / sc``, ``Ju = D^-1 J D``."""
+def _fu(c, model, u, sc, q, sy, sx, fu, Ju, zt, ft, Jt, want_jac, n, nl, lA, lB, lC, lD, jr, jb, jl):
+    """Scaled right-hand side: ``u = z / sc``; ``fu = f(sc u) / sc``, ``Ju = D^-1 J D``.
+
+    Without a line (``nl = 0``) ``q`` is the flow into chamber A and ``Ju`` the whole scaled
+    Jacobian.  With ``nl`` line states (after the ``nv = n - nl`` valve states) ``q`` is the pump
+    flow ``q_p``: chamber A receives ``Q_2 = C_2 x_l + D_21 q_p + D_22 p_s`` and the line states
+    obey ``x_l' = A x_l + B_1 q_p + B_2 p_s``; ``Ju`` is then the valve block only, and the
+    scaled coupling row ``jr = J[0, nv:]``, column ``jb = J[nv:, 0]`` and the line's 2 x 2
+    blocks ``jl`` (row ``i``: its entries in columns ``2 (i // 2)`` and ``2 (i // 2) + 1``) are
+    returned apart (the structure the linear algebra of :func:`integrate_rodas` uses)."""
     for i in range(n):
         zt[i] = u[i] * sc[i]
-    rhs_jac(c, model, zt, q, sy, sx, ft, Jt, want_jac)
+    if nl == 0:
+        _model_rhs(c, model, zt, q, sy, sx, ft, Jt, want_jac)
+        for i in range(n):
+            fu[i] = ft[i] / sc[i]
+        if want_jac:
+            for i in range(n):
+                for j in range(n):
+                    Ju[i, j] = Jt[i, j] * sc[j] / sc[i]
+        return
+    nv = n - nl
+    q2 = lD[1, 0] * q + lD[1, 1] * zt[0]
+    for k in range(nl):
+        q2 += lC[1, k] * zt[nv + k]
+    _model_rhs(c, model, zt, q2, sy, sx, ft, Jt, want_jac)
+    for i in range(nl):
+        b0 = nv + 2 * (i // 2)
+        ft[nv + i] = lA[i, 0] * zt[b0] + lA[i, 1] * zt[b0 + 1] + lB[i, 0] * q + lB[i, 1] * zt[0]
     for i in range(n):
         fu[i] = ft[i] / sc[i]
     if want_jac:
-        for i in range(n):
-            for j in range(n):
+        eva = c[I_EVA]                        # = c[O_EV] of the orifice model: d f_0 / d q
+        Jt[0, 0] += eva * lD[1, 1]
+        for i in range(nv):
+            for j in range(nv):
                 Ju[i, j] = Jt[i, j] * sc[j] / sc[i]
+        for k in range(nl):
+            b0 = nv + 2 * (k // 2)
+            jr[k] = eva * lC[1, k] * sc[nv + k] / sc[0]
+            jb[k] = lB[k, 1] * sc[0] / sc[nv + k]
+            jl[k, 0] = lA[k, 0] * sc[b0] / sc[nv + k]
+            jl[k, 1] = lA[k, 1] * sc[b0 + 1] / sc[nv + k]
+
+
+@njit(cache=True)
+def _schur_prepare(E, Ju, fac, nv, nl, jr, jb, jl, Linv, g):
+    """Iteration matrix ``fac I - J`` of valve and line reduced onto the valve block.
+
+    The line block ``fac I - J_ll`` is block diagonal (2 x 2 per mode) and coupled to the valve
+    only through ``p_s`` (column ``jb``) and chamber A (row ``jr``), so its Schur complement
+    changes ``E[0, 0]`` only: ``E = fac I - J_vv`` with ``E[0, 0] -= jr . g``,
+    ``g = (fac I - J_ll)^-1 jb``.  ``Linv`` (nl, 2) receives the inverted 2 x 2 blocks.  O(nl)."""
+    for i in range(nv):
+        for j in range(nv):
+            E[i, j] = -Ju[i, j]
+        E[i, i] += fac
+    for m in range(nl // 2):
+        i = 2 * m
+        a = fac - jl[i, 0]
+        b = -jl[i, 1]
+        cc = -jl[i + 1, 0]
+        d = fac - jl[i + 1, 1]
+        det = a * d - b * cc
+        Linv[i, 0] = d / det
+        Linv[i, 1] = -b / det
+        Linv[i + 1, 0] = -cc / det
+        Linv[i + 1, 1] = a / det
+    s = 0.0
+    for i in range(nl):
+        m0 = 2 * (i // 2)
+        g[i] = Linv[i, 0] * jb[m0] + Linv[i, 1] * jb[m0 + 1]
+        s += jr[i] * g[i]
+    E[0, 0] -= s
+
+
+@njit(cache=True, inline="always")
+def _solve(E, piv, b, nv, nl, jr, Linv, g, w):
+    """Solve ``(fac I - J) x = b`` in place: the valve LU alone (``nl = 0``), or through the Schur
+    complement of :func:`_schur_prepare` (the line part by its 2 x 2 blocks)."""
+    if nl == 0:
+        _lu_solve(E, piv, b, nv)
+        return
+    s = 0.0
+    for i in range(nl):
+        m0 = nv + 2 * (i // 2)
+        w[i] = Linv[i, 0] * b[m0] + Linv[i, 1] * b[m0 + 1]
+        s += jr[i] * w[i]
+    b[0] += s
+    _lu_solve(E, piv, b, nv)
+    for i in range(nl):
+        b[nv + i] = w[i] + g[i] * b[0]
+
+
+@njit(cache=True, inline="always")
+def _p1(nv, nl, lC, lD, qp, ps, x):
+    """Pump-end pressure ``p_1 = C_1 x_l + D_11 q_p + D_12 p_s`` [Pa] (``x`` holds the line states at ``nv``)."""
+    p = lD[0, 0] * qp + lD[0, 1] * ps
+    for k in range(nl):
+        p += lC[0, k] * x[nv + k]
+    return p
 
 
 @njit(cache=True)
 def _pmin(c, model, z, pmin):
+    if model == MODEL_ORIFICE:
+        return z[0] if z[0] < pmin else pmin
     if z[0] < pmin:
         pmin = z[0]
     if z[1] < pmin:
@@ -298,12 +419,14 @@ def _pmin(c, model, z, pmin):
 
 @njit(cache=True)
 def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc, h_init, h_max,
-                    max_steps, evt_tol, out, stats, zf):
-    """Integrate one run with RODAS4 and seat-contact events.
+                    max_steps, evt_tol, out, stats, zf, nl, lA, lB, lC, lD, p1_col):
+    """Integrate one run with RODAS4 and seat-contact events, optionally with inlet-line states.
 
     Parameters
     ----------
-    c : (NC,) constants; model : 0 original, 1 contrast; z0 : (n,) initial state [SI];
+    c : (NC,) constants; model : 0 original, 1 contrast, 2 the orifice model (a chamber
+    ``p_2`` emptied by an orifice, closed from ``c[O_TCLOSE]`` on; no poppets, no events);
+    z0 : (>= n,) initial state [SI], ``n = nv + nl`` (``nv`` = 7, 6, 1 valve states);
     seat0 : (2,) initial seat modes (main, pilot), 1 = seated;
     knots_t, knots_q : piecewise-linear flow Q(t) [s, m^3/s]; equal consecutive times
     make a jump; steps never cross a knot;
@@ -313,13 +436,34 @@ def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc
     h_init, h_max : first and largest step [s]; max_steps : attempted-step limit;
     evt_tol : time tolerance of the event location [s];
     out : (len(t_out), n_store) output, the first ``n_store`` states at t_out;
-    stats : (NSTAT,) filled with the solver statistics; zf : (n,) final state.
+    stats : (NSTAT,) filled with the solver statistics; zf : (n,) final state;
+    nl : number of line states (0: no line, the flow ``Q(t)`` enters chamber A; this path is
+    the isolated valve's arithmetic unchanged); with ``nl > 0`` (even) the profile is the pump
+    flow ``q_p`` and the states ``nv..n-1`` are the line's modal states (see :func:`_fu`):
+    lA : (>= nl, 2) the line's 2 x 2 blocks, row ``i`` its entries in columns ``2 (i // 2)``,
+    ``2 (i // 2) + 1`` of the line block; lB : (>= nl, 2) the input columns (q_p, p_s);
+    lC : (2, >= nl) the output rows (p_1, Q_2); lD : (2, 2) the feedthrough;
+    p1_col : column of ``out`` that receives the pump pressure ``p_1`` (the states then
+    fill the columns before it), or -1 for none.
+
+    The line's Jacobian block is never formed densely: the iteration matrix is reduced onto
+    the valve block by its Schur complement (:func:`_schur_prepare`, :func:`_solve`), so a step
+    costs O(nl) beyond the valve's.  The error norm is the larger of the RMS norms of the valve
+    states and of the line states (each scaled by ``sc``), so that adding line states does not
+    dilute the valve's error.
 
     Returns the status code (``OK`` = 0 on success).
     """
-    n = z0.shape[0]
+    nv = 7 if model == MODEL_ORIGINAL else (6 if model == MODEL_CONTRAST else 1)
+    n = nv + nl
     n_store = out.shape[1]
+    if p1_col >= 0:
+        n_store = p1_col
+    if n_store > n:
+        n_store = n
     iy = 3 if model == 0 else 2
+    if model == MODEL_ORIFICE:
+        iy = n + 1          # no poppets: iy, ix index pad entries of znew/zold held at +1 (no seat event fires)
     ix = iy + 2
     u = np.empty(n)
     for i in range(n):
@@ -328,12 +472,19 @@ def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc
     sx = seat0[1] != 0
     f0 = np.empty(n)
     fx = np.zeros(n)
-    Ju = np.empty((n, n))
-    E = np.empty((n, n))
-    piv = np.empty(n, dtype=np.int64)
+    Ju = np.empty((nv, nv))
+    E = np.empty((nv, nv))
+    piv = np.empty(nv, dtype=np.int64)
     zt = np.empty(n)
     ft = np.empty(n)
-    Jt = np.empty((n, n))
+    Jt = np.empty((nv, nv))
+    jr = np.empty(nl)
+    jb = np.empty(nl)
+    jl = np.empty((nl, 2))
+    Linv = np.empty((nl, 2))
+    gl = np.empty(nl)
+    wl = np.empty(nl)
+    zo = np.empty(n)
     k1 = np.empty(n)
     k2 = np.empty(n)
     k3 = np.empty(n)
@@ -343,11 +494,12 @@ def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc
     ui = np.empty(n)
     fi = np.empty(n)
     unew = np.empty(n)
-    znew = np.empty(n)
-    zold = np.empty(n)
+    znew = np.ones(n + 4)
+    zold = np.ones(n + 4)
     cd2 = np.empty(n)
     cd3 = np.empty(n)
-    dummy = np.empty((n, n))
+    dummy = np.empty((nv, nv))
+    n_cd = n if p1_col >= 0 else n_store          # states interpolated at the output times
     for s in range(NSTAT):
         stats[s] = 0.0
     n_out = t_out.shape[0]
@@ -356,6 +508,8 @@ def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc
     while ko < n_out and t_out[ko] <= t:
         for i in range(n_store):
             out[ko, i] = u[i] * sc[i]
+        if p1_col >= 0:
+            out[ko, p1_col] = _p1(nv, nl, lC, lD, knots_q[0], z0[0], z0)
         ko += 1
     pmin = _pmin(c, model, z0, 1e300)
     h = h_init
@@ -369,7 +523,14 @@ def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc
             continue
         qa = knots_q[seg]
         dq = (knots_q[seg + 1] - qa) / (tb - ta)
-        fx[0] = c[I_EVA] * dq / sc[0]       # time derivative of f (only Eq. 8 depends on t)
+        if nl == 0:
+            fx[0] = c[I_EVA] * dq / sc[0]       # time derivative of f (only Eq. 8 depends on t)
+        else:
+            fx[0] = c[I_EVA] * lD[1, 0] * dq / sc[0]    # q_p enters chamber A through D_21 ...
+            for i in range(nl):
+                fx[nv + i] = lB[i, 0] * dq / sc[nv + i]  # ... and the line states through B_1
+        if model == MODEL_ORIFICE:
+            sy = ta >= c[O_TCLOSE]              # the orifice is shut from its closing time (a knot) on
         t = ta
         h = h_init                          # restart after a knot (the flow may jump there)
         have_jac = False
@@ -388,63 +549,83 @@ def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc
                 break
             nsteps += 1
             if not have_jac:
-                _fu(c, model, u, sc, qa + dq * (t - ta), sy, sx, f0, Ju, zt, ft, Jt, True, n)
+                _fu(c, model, u, sc, qa + dq * (t - ta), sy, sx, f0, Ju, zt, ft, Jt, True, n, nl, lA, lB, lC, lD,
+                    jr, jb, jl)
                 stats[S_FEV] += 1
                 stats[S_JEV] += 1
                 have_jac = True
             fac = 1.0 / (h * GAMMA)
-            for i in range(n):
-                for j in range(n):
-                    E[i, j] = -Ju[i, j]
-                E[i, i] += fac
-            ok = _lu(E, piv, n)
+            if nl == 0:
+                for i in range(n):
+                    for j in range(n):
+                        E[i, j] = -Ju[i, j]
+                    E[i, i] += fac
+            else:
+                _schur_prepare(E, Ju, fac, nv, nl, jr, jb, jl, Linv, gl)
+            ok = _lu(E, piv, nv)
             if ok:
                 # stage 1
                 for i in range(n):
                     k1[i] = f0[i] + h * D1 * fx[i]
-                _lu_solve(E, piv, k1, n)
+                _solve(E, piv, k1, nv, nl, jr, Linv, gl, wl)
                 # stage 2
                 for i in range(n):
                     ui[i] = u[i] + A21 * k1[i]
-                _fu(c, model, ui, sc, qa + dq * (t + CC2 * h - ta), sy, sx, fi, dummy, zt, ft, Jt, False, n)
+                _fu(c, model, ui, sc, qa + dq * (t + CC2 * h - ta), sy, sx, fi, dummy, zt, ft, Jt, False, n, nl, lA, lB,
+                    lC, lD, jr, jb, jl)
                 for i in range(n):
                     k2[i] = fi[i] + (C21 / h) * k1[i] + h * D2 * fx[i]
-                _lu_solve(E, piv, k2, n)
+                _solve(E, piv, k2, nv, nl, jr, Linv, gl, wl)
                 # stage 3
                 for i in range(n):
                     ui[i] = u[i] + A31 * k1[i] + A32 * k2[i]
-                _fu(c, model, ui, sc, qa + dq * (t + CC3 * h - ta), sy, sx, fi, dummy, zt, ft, Jt, False, n)
+                _fu(c, model, ui, sc, qa + dq * (t + CC3 * h - ta), sy, sx, fi, dummy, zt, ft, Jt, False, n, nl, lA, lB,
+                    lC, lD, jr, jb, jl)
                 for i in range(n):
                     k3[i] = fi[i] + (C31 * k1[i] + C32 * k2[i]) / h + h * D3 * fx[i]
-                _lu_solve(E, piv, k3, n)
+                _solve(E, piv, k3, nv, nl, jr, Linv, gl, wl)
                 # stage 4
                 for i in range(n):
                     ui[i] = u[i] + A41 * k1[i] + A42 * k2[i] + A43 * k3[i]
-                _fu(c, model, ui, sc, qa + dq * (t + CC4 * h - ta), sy, sx, fi, dummy, zt, ft, Jt, False, n)
+                _fu(c, model, ui, sc, qa + dq * (t + CC4 * h - ta), sy, sx, fi, dummy, zt, ft, Jt, False, n, nl, lA, lB,
+                    lC, lD, jr, jb, jl)
                 for i in range(n):
                     k4[i] = fi[i] + (C41 * k1[i] + C42 * k2[i] + C43 * k3[i]) / h + h * D4 * fx[i]
-                _lu_solve(E, piv, k4, n)
+                _solve(E, piv, k4, nv, nl, jr, Linv, gl, wl)
                 # stage 5 (at t + h)
                 for i in range(n):
                     ui[i] = u[i] + A51 * k1[i] + A52 * k2[i] + A53 * k3[i] + A54 * k4[i]
-                _fu(c, model, ui, sc, qa + dq * (t + h - ta), sy, sx, fi, dummy, zt, ft, Jt, False, n)
+                _fu(c, model, ui, sc, qa + dq * (t + h - ta), sy, sx, fi, dummy, zt, ft, Jt, False, n, nl, lA, lB,
+                    lC, lD, jr, jb, jl)
                 for i in range(n):
                     k5[i] = fi[i] + (C51 * k1[i] + C52 * k2[i] + C53 * k3[i] + C54 * k4[i]) / h
-                _lu_solve(E, piv, k5, n)
+                _solve(E, piv, k5, nv, nl, jr, Linv, gl, wl)
                 # stage 6: embedded solution ui + k5, then the final correction k6
                 for i in range(n):
                     ui[i] = ui[i] + k5[i]
-                _fu(c, model, ui, sc, qa + dq * (t + h - ta), sy, sx, fi, dummy, zt, ft, Jt, False, n)
+                _fu(c, model, ui, sc, qa + dq * (t + h - ta), sy, sx, fi, dummy, zt, ft, Jt, False, n, nl, lA, lB,
+                    lC, lD, jr, jb, jl)
                 for i in range(n):
                     k6[i] = fi[i] + (C61 * k1[i] + C62 * k2[i] + C63 * k3[i] + C64 * k4[i] + C65 * k5[i]) / h
-                _lu_solve(E, piv, k6, n)
+                _solve(E, piv, k6, nv, nl, jr, Linv, gl, wl)
                 stats[S_FEV] += 5
                 err = 0.0
-                for i in range(n):
-                    unew[i] = ui[i] + k6[i]
-                    w = atol + rtol * max(abs(u[i]), abs(unew[i]))
-                    err += (k6[i] / w) ** 2
-                err = math.sqrt(err / n)
+                if nl == 0:
+                    for i in range(n):
+                        unew[i] = ui[i] + k6[i]
+                        w = atol + rtol * max(abs(u[i]), abs(unew[i]))
+                        err += (k6[i] / w) ** 2
+                    err = math.sqrt(err / n)
+                else:
+                    err_l = 0.0
+                    for i in range(n):
+                        unew[i] = ui[i] + k6[i]
+                        w = atol + rtol * max(abs(u[i]), abs(unew[i]))
+                        if i < nv:
+                            err += (k6[i] / w) ** 2
+                        else:
+                            err_l += (k6[i] / w) ** 2
+                    err = max(math.sqrt(err / nv), math.sqrt(err_l / nl))
                 if not math.isfinite(err):
                     ok = False
             if not ok:
@@ -486,7 +667,7 @@ def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc
             stats[S_ACCEPT] += 1
             t_new = tb if last else t + h
             if ko < n_out and t_out[ko] <= t_new:
-                for i in range(n_store):      # dense-output coefficients of this step
+                for i in range(n_cd):         # dense-output coefficients of this step
                     cd2[i] = H21 * k1[i] + H22 * k2[i] + H23 * k3[i] + H24 * k4[i] + H25 * k5[i]
                     cd3[i] = H31 * k1[i] + H32 * k2[i] + H33 * k3[i] + H34 * k4[i] + H35 * k5[i]
             while ko < n_out and t_out[ko] <= t_new:
@@ -495,6 +676,10 @@ def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc
                     th = 1.0
                 for i in range(n_store):
                     out[ko, i] = sc[i] * ((1.0 - th) * u[i] + th * (unew[i] + (1.0 - th) * (cd2[i] + th * cd3[i])))
+                if p1_col >= 0:
+                    for i in range(n):
+                        zo[i] = sc[i] * ((1.0 - th) * u[i] + th * (unew[i] + (1.0 - th) * (cd2[i] + th * cd3[i])))
+                    out[ko, p1_col] = _p1(nv, nl, lC, lD, qa + dq * (t_out[ko] - ta), zo[0], zo)
                 # the interpolant of a free poppet near its seat may dip ~1e-12 m below it: clip
                 if iy < n_store and out[ko, iy] < 0.0:
                     out[ko, iy] = 0.0
@@ -553,15 +738,18 @@ def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc
 
 @njit(cache=True, parallel=True)
 def integrate_many(C, model, Z0, SEAT0, knots_t, knots_q, t_out, rtol, atol, sc_all, h_init, h_max,
-                   max_steps, evt_tol, OUT, STATS, ZF):
+                   max_steps, evt_tol, OUT, STATS, ZF, NL, LA, LB, LC, LD, p1_col):
     """:func:`integrate_rodas` over many parameter sets in parallel (``prange``).
 
     ``C`` (m, NC), ``Z0`` (m, n), ``SEAT0`` (m, 2), ``sc_all`` (m, n), ``OUT``
-    (m, len(t_out), n_store), ``STATS`` (m, NSTAT), ``ZF`` (m, n)."""
+    (m, len(t_out), n_store), ``STATS`` (m, NSTAT), ``ZF`` (m, n); the line of each run:
+    ``NL`` (m,) its number of states, ``LA``, ``LB`` (m, nl_max, 2), ``LC`` (m, 2, nl_max),
+    ``LD`` (m, 2, 2), padded to the largest ``nl_max`` (``n = nv + nl_max``)."""
     m = C.shape[0]
     for r in prange(m):
         integrate_rodas(C[r], model, Z0[r], SEAT0[r], knots_t, knots_q, t_out, rtol, atol, sc_all[r],
-                        h_init, h_max, max_steps, evt_tol, OUT[r], STATS[r], ZF[r])
+                        h_init, h_max, max_steps, evt_tol, OUT[r], STATS[r], ZF[r], NL[r], LA[r], LB[r], LC[r],
+                        LD[r], p1_col)
 
 
 # -- the paper's approach: fixed-step Dormand-Prince (ode45's formula) ---------------------------
@@ -779,13 +967,15 @@ def metrics_many(t, P, t0, window, OUT):
 
 @njit(cache=True, parallel=True)
 def integrate_many_metrics(C, model, Z0, SEAT0, knots_t, knots_q, t_out, rtol, atol, sc_all, h_init, h_max,
-                           max_steps, evt_tol, t0, window, METRICS, STATS, ZF):
+                           max_steps, evt_tol, t0, window, METRICS, STATS, ZF, NL, LA, LB, LC, LD):
     """Metrics-only batch: :func:`integrate_rodas` then :func:`metrics_kernel` per run, in
-    parallel; the ``p_s`` trace of each run lives only in a per-run work array."""
+    parallel; the ``p_s`` trace of each run lives only in a per-run work array.  The line
+    arrays as :func:`integrate_many`."""
     m = C.shape[0]
     n_out = t_out.shape[0]
     for r in prange(m):
         work = np.empty((n_out, 1))
         integrate_rodas(C[r], model, Z0[r], SEAT0[r], knots_t, knots_q, t_out, rtol, atol, sc_all[r],
-                        h_init, h_max, max_steps, evt_tol, work, STATS[r], ZF[r])
+                        h_init, h_max, max_steps, evt_tol, work, STATS[r], ZF[r], NL[r], LA[r], LB[r], LC[r],
+                        LD[r], -1)
         metrics_kernel(t_out, work[:, 0], t0, window, METRICS[r])

@@ -15,6 +15,9 @@ from .profile import FlowProfile
 
 __all__ = ["SimulationResult"]
 
+_ORIFICE_INDEX = {"p_s": 0}
+"""State layout of the orifice model of ``simulate_line``: the pressure at the line's end."""
+
 
 @dataclass(frozen=True)
 class SimulationResult:
@@ -39,10 +42,26 @@ class SimulationResult:
         Method, tolerances and statistics (steps, rejections, events, wall time [s]).
     params : ValveParameters
     profile : FlowProfile
-        The input; ``flow`` is ``Q(t)`` at ``t`` [m^3/s].
+        The input; ``flow`` is ``Q(t)`` at ``t`` [m^3/s] (with a circuit: the pump flow ``q_p``).
+    pump_pressure : ndarray or None
+        With a circuit: the pump-end pressure ``p_1`` at ``t`` [Pa] (read it as :attr:`p_pump`).
+    circuit : Circuit or None
+        The circuit upstream of the valve (None: the isolated valve).
+    final_state : ndarray or None
+        The full state at the end of the run [SI]: the valve's states, then (with a circuit)
+        the line's modal states; pass it as ``z0`` to continue the run.
+    final_seated : (bool, bool) or None
+        Seat modes of (main, pilot) at the end of the run (pass as ``seated``).
+    line : dict or None
+        With a circuit: the modal line used (``order``, ``states``, ``residual_compliance``
+        [m^3/Pa], ``flow`` [m^3/s] it is linearised at).
 
     ``p_s, p_b, p_c`` [Pa], ``x, y`` [m], ``v_x, v_y`` [m/s] are views of ``states``
-    (contrast: ``p_b`` is ``p_c``).  The result unpacks as ``t, p_s = result``.
+    (contrast: ``p_b`` is ``p_c``); ``p_inlet`` is ``p_s`` and ``p_pump`` the pump pressure
+    (``p_s`` itself without a circuit: the pump then feeds chamber A directly).  The result
+    unpacks as ``t, p_s = result``.  ``model="orifice"`` (from
+    :func:`~reliefvalve_lti.simulation.simulate_line`) has ``p_s`` only (the pressure at the
+    line's end).
     :attr:`LABELS` and :attr:`DISPLAY_UNITS` tell the plots how to show each trace.
 
     Examples
@@ -65,6 +84,11 @@ class SimulationResult:
     solver: dict
     params: Any = field(repr=False)
     profile: FlowProfile = field(repr=False)
+    pump_pressure: Any = field(default=None, repr=False)
+    circuit: Any = field(default=None, repr=False)
+    final_state: Any = field(default=None, repr=False)
+    final_seated: Any = field(default=None, repr=False)
+    line: Any = field(default=None, repr=False)
 
     @functools.cached_property
     def flow(self) -> np.ndarray:
@@ -72,7 +96,10 @@ class SimulationResult:
         return self.profile(self.t)
 
     def _col(self, name):
-        return self.states[:, STATE_INDEX[self.model][name]]
+        index = _ORIFICE_INDEX if self.model == "orifice" else STATE_INDEX[self.model]
+        if name not in index:
+            raise SimulationError(f"{name}: the {self.model} model has no such trace")
+        return self.states[:, index[name]]
 
     p_s = property(lambda self: self._col("p_s"), doc="Inlet (chamber A) pressure [Pa].")
     p_b = property(lambda self: self._col("p_b"), doc="Chamber B pressure [Pa] (contrast: p_c).")
@@ -81,24 +108,41 @@ class SimulationResult:
     x = property(lambda self: self._col("x"), doc="Pilot poppet opening [m].")
     v_y = property(lambda self: self._col("v_y"), doc="Main poppet velocity [m/s].")
     v_x = property(lambda self: self._col("v_x"), doc="Pilot poppet velocity [m/s].")
+    p_inlet = property(lambda self: self._col("p_s"), doc="Pressure at the valve's inlet, ``p_s`` [Pa].")
+
+    @property
+    def p_pump(self) -> np.ndarray:
+        """Pump pressure [Pa]: the line's pump-end pressure ``p_1`` with a circuit, else ``p_s``."""
+        return self._col("p_s") if self.pump_pressure is None else self.pump_pressure
 
     def __iter__(self):
         return iter((self.t, self.p_s))
 
     COLUMNS = ("t", "flow", "p_s", "p_b", "p_c", "y", "v_y", "x", "v_x")
-    UNITS = {"t": "s", "flow": "m^3/s", "p_s": "Pa", "p_b": "Pa", "p_c": "Pa", "y": "m", "v_y": "m/s",
+    UNITS = {"t": "s", "flow": "m^3/s", "p_s": "Pa", "p_pump": "Pa", "p_b": "Pa", "p_c": "Pa", "y": "m", "v_y": "m/s",
              "x": "m", "v_x": "m/s"}
     LABELS = {"t": "time $t$", "flow": "flow $Q_p - Q_L$", "p_s": "inlet pressure $p_s$",
+              "p_pump": "pump pressure $p_1$",
               "p_b": "chamber B pressure $p_b$", "p_c": "chamber C pressure $p_c$", "y": "main opening $y$",
               "v_y": "main poppet velocity $v_y$", "x": "pilot opening $x$", "v_x": "pilot poppet velocity $v_x$"}
     """Axis labels of the traces (without unit), for the plots."""
-    DISPLAY_UNITS = {"t": "ms", "flow": "L/min", "p_s": "MPa", "p_b": "MPa", "p_c": "MPa", "y": "mm",
+    DISPLAY_UNITS = {"t": "ms", "flow": "L/min", "p_s": "MPa", "p_pump": "MPa", "p_b": "MPa", "p_c": "MPa", "y": "mm",
                      "v_y": "m/s", "x": "mm", "v_x": "m/s"}
     """Units the traces are shown in (conversions in :mod:`reliefvalve_lti.units`)."""
 
+    def column_names(self) -> tuple:
+        """Names of the traces of :meth:`columns`: :attr:`COLUMNS`, with ``p_pump`` after ``p_s``
+        for a run with a circuit (``t, flow, p_s, p_pump`` for the orifice model)."""
+        if self.model == "orifice":
+            return ("t", "flow", "p_s", "p_pump")
+        if self.circuit is None:
+            return self.COLUMNS
+        return self.COLUMNS[:3] + ("p_pump",) + self.COLUMNS[3:]
+
     def columns(self) -> dict:
-        """``{name: array}`` of the traces (:attr:`COLUMNS`), SI."""
-        return {k: (self.t if k == "t" else self.flow if k == "flow" else getattr(self, k)) for k in self.COLUMNS}
+        """``{name: array}`` of the traces (:meth:`column_names`), SI."""
+        return {k: (self.t if k == "t" else self.flow if k == "flow" else getattr(self, k))
+                for k in self.column_names()}
 
     def to_dict(self, traces: bool = True) -> dict:
         """JSON-ready dict: ``model, scenario, t_step, parameters`` (differences from Table 3),
@@ -106,15 +150,18 @@ class SimulationResult:
         d = {"model": self.model, "scenario": self.scenario, "t_step": self.t_step,
              "parameters": {k: v[0] for k, v in self.params.differences().items()},
              "metrics": dict(self.metrics), "solver": dict(self.solver)}
+        if self.circuit is not None:
+            d["circuit"] = self.circuit.to_dict()
+            d["line"] = dict(self.line or {})
         if traces:
-            d["units"] = dict(self.UNITS)
+            d["units"] = {k: self.UNITS[k] for k in self.column_names()}
             d["traces"] = {k: np.asarray(v).tolist() for k, v in self.columns().items()}
         return d
 
     def to_csv(self, path=None) -> str:
         """Traces as CSV (header with units); written atomically to ``path`` if given. Returns the text."""
         cols = self.columns()
-        return write_csv(path, {f"{k} [{self.UNITS[k]}]": np.asarray(cols[k], dtype=float) for k in self.COLUMNS})
+        return write_csv(path, {f"{k} [{self.UNITS[k]}]": np.asarray(cols[k], dtype=float) for k in cols})
 
     def plot(self, ax=None, **kwargs):
         """p_s, x, y against time (see :func:`reliefvalve_lti.plotting.timeresp.plot_time_response`).

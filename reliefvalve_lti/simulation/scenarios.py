@@ -22,6 +22,7 @@ from .profile import FlowProfile, check_flow, output_times
 from .result import SimulationResult
 from .solvers import (DEFAULT_RTOL, DEFAULT_ATOL, DEFAULT_DT_FIXED, check_solver_args, kernel_constants,
                       warm_up, run_compiled, run_fixed, run_scipy, raise_failure, solver_info)
+from .inlet_line import check_circuit, line_equilibrium, line_pack, with_port_compliance
 
 __all__ = ["simulate", "simulate_step", "simulate_ramp"]
 
@@ -37,20 +38,22 @@ def _initial(params, model, flow0):
     return z0, np.array([0 if op.main_open else 1, 0 if op.pilot_open else 1], dtype=np.int64)
 
 
-def _result(t_out, out, profile, model, scenario, t0, stats, solver, params, window):
+def _result(t_out, out, profile, model, scenario, t0, stats, solver, params, window, **extra):
     from . import kernels as K
     metrics = step_metrics(t_out, out[:, 0], t_step=t0, window=window)
     metrics["min_pressure"] = float(stats[K.S_PMIN])
     return SimulationResult(t=t_out, states=out, model=model, scenario=scenario,
-                            t_step=t0, metrics=metrics, solver=solver, params=params, profile=profile)
+                            t_step=t0, metrics=metrics, solver=solver, params=params, profile=profile, **extra)
 
 
 def simulate(params=None, *, model: str = "original", profile: FlowProfile | None = None,
              z0=None, seated=None, scenario: str = "custom", t_metrics: float | None = None,
              method: str = "rodas4", rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL,
              dt: float = DEFAULT_DT_FIXED, dt_out: float = 1e-5, window: float = WINDOW,
-             max_steps: int = 2_000_000, h_max: float = 1e-2, event_tol: float = EVENT_TIME_TOL) -> SimulationResult:
-    """Simulate the nonlinear model for a piecewise-linear flow input.
+             max_steps: int = 2_000_000, h_max: float = 1e-2, event_tol: float = EVENT_TIME_TOL,
+             circuit=None, line_order: int | None = None, line_band: float | None = None,
+             line_tol: float | None = None) -> SimulationResult:
+    """Simulate the nonlinear model for a piecewise-linear flow input, alone or fed through an inlet line.
 
     Parameters
     ----------
@@ -62,7 +65,10 @@ def simulate(params=None, *, model: str = "original", profile: FlowProfile | Non
         (90 L/min) at 50 ms.
     z0 : array_like, optional
         Initial state [SI]; default rest (zero flow at the start) or the equilibrium at
-        the initial flow.
+        the initial flow.  With a circuit the full state: the valve's states, then the line's
+        modal states (e.g. ``final_state`` of an earlier run); the default is then rest, or
+        the coupled equilibrium (the valve's equilibrium and the line's steady state for the
+        initial flow and inlet pressure).
     seated : (bool, bool), optional
         Initial seat modes of (main, pilot); default from ``z0`` (seated where the
         opening is 0 and the net force holds the poppet).
@@ -87,6 +93,16 @@ def simulate(params=None, *, model: str = "original", profile: FlowProfile | Non
         Largest step [s].
     event_tol : float
         Time tolerance of the seat-event location [s].
+    circuit : Circuit, optional
+        Pump, source volume and inlet line (:class:`reliefvalve_lti.circuit.Circuit`); None
+        (default) is the isolated valve, with results unchanged.  With a circuit the profile
+        is the pump flow ``q_p``, ``params.V_A`` is the valve's own chamber, and the line is
+        its modal model (:func:`reliefvalve_lti.line.modal_line`) linearised at the profile's
+        final flow, coupled as in the linear model (``method="rodas4"`` only; see
+        :mod:`reliefvalve_lti.simulation.inlet_line`).
+    line_order, line_band, line_tol : int, float, float, optional
+        ``order``, ``band`` [rad/s] and ``tol`` [-] of :func:`reliefvalve_lti.line.modal_line`
+        (None: its defaults).
 
     Returns
     -------
@@ -106,6 +122,10 @@ def simulate(params=None, *, model: str = "original", profile: FlowProfile | Non
         raise SimulationError(f"dt: value {dt!r} must be a positive step in s")
     t_out = output_times(profile, dt_out)
     q0 = float(profile.flows[0])
+    if circuit is not None:
+        check_circuit(circuit, method)
+        return _simulate_circuit(p, model, profile, z0, seated, scenario, t_metrics, circuit, line_order, line_band,
+                                 line_tol, t_out, rtol, atol, window, max_steps, h_max, event_tol)
     zi, si = _initial(p, model, q0)
     if z0 is not None:
         zi = np.asarray(z0, float)
@@ -129,16 +149,73 @@ def simulate(params=None, *, model: str = "original", profile: FlowProfile | Non
         C = kernel_constants(p)[None, :]
         OUT, STATS, ZF = run_compiled(C, model, zi[None, :], si[None, :], profile, t_out, rtol, atol,
                                        len(zi), max_steps, h_max, event_tol)
-        out, stats = OUT[0], STATS[0]
+        out, stats, zf = OUT[0], STATS[0], ZF[0]
     elif method == "fixed-rk":
-        out, stats, _ = run_fixed(kernel_constants(p), model, zi, si, profile, t_out, dt, len(zi))
+        out, stats, zf = run_fixed(kernel_constants(p), model, zi, si, profile, t_out, dt, len(zi))
     else:
-        out, stats, _ = run_scipy(p, model, zi, si, profile, t_out, method, rtol, atol)
+        out, stats, zf = run_scipy(p, model, zi, si, profile, t_out, method, rtol, atol)
     wall = time.perf_counter() - start
     if stats[0] != 0:
         raise_failure(stats, p, model, f"{scenario}, method {method}")
+    from . import kernels as K
     return _result(t_out, out, profile, model, scenario, t_metrics,
-                   stats, solver_info(method, rtol, atol, dt, stats, wall), p, window)
+                   stats, solver_info(method, rtol, atol, dt, stats, wall), p, window,
+                   final_state=np.array(zf, float), final_seated=(bool(stats[K.S_SEATY]), bool(stats[K.S_SEATX])))
+
+
+def _metrics_origin(profile, t_metrics):
+    if t_metrics is None:
+        qk = np.asarray(profile.flows)
+        tk = np.asarray(profile.times)
+        ch = np.nonzero(qk != qk[0])[0]
+        t_metrics = float(tk[ch[0] - 1]) if len(ch) else float(tk[0])
+    return t_metrics
+
+
+def _simulate_circuit(p, model, profile, z0, seated, scenario, t_metrics, circuit, line_order, line_band, line_tol,
+                      t_out, rtol, atol, window, max_steps, h_max, event_tol):
+    """:func:`simulate` with the inlet line's modal states appended (compiled RODAS4)."""
+    from . import kernels as K
+    nv = len(STATE_NAMES[model])
+    q_final = float(profile.flows[-1])
+    pack = line_pack(p, circuit=circuit, flow=q_final, line_order=line_order, line_band=line_band,
+                     line_tol=line_tol)
+    nl = int(pack.nl[0])
+    q0 = float(profile.flows[0])
+    zv, si = _initial(p, model, q0)
+    if z0 is None:
+        zi = np.zeros(nv + nl)
+        zi[:nv] = zv
+        if q0 > 0:
+            zi[nv:] = line_equilibrium(pack, q0, zv[0])[0, :nl]
+    else:
+        zi = np.asarray(z0, float)
+        if zi.shape != (nv + nl,) or not np.all(np.isfinite(zi)):
+            raise SimulationError(f"z0: expected {nv + nl} finite values ({nv} states of the {model} valve and "
+                                  f"{nl} of the {nl // 2}-mode line)")
+        if seated is None:
+            F_y, F_x = seat_forces(z=zi[:nv], params=p, model=model)
+            idx = STATE_INDEX[model]
+            si = np.array([zi[idx["y"]] <= 0 and F_y <= 0, zi[idx["x"]] <= 0 and F_x <= 0], dtype=np.int64)
+    if seated is not None:
+        si = np.array([bool(seated[0]), bool(seated[1])], dtype=np.int64)
+    t_metrics = _metrics_origin(profile, t_metrics)
+    warm_up("rodas4")
+    start = time.perf_counter()
+    C = with_port_compliance(kernel_constants(p)[None, :], p, pack.C_res)
+    OUT, STATS, ZF = run_compiled(C, model, zi[None, :], si[None, :], profile, t_out, rtol, atol, nv, max_steps,
+                                  h_max, event_tol, line=pack, pump_pressure=True)
+    wall = time.perf_counter() - start
+    stats = STATS[0]
+    if stats[0] != 0:
+        raise_failure(stats, p, model, f"{scenario}, method rodas4, {circuit.describe()}")
+    solver = solver_info("rodas4", rtol, atol, None, stats, wall)
+    solver.update(line_order=int(pack.orders[0]), line_states=nl)
+    line = {"order": int(pack.orders[0]), "states": nl, "residual_compliance": float(pack.C_res[0]),
+            "flow": q_final}
+    return _result(t_out, OUT[0, :, :nv], profile, model, scenario, t_metrics, stats, solver, p, window,
+                   pump_pressure=OUT[0, :, nv], circuit=circuit, final_state=ZF[0].copy(),
+                   final_seated=(bool(stats[K.S_SEATY]), bool(stats[K.S_SEATX])), line=line)
 
 
 def simulate_step(params=None, *, model: str = "original", flow: float | None = None,
@@ -161,7 +238,10 @@ def simulate_step(params=None, *, model: str = "original", flow: float | None = 
         Flow before the step [m^3/s]; 0 (default) starts from rest (zero pressure, both
         poppets seated), a positive flow from the equilibrium at that flow.
     **solver
-        ``method, rtol, atol, dt, dt_out, window, max_steps, h_max, event_tol`` of :func:`simulate`.
+        ``method, rtol, atol, dt, dt_out, window, max_steps, h_max, event_tol`` and the
+        circuit options ``circuit, line_order, line_band, line_tol`` of :func:`simulate`
+        (with a circuit, ``flow`` is the pump flow and the run starts at rest or at the
+        coupled equilibrium at ``flow_initial``).
 
     Returns
     -------
@@ -208,7 +288,7 @@ def simulate_ramp(params=None, *, model: str = "original", flow: float | None = 
     t_start : float
         Start of the ramp [s]; default 0.
     **solver
-        As :func:`simulate`.
+        As :func:`simulate` (incl. ``circuit``, ``line_order``, ``line_band``, ``line_tol``).
     """
     p = resolve_params(params)
     flow = resolve_flow(p, flow)

@@ -138,7 +138,11 @@ def as_batch(params) -> ParameterBatch:
 
 
 def state_scales(model):
-    """Scale of each state of ``model`` (:data:`STATE_SCALE`): pressures, openings, velocities [SI]."""
+    """Scale of each state of ``model`` (:data:`STATE_SCALE`): pressures, openings, velocities [SI].
+
+    ``model="orifice"`` is the one chamber pressure of :func:`~reliefvalve_lti.simulation.simulate_line`."""
+    if model == "orifice":
+        return np.array([STATE_SCALE["p"]])
     names = STATE_NAMES[model]
     return np.array([STATE_SCALE["p"] if n.startswith("p") else
                      (STATE_SCALE["v"] if n.startswith("d") else STATE_SCALE["y"]) for n in names])
@@ -153,6 +157,36 @@ def describe_params(params) -> str:
     if not diffs:
         return "Table 3 parameters"
     return "parameters " + ", ".join(f"{k}={v[0]:.6g}" for k, v in diffs.items()) + " (SI; others Table 3)"
+
+
+MODEL_CODES = {"original": 0, "contrast": 1, "orifice": 2}
+"""Kernel model codes: the two valves, and the fixed orifice of ``simulate_line``."""
+
+
+class NoLine:
+    """The line arrays of runs without a line (zero line states), in the layout of
+    :func:`reliefvalve_lti.simulation.kernels.integrate_many`."""
+
+    def __init__(self, m):
+        self.nl = np.zeros(m, dtype=np.int64)
+        self.A = np.zeros((m, 0, 2))
+        self.B = np.zeros((m, 0, 2))
+        self.C = np.zeros((m, 2, 0))
+        self.D = np.zeros((m, 2, 2))
+        self.scale = np.zeros((m, 0))
+
+    @property
+    def nl_max(self):
+        return int(self.A.shape[1])
+
+
+def _scales(model, line, m, n):
+    sv = state_scales(model)
+    sc = np.ones((m, n))
+    sc[:, :len(sv)] = sv
+    if line.nl_max:
+        sc[:, len(sv):] = line.scale
+    return sc
 
 
 def check_solver_args(method, rtol, atol, dt_out):
@@ -236,15 +270,18 @@ def warm_up(kind: str = "rodas4") -> float:
         t4 = np.linspace(0.0, 1.0, 4)
         K.metrics_many(t4, np.zeros((1, 4)), 0.0, 0.5, np.zeros((1, K.NM)))
         K.metrics_kernel(t4, np.zeros(4), 0.0, 0.5, np.zeros(K.NM))
+        nol = NoLine(1)
         K.integrate_rodas(kernel_constants(p), 0, z0, seat, np.asarray(prof.times), np.asarray(prof.flows), t_out,
                           1e-6, 1e-6, state_scales("original"), 1e-7, 1e-3, 100, 1e-9, np.zeros((2, 1)),
-                          np.zeros(K.NSTAT), np.zeros(7))
+                          np.zeros(K.NSTAT), np.zeros(7), 0, nol.A[0], nol.B[0], nol.C[0], nol.D[0], -1)
         K.integrate_many_metrics(C, 0, z0[None, :], seat[None, :], np.asarray(prof.times), np.asarray(prof.flows),
                                  t_out, 1e-6, 1e-6, state_scales("original")[None, :], 1e-7, 1e-3, 100, 1e-9, 0.0, 0.5,
-                                 np.zeros((1, K.NM)), np.zeros((1, K.NSTAT)), np.zeros((1, 7)))
+                                 np.zeros((1, K.NM)), np.zeros((1, K.NSTAT)), np.zeros((1, 7)), nol.nl, nol.A, nol.B,
+                                 nol.C, nol.D)
         K.integrate_many(C, 0, z0[None, :], seat[None, :], np.asarray(prof.times), np.asarray(prof.flows), t_out,
                          1e-6, 1e-6, state_scales("original")[None, :], 1e-7, 1e-3, 100, 1e-9,
-                         np.zeros((1, 2, 1)), np.zeros((1, K.NSTAT)), np.zeros((1, 7)))
+                         np.zeros((1, 2, 1)), np.zeros((1, K.NSTAT)), np.zeros((1, 7)), nol.nl, nol.A, nol.B,
+                         nol.C, nol.D, -1)
     else:
         K.integrate_fixed(kernel_constants(p), 0, z0, seat, np.asarray(prof.times), np.asarray(prof.flows), t_out,
                           1e-6, np.zeros((2, 1)), np.zeros(K.NSTAT), np.zeros(7))
@@ -252,40 +289,56 @@ def warm_up(kind: str = "rodas4") -> float:
     return time.perf_counter() - start
 
 
-def run_compiled(C, model, Z0, SEAT0, profile, t_out, rtol, atol, n_store, max_steps, h_max, evt_tol):
-    """Compiled RODAS4 for ``m`` runs (rows of ``C``, ``Z0``, ``SEAT0``); returns ``OUT, STATS, ZF``."""
+def run_compiled(C, model, Z0, SEAT0, profile, t_out, rtol, atol, n_store, max_steps, h_max, evt_tol, line=None,
+                 pump_pressure=False):
+    """Compiled RODAS4 for ``m`` runs (rows of ``C``, ``Z0``, ``SEAT0``); returns ``OUT, STATS, ZF``.
+
+    ``line``: the line arrays of the runs (``nl, A, B, C, D, scale``, the layout of
+    :func:`reliefvalve_lti.simulation.kernels.integrate_many`; None: no line).  With
+    ``pump_pressure`` the last column of ``OUT`` is the pump-end pressure ``p_1`` [Pa], after
+    ``n_store`` state columns."""
     from . import kernels as K
     m, n = Z0.shape
-    sc = np.broadcast_to(state_scales(model), (m, n)).copy()
-    OUT = np.zeros((m, len(t_out), n_store))
+    line = NoLine(m) if line is None else line
+    sc = _scales(model, line, m, n)
+    OUT = np.zeros((m, len(t_out), n_store + (1 if pump_pressure else 0)))
+    p1_col = n_store if pump_pressure else -1
     STATS = np.zeros((m, K.NSTAT))
     ZF = np.zeros((m, n))
+    code = MODEL_CODES[model]
     if m == 1:      # one run: the serial kernel (a parallel launch costs more than it saves)
-        K.integrate_rodas(np.ascontiguousarray(C[0]), 0 if model == "original" else 1, np.ascontiguousarray(Z0[0]),
+        K.integrate_rodas(np.ascontiguousarray(C[0]), code, np.ascontiguousarray(Z0[0]),
                           np.ascontiguousarray(SEAT0[0], dtype=np.int64), np.asarray(profile.times, float),
                           np.asarray(profile.flows, float), t_out, float(rtol), float(atol), sc[0], 1e-7,
-                          float(h_max), int(max_steps), float(evt_tol), OUT[0], STATS[0], ZF[0])
+                          float(h_max), int(max_steps), float(evt_tol), OUT[0], STATS[0], ZF[0], int(line.nl[0]),
+                          np.ascontiguousarray(line.A[0]), np.ascontiguousarray(line.B[0]),
+                          np.ascontiguousarray(line.C[0]), np.ascontiguousarray(line.D[0]), p1_col)
         return OUT, STATS, ZF
-    K.integrate_many(np.ascontiguousarray(C), 0 if model == "original" else 1, np.ascontiguousarray(Z0),
+    K.integrate_many(np.ascontiguousarray(C), code, np.ascontiguousarray(Z0),
                      np.ascontiguousarray(SEAT0, dtype=np.int64), np.asarray(profile.times, float),
                      np.asarray(profile.flows, float), t_out, float(rtol), float(atol), sc, 1e-7, float(h_max),
-                     int(max_steps), float(evt_tol), OUT, STATS, ZF)
+                     int(max_steps), float(evt_tol), OUT, STATS, ZF, np.ascontiguousarray(line.nl, dtype=np.int64),
+                     np.ascontiguousarray(line.A), np.ascontiguousarray(line.B), np.ascontiguousarray(line.C),
+                     np.ascontiguousarray(line.D), p1_col)
     return OUT, STATS, ZF
 
 
-def run_compiled_metrics(C, model, Z0, SEAT0, profile, t_out, rtol, atol, max_steps, h_max, evt_tol, t0, window):
+def run_compiled_metrics(C, model, Z0, SEAT0, profile, t_out, rtol, atol, max_steps, h_max, evt_tol, t0, window,
+                         line=None):
     """Compiled RODAS4 then the step metrics per run, no traces kept; returns ``STATS, {metric: (m,)}``."""
     from . import kernels as K
     m, n = Z0.shape
-    sc = np.broadcast_to(state_scales(model), (m, n)).copy()
+    line = NoLine(m) if line is None else line
+    sc = _scales(model, line, m, n)
     METRICS = np.zeros((m, K.NM))
     STATS = np.zeros((m, K.NSTAT))
     ZF = np.zeros((m, n))
-    K.integrate_many_metrics(np.ascontiguousarray(C), 0 if model == "original" else 1, np.ascontiguousarray(Z0),
+    K.integrate_many_metrics(np.ascontiguousarray(C), MODEL_CODES[model], np.ascontiguousarray(Z0),
                              np.ascontiguousarray(SEAT0, dtype=np.int64), np.asarray(profile.times, float),
                              np.asarray(profile.flows, float), t_out, float(rtol), float(atol), sc, 1e-7,
                              float(h_max), int(max_steps), float(evt_tol), float(t0), float(window), METRICS,
-                             STATS, ZF)
+                             STATS, ZF, np.ascontiguousarray(line.nl, dtype=np.int64), np.ascontiguousarray(line.A),
+                             np.ascontiguousarray(line.B), np.ascontiguousarray(line.C), np.ascontiguousarray(line.D))
     return STATS, {k: METRICS[:, i] for i, k in enumerate(K.METRIC_KEYS)}
 
 
