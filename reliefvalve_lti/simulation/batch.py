@@ -19,6 +19,8 @@ from .profile import FlowProfile, check_flow, output_times
 from .result import SimulationResult
 from .solvers import (DEFAULT_RTOL, DEFAULT_ATOL, as_batch, check_solver_args, kernel_constants, warm_up,
                       run_compiled, run_compiled_metrics, raise_failure)
+from .inlet_line import (check_circuit, circuit_at, flat_circuits, line_equilibrium, line_pack,
+                         with_port_compliance)
 
 __all__ = ["simulate_batch", "BatchResult"]
 
@@ -46,6 +48,12 @@ class BatchResult:
     model, scenario : str
     wall_time : float
         Seconds for the whole batch.
+    p_pump : ndarray (m, len(t)) or None
+        With a circuit: pump-end pressure traces [Pa] (``keep="p_s"`` or ``"all"``).
+    circuit : Circuit or None
+        With a circuit: the circuits of the runs, flattened (array fields of length m).
+    line_orders : ndarray of int or None
+        With a circuit: the modal order of each run's line.
     """
 
     metrics: dict
@@ -61,6 +69,9 @@ class BatchResult:
     t_step: float
     wall_time: float
     stats: np.ndarray = field(repr=False, default=None)
+    p_pump: np.ndarray | None = field(repr=False, default=None)
+    circuit: Any = field(repr=False, default=None)
+    line_orders: np.ndarray | None = field(repr=False, default=None)
 
     def __len__(self):
         return len(self.ok)
@@ -71,11 +82,15 @@ class BatchResult:
             raise SimulationError("BatchResult: traces were not kept; call simulate_batch(..., keep='all')")
         if not self.ok[i]:
             raise SimulationError(f"BatchResult: run {i} failed: {self.errors.get(i, 'solver failure')}")
+        extra = {}
+        if self.circuit is not None:
+            extra = dict(pump_pressure=self.p_pump[i], circuit=circuit_at(self.circuit, i),
+                         line={"order": int(self.line_orders[i]), "states": 2 * int(self.line_orders[i])})
         return SimulationResult(t=self.t, states=self.states[i], model=self.model,
                                 scenario=self.scenario, t_step=self.t_step,
                                 metrics={k: float(v[i]) for k, v in self.metrics.items()},
                                 solver={"method": "rodas4", "batch_index": i}, params=self.params[i],
-                                profile=self.profile)
+                                profile=self.profile, **extra)
 
     def to_dict(self) -> dict:
         """Metrics and status as lists (JSON-ready)."""
@@ -89,6 +104,10 @@ class BatchResult:
         varying = [k for k, v in d.items() if np.ptp(np.ravel(v)) > 0]
         cols = {"index": np.arange(len(self)), "ok": np.asarray(self.ok, dtype=bool)}
         cols.update({k: np.ravel(d[k]).astype(float) for k in varying})
+        if self.circuit is not None:
+            for k, v in self.circuit.to_dict().items():
+                if k != "line_model" and v is not None and np.ptp(np.ravel(v)) > 0:
+                    cols[k] = np.ravel(v).astype(float)
         cols.update({k: np.asarray(self.metrics[k], dtype=float) for k in self.metrics})
         return write_csv(path, cols)
 
@@ -97,7 +116,8 @@ def simulate_batch(params=None, *, model: str = "original", scenario: str = "ste
                    on_failure: str = "raise", chunk: int = 256, flow: float | None = None,
                    rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL, dt_out: float = 1e-5,
                    window: float = WINDOW, max_steps: int = 2_000_000, h_max: float = 1e-2,
-                   event_tol: float = EVENT_TIME_TOL, progress=None, **scenario_kw) -> BatchResult:
+                   event_tol: float = EVENT_TIME_TOL, progress=None, circuit=None, line_order: int | None = None,
+                   line_band: float | None = None, line_tol: float | None = None, **scenario_kw) -> BatchResult:
     """Simulate many parameter sets in one call, in parallel over the cores (compiled RODAS4).
 
     Parameters
@@ -125,6 +145,13 @@ def simulate_batch(params=None, *, model: str = "original", scenario: str = "ste
         As :func:`~reliefvalve_lti.simulate` [-, -, s, s, -, s, s].
     progress : callable, optional
         ``progress(iterable, desc=..., total=...)`` wrapper (e.g. tqdm) over the chunks.
+    circuit : Circuit, optional
+        Pump, source volume and inlet line of every run (as :func:`~reliefvalve_lti.simulate`);
+        its array fields (e.g. a ``line_length`` array) broadcast against the parameter batch,
+        one run per combination.  Each run's line has its own modal order (the kernel's line
+        arrays are padded to the largest).  None (default): the isolated valve.
+    line_order, line_band, line_tol : int, float, float, optional
+        Options of :func:`reliefvalve_lti.line.modal_line` [-, rad/s, -].
 
     Returns
     -------
@@ -146,7 +173,18 @@ def simulate_batch(params=None, *, model: str = "original", scenario: str = "ste
     check_solver_args("rodas4", rtol, atol, dt_out)
     batch = as_batch(resolve_params(params))
     flow = resolve_flow(batch, flow)
-    flat = ParameterBatch({k: np.ravel(v) for k, v in batch.to_dict().items()})
+    if circuit is None:
+        flat = ParameterBatch({k: np.ravel(v) for k, v in batch.to_dict().items()})
+    else:
+        check_circuit(circuit, single=False)
+        bd = batch.to_dict()
+        try:
+            shape = np.broadcast_shapes(np.shape(next(iter(bd.values()))), circuit.shape)
+        except ValueError:
+            raise SimulationError(f"circuit: batch of shape {circuit.shape} does not broadcast against the "
+                                  f"parameter batch of shape {np.shape(next(iter(bd.values())))}") from None
+        flat = ParameterBatch({k: np.broadcast_to(v, shape).ravel().copy() for k, v in bd.items()})
+        circuit = flat_circuits(circuit, shape)
     m = len(flat)
     check_flow(flow, "flow")
     if scenario == "step":
@@ -165,9 +203,15 @@ def simulate_batch(params=None, *, model: str = "original", scenario: str = "ste
     if extra:
         raise SimulationError(f"simulate_batch: unknown option(s) {sorted(extra)} for scenario {scenario!r}")
     t_out = output_times(profile, dt_out)
-    n = len(STATE_NAMES[model])
+    nv = n = len(STATE_NAMES[model])
     q0 = float(profile.flows[0])
     C = kernel_constants(flat)
+    pack = None
+    if circuit is not None:
+        pack = line_pack(flat, circuit=circuit, flow=float(profile.flows[-1]), line_order=line_order,
+                         line_band=line_band, line_tol=line_tol)
+        C = with_port_compliance(C, flat, pack.C_res)
+        n = nv + pack.nl_max
     Z0 = np.zeros((m, n))
     SEAT0 = np.ones((m, 2), dtype=np.int64)
     if q0 > 0:
@@ -179,13 +223,17 @@ def simulate_batch(params=None, *, model: str = "original", scenario: str = "ste
             Z0[:, idx["p_b"]] = np.asarray(op.p_b)
         SEAT0[:, 0] = ~np.asarray(op.main_open, bool)
         SEAT0[:, 1] = ~np.asarray(op.pilot_open, bool)
-    n_store = n if keep == "all" else 1
+        if pack is not None:
+            Z0[:, nv:] = line_equilibrium(pack, q0, Z0[:, 0])
+    n_store = nv if keep == "all" else 1
+    with_p1 = pack is not None and keep != "none"
+    P1_keep = np.zeros((m, len(t_out))) if with_p1 else None
     from . import kernels as K
     metrics = {k: np.full(m, np.nan) for k in METRIC_NAMES}
     ok = np.zeros(m, bool)
     errors = {}
     P_keep = np.zeros((m, len(t_out))) if keep == "p_s" else None
-    S_keep = np.zeros((m, len(t_out), n)) if keep == "all" else None
+    S_keep = np.zeros((m, len(t_out), nv)) if keep == "all" else None
     STATS_ALL = np.zeros((m, K.NSTAT))
     warm_up("rodas4")
     start = time.perf_counter()
@@ -194,18 +242,22 @@ def simulate_batch(params=None, *, model: str = "original", scenario: str = "ste
         chunks = progress(chunks, desc=f"simulating {m} runs", total=len(chunks))
     for a in chunks:
         b = min(m, a + max(1, int(chunk)))
+        lp = None if pack is None else pack.rows(a, b)
         if keep == "none":
             STATS, mm = run_compiled_metrics(C[a:b], model, Z0[a:b], SEAT0[a:b], profile, t_out, rtol, atol,
-                                             max_steps, h_max, event_tol, t0, window)
+                                             max_steps, h_max, event_tol, t0, window, line=lp)
         else:
             OUT, STATS, _ = run_compiled(C[a:b], model, Z0[a:b], SEAT0[a:b], profile, t_out, rtol, atol, n_store,
-                                         max_steps, h_max, event_tol)
+                                         max_steps, h_max, event_tol, line=lp, pump_pressure=with_p1)
             mm = metrics_arrays(t_out, OUT[:, :, 0], t0, window)
+            if with_p1:
+                P1_keep[a:b] = OUT[:, :, n_store]
         STATS_ALL[a:b] = STATS
         good = STATS[:, K.S_STATUS] == 0
         for j in np.nonzero(~good)[0]:
             try:
-                raise_failure(STATS[j], flat[a + j], model, scenario, a + j, m)
+                raise_failure(STATS[j], flat[a + j], model, scenario if circuit is None else
+                              f"{scenario}, {circuit_at(circuit, a + j).describe()}", a + j, m)
             except SimulationError as exc:
                 if on_failure == "raise":
                     raise
@@ -217,9 +269,10 @@ def simulate_batch(params=None, *, model: str = "original", scenario: str = "ste
         if P_keep is not None:
             P_keep[a:b] = OUT[:, :, 0]
         if S_keep is not None:
-            S_keep[a:b] = OUT
+            S_keep[a:b] = OUT[:, :, :nv]
     wall = time.perf_counter() - start
     return BatchResult(metrics=metrics, ok=ok, errors=errors, t=t_out,
                        p_s=P_keep if keep == "p_s" else (S_keep[:, :, 0] if keep == "all" else None),
                        states=S_keep, params=flat, model=model, scenario=scenario, profile=profile,
-                       t_step=float(t0), wall_time=wall, stats=STATS_ALL)
+                       t_step=float(t0), wall_time=wall, stats=STATS_ALL, p_pump=P1_keep, circuit=circuit,
+                       line_orders=None if pack is None else pack.orders.copy())

@@ -56,7 +56,8 @@ from .profile import FlowProfile, check_flow, output_times
 from .result import SimulationResult
 from .solvers import DEFAULT_RTOL, DEFAULT_ATOL, STATE_SCALE, check_solver_args, warm_up, run_compiled, solver_info
 
-__all__ = ["simulate_line", "LinePack", "line_pack", "line_options", "line_equilibrium", "check_circuit",
+__all__ = ["simulate_line", "circuit_rhs", "LinePack", "line_pack", "line_options", "line_equilibrium", "check_circuit",
+           "flat_circuits", "circuit_at", "with_port_compliance",
            "DEFAULT_ORIFICE_VOLUME"]
 
 DEFAULT_ORIFICE_VOLUME = 1e-6
@@ -84,6 +85,29 @@ class LinePack:
     @property
     def nl_max(self) -> int:
         return int(self.A.shape[1])
+
+    def rows(self, a, b) -> "LinePack":
+        """The runs ``a:b`` (same padding)."""
+        return LinePack(nl=self.nl[a:b], A=self.A[a:b], B=self.B[a:b], C=self.C[a:b], D=self.D[a:b],
+                        scale=self.scale[a:b], C_res=self.C_res[a:b], orders=self.orders[a:b], modal=None)
+
+
+def flat_circuits(circuit: Circuit, shape) -> Circuit:
+    """``circuit`` broadcast to the batch ``shape`` and flattened (a 1-D batch of circuits)."""
+    def f(v):
+        return None if v is None else np.broadcast_to(np.asarray(v, float), shape).ravel().copy()
+    return Circuit(line_length=f(circuit.line_length), line_diameter=f(circuit.line_diameter),
+                   source_volume=f(circuit.source_volume), wall_thickness=f(circuit.wall_thickness),
+                   wall_modulus=f(circuit.wall_modulus), line_model=circuit.line_model)
+
+
+def circuit_at(circuit: Circuit, i: int) -> Circuit:
+    """Design ``i`` of a flat batch of circuits (one circuit)."""
+    def f(v):
+        return None if v is None else float(np.ravel(v)[i] if np.ndim(v) else v)
+    return Circuit(line_length=f(circuit.line_length), line_diameter=f(circuit.line_diameter),
+                   source_volume=f(circuit.source_volume), wall_thickness=f(circuit.wall_thickness),
+                   wall_modulus=f(circuit.wall_modulus), line_model=circuit.line_model)
 
 
 def line_options(line_order=None, line_band=None, line_tol=None) -> dict:
@@ -331,3 +355,66 @@ def simulate_line(params=None, *, circuit: Circuit, orifice, profile: FlowProfil
                                   "residual_compliance": float(pack.C_res[0]), "flow": q_line,
                                   "orifice_diameter": d_o, "close_at": close_at, "volume": float(volume)})
 
+
+
+def circuit_rhs(params=None, *, z, flow=None, model: str = "original", circuit: Circuit, line_flow=None,
+                seated=(False, False), line_order=None, line_band=None, line_tol=None, pack: LinePack | None = None):
+    """The compiled right-hand side of valve and line (the kernel's) and its analytic Jacobian.
+
+    Parameters
+    ----------
+    params : ValveParameters, optional
+        Default Table 3.
+    z : array_like
+        Full state [SI]: the valve's states, then the line's modal states.
+    flow : float, optional
+        Pump flow ``q_p`` [m^3/s]; default the valve's rated flow.
+    model : {"original", "contrast"}
+    circuit : Circuit
+    line_flow : float, optional
+        Flow at which the line is linearised [m^3/s]; default ``flow``.
+    seated : (bool, bool)
+        Seat modes of (main, pilot).
+    line_order, line_band, line_tol : int, float, float, optional
+        Options of :func:`reliefvalve_lti.line.modal_line` [-, rad/s, -].
+    pack : LinePack, optional
+        The packed line (:func:`line_pack`) if already built (the line options are then ignored).
+
+    Returns
+    -------
+    f : ndarray (n,)
+        ``dz/dt`` [SI].
+    J : ndarray (n, n)
+        ``df/dz``, assembled densely from the kernel's structured parts.
+    """
+    from . import kernels as K
+    from ..linear_model import check_model, STATE_NAMES
+    from .solvers import MODEL_CODES, kernel_constants
+    check_model(model)
+    p = resolve_params(params)
+    q = float(resolve_flow(p, flow))
+    if pack is None:
+        pack = line_pack(p, circuit=circuit, flow=q if line_flow is None else line_flow, line_order=line_order,
+                         line_band=line_band, line_tol=line_tol)
+    nv = len(STATE_NAMES[model])
+    nl = int(pack.nl[0])
+    n = nv + nl
+    z = np.asarray(z, float)
+    if z.shape != (n,):
+        raise SimulationError(f"z: expected {n} values ({nv} valve and {nl} line states)")
+    c = with_port_compliance(kernel_constants(p), p, pack.C_res[0])
+    sc = np.ones(n)
+    f = np.zeros(n)
+    Ju = np.zeros((nv, nv))
+    jr, jb, jl = np.zeros(nl), np.zeros(nl), np.zeros((nl, 2))
+    K._fu(c, MODEL_CODES[model], z.copy(), sc, q, bool(seated[0]), bool(seated[1]), f, Ju, np.zeros(n), np.zeros(n),
+          np.zeros((nv, nv)), True, n, nl, np.ascontiguousarray(pack.A[0]), np.ascontiguousarray(pack.B[0]),
+          np.ascontiguousarray(pack.C[0]), np.ascontiguousarray(pack.D[0]), jr, jb, jl)
+    J = np.zeros((n, n))
+    J[:nv, :nv] = Ju
+    J[0, nv:] = jr
+    J[nv:, 0] = jb
+    for i in range(nl):
+        b0 = nv + 2 * (i // 2)
+        J[nv + i, b0:b0 + 2] = jl[i]
+    return f, J
