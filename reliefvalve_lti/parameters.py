@@ -33,7 +33,8 @@ from .errors import ParameterError, ParameterFileError
 from .units import to_si, format_quantity
 
 __all__ = ["ValveParameters", "ParameterBatch", "PARAMETER_NAMES", "parameter_info", "resolve_params", "read_toml",
-           "load_parameter_file", "resolve_name", "parameter_table_markdown", "FLOW_ALIAS"]
+           "load_parameter_file", "resolve_name", "parameter_table_markdown", "FLOW_ALIAS",
+           "EXTENSION_SOURCE"]
 
 _ALLOW_IMPLAUSIBLE = contextvars.ContextVar("allow_implausible", default=False)
 
@@ -43,6 +44,11 @@ def _p(value, unit, table_unit, table_value, description, lo, hi, kind="positive
                                               table_value=table_value,
                                               description=description,
                                               plausible=(lo, hi), kind=kind, source=source))
+
+
+EXTENSION_SOURCE = "not in the paper"
+"""``source`` of the fields that extend the paper's model (stroke stops, restitution); their
+defaults leave the model exactly the paper's."""
 
 
 @dataclass(frozen=True)
@@ -112,14 +118,28 @@ class ValveParameters:
         physical dimension: it is the default operating flow of every analysis
         (:func:`reliefvalve_lti.steady_state.resolve_flow`) and the centre of every
         default flow range (:func:`reliefvalve_lti.steady_state.default_flow_range`).
+    y_max : float or None
+        Stroke limit of the main poppet [m]: a stop at ``y = y_max``.  None (default): no
+        stop, the paper's model.  Not in the paper.
+    x_max : float or None
+        Stroke limit of the pilot poppet [m]: a stop at ``x = x_max``.  None (default): no
+        stop.  Not in the paper.
+    restitution : float
+        Coefficient of restitution ``e`` of every impact, at the seats and at the stops [-],
+        in [0, 1): a poppet hitting with velocity ``v`` leaves with ``-e v``.  0 (default):
+        perfectly inelastic, the paper's seat contact.  Not in the paper (see
+        :mod:`reliefvalve_lti.simulation` for the impact law).
 
     Notes
     -----
     The poppet areas are derived, not stored: :attr:`A_1` ``= pi d_1^2/4`` and
     :attr:`A_2` ``= pi d_2^2/4`` (see the module docstring for the evidence).
-    ``rated_flow`` is the only field that is not in Table 3; its default is the flow of
-    the paper's operating point (Table 4), so ``ValveParameters()`` is Table 3 rated at
-    90 L/min.
+    ``rated_flow`` is not in Table 3; its default is the flow of the paper's operating point
+    (Table 4), so ``ValveParameters()`` is Table 3 rated at 90 L/min.  ``y_max``, ``x_max`` and
+    ``restitution`` extend the paper's model (stroke stops and an impact law, used by the
+    nonlinear simulation only); their defaults leave it unchanged.  A stop below the
+    equilibrium opening is refused by :func:`reliefvalve_lti.steady_state.check_plausible`
+    (and the simulation) unless ``allow_implausible``.
 
     Examples
     --------
@@ -163,14 +183,27 @@ class ValveParameters:
     l_r2: float = _p(10.0e-3, "m", "mm", 10.0, "length of orifice R2", 1e-5, 0.5)
     rated_flow: float = _p(1.5e-3, "m**3/s", "L/min", 90, "rated flow: the default flow of every analysis", 1e-6, 0.1,
                            source="Table 4")
+    y_max: float | None = _p(None, "m", "mm", None, "stroke limit of the main poppet, a stop at y = y_max "
+                             "(none: no stop)", 1e-6, 0.1, "stroke", EXTENSION_SOURCE)
+    x_max: float | None = _p(None, "m", "mm", None, "stroke limit of the pilot poppet, a stop at x = x_max "
+                             "(none: no stop)", 1e-7, 0.05, "stroke", EXTENSION_SOURCE)
+    restitution: float = _p(0.0, "dimensionless", "", 0.0, "coefficient of restitution of the seat and stop "
+                            "impacts (0: perfectly inelastic)", 0.0, 1.0, "restitution",
+                            EXTENSION_SOURCE)
 
     def __post_init__(self):
         for f in fields(self):
             val = getattr(self, f.name)
+            if f.metadata["kind"] == "stroke" and (val is None or (isinstance(val, str) and val.strip().lower() == "none")):
+                object.__setattr__(self, f.name, None)
+                continue
             try:
                 val = float(val)
             except (TypeError, ValueError):
                 raise ParameterError(f"{f.name}: expected a number, got {val!r}") from None
+            if f.metadata["kind"] == "stroke" and val == math.inf:
+                object.__setattr__(self, f.name, None)        # inf: no stop (how a ParameterBatch stores None)
+                continue
             object.__setattr__(self, f.name, val)
             _check_value(f.name, val, f.metadata, plausible=not _ALLOW_IMPLAUSIBLE.get())
 
@@ -207,6 +240,10 @@ class ValveParameters:
         for name, value in values.items():
             fname = resolve_name(name, source)
             meta = _FIELD_META[fname]
+            if meta["kind"] == "stroke" and (value is None or (isinstance(value, str)
+                                                               and value.strip().lower() == "none")):
+                converted[fname] = None                  # no stop
+                continue
             converted[fname] = to_si(_label(fname, source), value, meta["unit"])
         token = _ALLOW_IMPLAUSIBLE.set(allow_implausible)
         try:
@@ -238,6 +275,9 @@ class ValveParameters:
             meta = f.metadata
             tu = meta["table_unit"]
             val = getattr(self, f.name)
+            if val is None:
+                lines.append(f"# {f.name}: none ({meta['description']})")
+                continue
             if tu:
                 text = format_quantity(val, meta["unit"], tu, digits=10)
                 lines.append(f'{f.name} = "{text.replace("**", "^")}"')
@@ -272,12 +312,18 @@ PARAMETER_TABLE_BEGIN = "<!-- BEGIN GENERATED: reliefvalve_lti.parameters.parame
 PARAMETER_TABLE_END = "<!-- END GENERATED PARAMETERS -->"
 
 
-def parameter_table_markdown() -> str:
-    """Markdown table of every parameter from the fields' metadata (the README's table).
+def parameter_table_markdown(extensions: bool = False) -> str:
+    """Markdown table of the parameters from the fields' metadata (the README's table).
 
     Columns: symbol (the field name), meaning, the unit a file or ``--set`` is best written in
     (the unit the paper prints; a bare number is SI), SI unit, and the paper's value (Table 3,
     or Table 4 for ``rated_flow``).
+
+    Parameters
+    ----------
+    extensions : bool
+        Also list the fields that extend the paper's model (``y_max``, ``x_max``,
+        ``restitution``; source :data:`EXTENSION_SOURCE`), with their defaults.
 
     Returns
     -------
@@ -289,7 +335,9 @@ def parameter_table_markdown() -> str:
     rows = ["| symbol | meaning | unit | SI unit | paper's value |", "|---|---|---|---|---|"]
     for f in fields(ValveParameters):
         m = f.metadata
-        value = f"{m['table_value']:g}"
+        if m["source"] == EXTENSION_SOURCE and not extensions:
+            continue
+        value = "none" if m["table_value"] is None else f"{m['table_value']:g}"
         if m["source"] != "Table 3":
             value += f" ({m['source']})"
         rows.append(f"| `{f.name}` | {m['description']} | {u(m['table_unit'])} | {u(m['unit'])} | {value} |")
@@ -316,12 +364,24 @@ def resolve_name(name: str, source: str | None = None) -> str:
 def _check_value(name, val, meta, plausible=True):
     arr = np.asarray(val, dtype=float)
     unit = meta["unit"]
+    kind = meta["kind"]
+    if kind == "restitution":
+        if not np.all(np.isfinite(arr)) or np.any(arr < 0.0) or np.any(arr >= 1.0):
+            bad = arr[~(np.isfinite(arr) & (arr >= 0.0) & (arr < 1.0))].flat[0] if arr.ndim else val
+            raise ParameterError(f"{name}: value {bad!r} must lie in [0, 1) ({meta['description']})")
+        return
+    if kind == "stroke":
+        if arr.ndim == 0 and arr == np.inf:                 # inf: no stop
+            return
+        if arr.ndim:
+            arr = arr[np.isfinite(arr) | (arr != np.inf)]
+            if arr.size == 0:
+                return
     if not np.all(np.isfinite(arr)):
         raise ParameterError(f"{name}: value {val!r} is not finite; expected a positive number in {unit}")
     if not np.all(arr > 0):
         bad = arr[arr <= 0].flat[0] if arr.ndim else val
         raise ParameterError(f"{name}: value {bad!r} must be positive ({meta['description']}, in {unit})")
-    kind = meta["kind"]
     lo, hi = meta["plausible"]
     if kind == "coefficient" and np.any(arr > 1.0):
         raise ParameterError(f"{name}: value {val!r} must lie in (0, 1] ({meta['description']})")
@@ -329,7 +389,7 @@ def _check_value(name, val, meta, plausible=True):
         raise ParameterError(
             f"{name}: value {val!r} rad must lie in (0, pi/2); bare numbers are radians, "
             f"write e.g. '{meta['table_value']} deg'")
-    if plausible and kind == "positive" and (np.any(arr < lo) or np.any(arr > hi)):
+    if plausible and kind in ("positive", "stroke") and (np.any(arr < lo) or np.any(arr > hi)):
         bad = float(arr[(arr < lo) | (arr > hi)].flat[0]) if arr.ndim else float(val)
         tu = meta["table_unit"]
         hint = ""
@@ -403,18 +463,27 @@ def load_parameter_file(path) -> dict:
     return data
 
 
+def _batch_array(name, values):
+    """``values`` of field ``name`` as a float array; a stroke limit None (no stop) becomes inf."""
+    if _FIELD_META[name]["kind"] == "stroke":
+        a = np.asarray(values, dtype=object)
+        return np.array([np.inf if v is None else v for v in a.ravel()], dtype=float).reshape(a.shape)
+    return np.asarray(values, dtype=float)
+
+
 class ParameterBatch:
     """Many parameter sets at once: every field an array of one common shape (SI).
 
     Attribute access mirrors :class:`ValveParameters` (``batch.d_r2``, ``batch.A_1``),
     so the vectorised physics accepts either.  ``batch[i]`` is a :class:`ValveParameters`.
+    A stroke limit ``y_max`` / ``x_max`` of None (no stop) is stored as ``inf``.
     """
 
     def __init__(self, arrays: Mapping[str, np.ndarray]):
         missing = set(PARAMETER_NAMES) - set(arrays)
         if missing:
             raise ParameterError(f"ParameterBatch: missing fields {sorted(missing)}")
-        bcast = np.broadcast_arrays(*[np.asarray(arrays[n], dtype=float) for n in PARAMETER_NAMES])
+        bcast = np.broadcast_arrays(*[_batch_array(n, arrays[n]) for n in PARAMETER_NAMES])
         self._arrays = {n: np.array(a) for n, a in zip(PARAMETER_NAMES, bcast)}
         for n, a in self._arrays.items():
             _check_value(n, a, _FIELD_META[n], plausible=False)

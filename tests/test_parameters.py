@@ -23,10 +23,16 @@ TABLE3 = {
 }
 
 
+# fields beyond the paper: stroke stops and the impact law, defaults = the paper's model
+EXTENSIONS = {"y_max": None, "x_max": None, "restitution": 0.0}
+
+
 def test_fields_are_the_paper_symbols():
-    assert set(PARAMETER_NAMES) == set(TABLE3)
-    assert len(PARAMETER_NAMES) == 31
-    assert [n for n in PARAMETER_NAMES if parameter_info(n)["source"] != "Table 3"] == ["rated_flow"]
+    assert set(PARAMETER_NAMES) == set(TABLE3) | set(EXTENSIONS)
+    assert len(PARAMETER_NAMES) == 34
+    assert [n for n in PARAMETER_NAMES if parameter_info(n)["source"] != "Table 3"] == [
+        "rated_flow", "y_max", "x_max", "restitution"]
+    assert {n: getattr(ValveParameters(), n) for n in EXTENSIONS} == EXTENSIONS
 
 
 @pytest.mark.parametrize("name", sorted(TABLE3))
@@ -101,8 +107,13 @@ def test_toml_roundtrip(tmp_path, table3):
     f = tmp_path / "p.toml"
     f.write_text(table3.to_toml())
     q = ValveParameters.from_toml(f)
+    assert q == table3             # the stops of Table 3 are None: written as comments, read back as None
+    s = table3.replace(y_max="1.5 mm", x_max="120 um", restitution=0.4)
+    f.write_text(s.to_toml())
+    q = ValveParameters.from_toml(f)
     for n in PARAMETER_NAMES:
-        assert getattr(q, n) == pytest.approx(getattr(table3, n), rel=1e-9)
+        assert getattr(q, n) == pytest.approx(getattr(s, n), rel=1e-9)
+    assert (q.y_max, q.x_max, q.restitution) == pytest.approx((1.5e-3, 120e-6, 0.4), rel=1e-12)
 
 
 def test_toml_with_units_and_flow(tmp_path):
