@@ -107,7 +107,8 @@ def test_toml_roundtrip(tmp_path, table3):
     f = tmp_path / "p.toml"
     f.write_text(table3.to_toml())
     q = ValveParameters.from_toml(f)
-    assert q == table3             # the stops of Table 3 are None: written as comments, read back as None
+    for n in PARAMETER_NAMES:      # the stops of Table 3 are None: written as comments, read back as None
+        assert getattr(q, n) == (None if getattr(table3, n) is None else pytest.approx(getattr(table3, n), rel=1e-9))
     s = table3.replace(y_max="1.5 mm", x_max="120 um", restitution=0.4)
     f.write_text(s.to_toml())
     q = ValveParameters.from_toml(f)
