@@ -14,11 +14,11 @@ from ..linear_model import check_model, STATE_NAMES
 from ..nonlinear_model import EVENT_TIME_TOL, STATE_INDEX
 from ..parameters import ParameterBatch, resolve_params
 from ..steady_state import operating_point, resolve_flow
-from .metrics import METRIC_NAMES, WINDOW, metrics_arrays
+from .metrics import METRIC_NAMES, WINDOW, impact_metrics, metrics_arrays
 from .profile import FlowProfile, check_flow, output_times
 from .result import SimulationResult
 from .solvers import (DEFAULT_RTOL, DEFAULT_ATOL, as_batch, check_solver_args, kernel_constants, warm_up,
-                      run_compiled, run_compiled_metrics, raise_failure)
+                      set_impact_window, run_compiled, run_compiled_metrics, raise_failure)
 
 __all__ = ["simulate_batch", "BatchResult"]
 
@@ -167,7 +167,7 @@ def simulate_batch(params=None, *, model: str = "original", scenario: str = "ste
     t_out = output_times(profile, dt_out)
     n = len(STATE_NAMES[model])
     q0 = float(profile.flows[0])
-    C = kernel_constants(flat)
+    C = set_impact_window(kernel_constants(flat), float(t_out[-1]) - window)
     Z0 = np.zeros((m, n))
     SEAT0 = np.ones((m, 2), dtype=np.int64)
     if q0 > 0:
@@ -214,6 +214,8 @@ def simulate_batch(params=None, *, model: str = "original", scenario: str = "ste
         for k, v in mm.items():
             metrics[k][a:b] = np.where(good, v, np.nan)
         metrics["min_pressure"][a:b] = np.where(good, STATS[:, K.S_PMIN], np.nan)
+        for k, v in impact_metrics(STATS, mm["ripple"], mm["final_p_s"]).items():
+            metrics[k][a:b] = np.where(good, v, np.nan)
         if P_keep is not None:
             P_keep[a:b] = OUT[:, :, 0]
         if S_keep is not None:

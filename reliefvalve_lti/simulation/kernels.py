@@ -47,11 +47,23 @@ I_KD, I_KG = 14, 15                               # steady flow-force coefficien
 I_M1, I_M2 = 16, 17                               # masses [kg]
 I_FM1, I_FT1, I_FM2, I_FT2 = 18, 19, 20, 21       # damping: f = f_m + f_t sqrt(|p|), Eqs. (10)-(12), (16)-(18)
 I_REG = 22                                        # regularisation pressure of the square roots [Pa]
-NC = 23
+I_YMAX, I_XMAX = 23, 24                           # stroke stops of the main and pilot poppets [m] (inf: none)
+I_REST = 25                                       # coefficient of restitution of the seat and stop impacts [-]
+I_TW = 26                                         # impacts at t >= c[I_TW] are also counted in S_WSEAT* [s]
+NC = 27
 
 # -- statistics vector layout ----------------------------------------------------------------
 S_STATUS, S_STEPS, S_ACCEPT, S_REJECT, S_FEV, S_JEV, S_EVENTS, S_TLAST, S_HLAST, S_PMIN, S_SEATY, S_SEATX = range(12)
-NSTAT = 12
+# impact counters: seat and stop impacts of the main (Y) and pilot (X) poppets over the run, and the
+# seat impacts at t >= c[I_TW] (the metrics window: the chatter flag); S_STOPY/S_STOPX: final stop modes
+S_NSEATY, S_NSEATX, S_NSTOPY, S_NSTOPX, S_WSEATY, S_WSEATX, S_STOPY, S_STOPX = range(12, 20)
+NSTAT = 20
+
+V_REBOUND_MIN = 1e-3
+"""Smallest rebound velocity of an impact [m/s]: a poppet that would leave its seat or stop
+slower than this (``e |v| < V_REBOUND_MIN``) stays there (the perfectly inelastic mode), which
+ends a sequence of ever shorter bounces (Zeno) after ``ln(V_REBOUND_MIN / |v|) / ln(e)``
+impacts; 1 mm/s is 0.1 % of the poppets' typical 1 m/s impact speeds."""
 
 OK, MAX_STEPS, STEP_UNDERFLOW, NONFINITE, DIVERGED, EVENT_FAILED = 0, 1, 2, 3, 4, 5
 STATUS_TEXT = {OK: "ok", MAX_STEPS: "maximum number of steps exceeded",
@@ -350,6 +362,10 @@ def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc
     dummy = np.empty((n, n))
     for s in range(NSTAT):
         stats[s] = 0.0
+    ty = False                                # held at the stroke stops (with sy / sx true)
+    tx = False
+    ymax = c[I_YMAX]
+    xmax = c[I_XMAX]
     n_out = t_out.shape[0]
     ko = 0
     t = knots_t[0]
@@ -459,6 +475,7 @@ def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc
             for i in range(n):
                 znew[i] = unew[i] * sc[i]
                 zold[i] = u[i] * sc[i]
+            # (sy/sx: the poppet is held, rows frozen; ty/tx: held at its stroke stop, not its seat)
             theta = 2.0
             if not sy and znew[iy] < 0.0:
                 th = zold[iy] / (zold[iy] - znew[iy]) if zold[iy] > 0.0 else 0.0
@@ -466,17 +483,35 @@ def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc
             if not sx and znew[ix] < 0.0:
                 th = zold[ix] / (zold[ix] - znew[ix]) if zold[ix] > 0.0 else 0.0
                 theta = min(theta, th)
-            if sy:
+            if not sy and znew[iy] > ymax:            # the main poppet reaches its stop
+                th = (ymax - zold[iy]) / (znew[iy] - zold[iy]) if zold[iy] < ymax else 0.0
+                theta = min(theta, th)
+            if not sx and znew[ix] > xmax:
+                th = (xmax - zold[ix]) / (znew[ix] - zold[ix]) if zold[ix] < xmax else 0.0
+                theta = min(theta, th)
+            if sy and not ty:
                 fn = _force_y(c, model, znew)
                 if fn > 0.0:
                     fo = _force_y(c, model, zold)
                     th = fo / (fo - fn) if fo < 0.0 else 0.0
                     theta = min(theta, th)
-            if sx:
+            if sx and not tx:
                 fn = _force_x(c, model, znew)
                 if fn > 0.0:
                     fo = _force_x(c, model, zold)
                     th = fo / (fo - fn) if fo < 0.0 else 0.0
+                    theta = min(theta, th)
+            if sy and ty:                             # held at the stop: released when the force reverses
+                fn = _force_y(c, model, znew)
+                if fn < 0.0:
+                    fo = _force_y(c, model, zold)
+                    th = fo / (fo - fn) if fo > 0.0 else 0.0
+                    theta = min(theta, th)
+            if sx and tx:
+                fn = _force_x(c, model, znew)
+                if fn < 0.0:
+                    fo = _force_x(c, model, zold)
+                    th = fo / (fo - fn) if fo > 0.0 else 0.0
                     theta = min(theta, th)
             if theta <= 1.0 and (1.0 - theta) * h > evt_tol:
                 # retry the step so that it ends just after the first event
@@ -500,6 +535,10 @@ def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc
                     out[ko, iy] = 0.0
                 if ix < n_store and out[ko, ix] < 0.0:
                     out[ko, ix] = 0.0
+                if iy < n_store and out[ko, iy] > ymax:      # ... or beyond its stop
+                    out[ko, iy] = ymax
+                if ix < n_store and out[ko, ix] > xmax:
+                    out[ko, ix] = xmax
                 ko += 1
             t = t_new
             for i in range(n):
@@ -509,21 +548,69 @@ def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc
                 # apply the events at the end of the step
                 stats[S_EVENTS] += 1
                 if not sy and znew[iy] < 0.0:
+                    stats[S_NSEATY] += 1
+                    if t_new >= c[I_TW]:
+                        stats[S_WSEATY] += 1
+                    vr = -c[I_REST] * znew[iy + 1]           # rebound velocity, -e v
                     u[iy] = 0.0
-                    u[iy + 1] = 0.0
                     znew[iy] = 0.0
-                    znew[iy + 1] = 0.0
-                    sy = _force_y(c, model, znew) <= 0.0     # perfectly inelastic impact
-                elif sy and _force_y(c, model, znew) > 0.0:
+                    if vr >= V_REBOUND_MIN:
+                        u[iy + 1] = vr / sc[iy + 1]          # bounce: free, leaving the seat
+                        znew[iy + 1] = vr
+                    else:
+                        u[iy + 1] = 0.0
+                        znew[iy + 1] = 0.0
+                        sy = _force_y(c, model, znew) <= 0.0     # perfectly inelastic impact
+                elif not sy and znew[iy] > ymax:
+                    stats[S_NSTOPY] += 1
+                    vr = -c[I_REST] * znew[iy + 1]
+                    u[iy] = ymax / sc[iy]
+                    znew[iy] = ymax
+                    if vr <= -V_REBOUND_MIN:
+                        u[iy + 1] = vr / sc[iy + 1]          # bounce off the stop
+                        znew[iy + 1] = vr
+                    else:
+                        u[iy + 1] = 0.0
+                        znew[iy + 1] = 0.0
+                        sy = _force_y(c, model, znew) >= 0.0     # held at the stop
+                        ty = sy
+                elif sy and not ty and _force_y(c, model, znew) > 0.0:
                     sy = False                               # lift-off
+                elif sy and ty and _force_y(c, model, znew) < 0.0:
+                    sy = False                               # release from the stop
+                    ty = False
                 if not sx and znew[ix] < 0.0:
+                    stats[S_NSEATX] += 1
+                    if t_new >= c[I_TW]:
+                        stats[S_WSEATX] += 1
+                    vr = -c[I_REST] * znew[ix + 1]
                     u[ix] = 0.0
-                    u[ix + 1] = 0.0
                     znew[ix] = 0.0
-                    znew[ix + 1] = 0.0
-                    sx = _force_x(c, model, znew) <= 0.0
-                elif sx and _force_x(c, model, znew) > 0.0:
+                    if vr >= V_REBOUND_MIN:
+                        u[ix + 1] = vr / sc[ix + 1]
+                        znew[ix + 1] = vr
+                    else:
+                        u[ix + 1] = 0.0
+                        znew[ix + 1] = 0.0
+                        sx = _force_x(c, model, znew) <= 0.0
+                elif not sx and znew[ix] > xmax:
+                    stats[S_NSTOPX] += 1
+                    vr = -c[I_REST] * znew[ix + 1]
+                    u[ix] = xmax / sc[ix]
+                    znew[ix] = xmax
+                    if vr <= -V_REBOUND_MIN:
+                        u[ix + 1] = vr / sc[ix + 1]
+                        znew[ix + 1] = vr
+                    else:
+                        u[ix + 1] = 0.0
+                        znew[ix + 1] = 0.0
+                        sx = _force_x(c, model, znew) >= 0.0
+                        tx = sx
+                elif sx and not tx and _force_x(c, model, znew) > 0.0:
                     sx = False
+                elif sx and tx and _force_x(c, model, znew) < 0.0:
+                    sx = False
+                    tx = False
             ok_state = True
             for i in range(n):
                 if not math.isfinite(u[i]):
@@ -544,8 +631,10 @@ def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc
     stats[S_TLAST] = t
     stats[S_HLAST] = h
     stats[S_PMIN] = pmin
-    stats[S_SEATY] = 1.0 if sy else 0.0
-    stats[S_SEATX] = 1.0 if sx else 0.0
+    stats[S_SEATY] = 1.0 if sy and not ty else 0.0
+    stats[S_SEATX] = 1.0 if sx and not tx else 0.0
+    stats[S_STOPY] = 1.0 if ty else 0.0
+    stats[S_STOPX] = 1.0 if tx else 0.0
     for i in range(n):
         zf[i] = u[i] * sc[i]
     return status
@@ -567,11 +656,13 @@ def integrate_many(C, model, Z0, SEAT0, knots_t, knots_q, t_out, rtol, atol, sc_
 # -- the paper's approach: fixed-step Dormand-Prince (ode45's formula) ---------------------------
 @njit(cache=True)
 def integrate_fixed(c, model, z0, seat0, knots_t, knots_q, t_out, dt, out, stats, zf):
-    """Fixed-step Dormand-Prince 5 (the paper's Sec. 5.1 approach) with seat projection.
+    """Fixed-step Dormand-Prince 5 (the paper's Sec. 5.1 approach) with seat and stop projection.
 
     After every step a poppet below its seat is put on it with zero velocity
     (seated if the net force holds it there); a seated poppet is released when its
-    net force becomes positive.  Output by linear interpolation between steps.
+    net force becomes positive.  With a coefficient of restitution ``e = c[I_REST] > 0`` it
+    leaves with ``-e v`` instead (if faster than :data:`V_REBOUND_MIN`); a poppet beyond its
+    stroke stop is projected onto it likewise (held while the net force pushes it there).  Output by linear interpolation between steps.
     Returns the status code (``DIVERGED`` when the explicit method blows up)."""
     n = z0.shape[0]
     n_store = out.shape[1]
@@ -585,6 +676,10 @@ def integrate_fixed(c, model, z0, seat0, knots_t, knots_q, t_out, dt, out, stats
     zprev = np.empty(n)
     sy = seat0[0] != 0
     sx = seat0[1] != 0
+    ty = False
+    tx = False
+    ymax = c[I_YMAX]
+    xmax = c[I_XMAX]
     for s in range(NSTAT):
         stats[s] = 0.0
     n_out = t_out.shape[0]
@@ -635,25 +730,69 @@ def integrate_fixed(c, model, z0, seat0, knots_t, knots_q, t_out, dt, out, stats
             if status != OK:
                 t = t0 + h
                 break
-            # seat projection
+            # seat and stop projection (impact law as in integrate_rodas: v -> -e v, held below V_REBOUND_MIN)
+            t1 = tb if k == m - 1 else t0 + h
             if not sy and z[iy] < 0.0:
+                vr = -c[I_REST] * z[iy + 1]
                 z[iy] = 0.0
-                z[iy + 1] = 0.0
-                sy = _force_y(c, model, z) <= 0.0
+                stats[S_NSEATY] += 1
+                if t1 >= c[I_TW]:
+                    stats[S_WSEATY] += 1
+                if vr >= V_REBOUND_MIN:
+                    z[iy + 1] = vr
+                else:
+                    z[iy + 1] = 0.0
+                    sy = _force_y(c, model, z) <= 0.0
                 stats[S_EVENTS] += 1
-            elif sy and _force_y(c, model, z) > 0.0:
+            elif not sy and z[iy] > ymax:
+                vr = -c[I_REST] * z[iy + 1]
+                z[iy] = ymax
+                stats[S_NSTOPY] += 1
+                if vr <= -V_REBOUND_MIN:
+                    z[iy + 1] = vr
+                else:
+                    z[iy + 1] = 0.0
+                    sy = _force_y(c, model, z) >= 0.0
+                    ty = sy
+                stats[S_EVENTS] += 1
+            elif sy and not ty and _force_y(c, model, z) > 0.0:
                 sy = False
                 stats[S_EVENTS] += 1
-            if not sx and z[ix] < 0.0:
-                z[ix] = 0.0
-                z[ix + 1] = 0.0
-                sx = _force_x(c, model, z) <= 0.0
+            elif sy and ty and _force_y(c, model, z) < 0.0:
+                sy = False
+                ty = False
                 stats[S_EVENTS] += 1
-            elif sx and _force_x(c, model, z) > 0.0:
+            if not sx and z[ix] < 0.0:
+                vr = -c[I_REST] * z[ix + 1]
+                z[ix] = 0.0
+                stats[S_NSEATX] += 1
+                if t1 >= c[I_TW]:
+                    stats[S_WSEATX] += 1
+                if vr >= V_REBOUND_MIN:
+                    z[ix + 1] = vr
+                else:
+                    z[ix + 1] = 0.0
+                    sx = _force_x(c, model, z) <= 0.0
+                stats[S_EVENTS] += 1
+            elif not sx and z[ix] > xmax:
+                vr = -c[I_REST] * z[ix + 1]
+                z[ix] = xmax
+                stats[S_NSTOPX] += 1
+                if vr <= -V_REBOUND_MIN:
+                    z[ix + 1] = vr
+                else:
+                    z[ix + 1] = 0.0
+                    sx = _force_x(c, model, z) >= 0.0
+                    tx = sx
+                stats[S_EVENTS] += 1
+            elif sx and not tx and _force_x(c, model, z) > 0.0:
                 sx = False
                 stats[S_EVENTS] += 1
+            elif sx and tx and _force_x(c, model, z) < 0.0:
+                sx = False
+                tx = False
+                stats[S_EVENTS] += 1
             pmin = _pmin(c, model, z, pmin)
-            t1 = tb if k == m - 1 else t0 + h
             while ko < n_out and t_out[ko] <= t1:
                 th = (t_out[ko] - t0) / h
                 for i in range(n_store):
@@ -669,18 +808,111 @@ def integrate_fixed(c, model, z0, seat0, knots_t, knots_q, t_out, dt, out, stats
     stats[S_TLAST] = t
     stats[S_HLAST] = dt
     stats[S_PMIN] = pmin
-    stats[S_SEATY] = 1.0 if sy else 0.0
-    stats[S_SEATX] = 1.0 if sx else 0.0
+    stats[S_SEATY] = 1.0 if sy and not ty else 0.0
+    stats[S_SEATX] = 1.0 if sx and not tx else 0.0
+    stats[S_STOPY] = 1.0 if ty else 0.0
+    stats[S_STOPX] = 1.0 if tx else 0.0
     for i in range(n):
         zf[i] = z[i]
     return status
 
 
 # -- step metrics (definitions in reliefvalve_lti.simulation.metrics) -----------------------------
-M_FINAL, M_REACH, M_SETTLE, M_OVERSHOOT, M_PEAK, M_RIPPLE, M_FREQ = range(7)
-NM = 7
+M_FINAL, M_REACH, M_SETTLE, M_OVERSHOOT, M_PEAK, M_RIPPLE, M_FREQ, M_DOMFREQ = range(8)
+NM = 8
 METRIC_KEYS = ("final_p_s", "reach_time", "settling_time", "overshoot", "peak_p_s", "ripple",
-               "oscillation_frequency")
+               "oscillation_frequency", "dominant_frequency")
+
+
+@njit(cache=True)
+def _fft(re, im):
+    """In-place iterative radix-2 FFT of ``re + i im`` (length a power of 2), sign ``exp(-i ...)``."""
+    n = re.shape[0]
+    j = 0
+    for i in range(1, n):
+        bit = n >> 1
+        while j & bit:
+            j ^= bit
+            bit >>= 1
+        j |= bit
+        if i < j:
+            re[i], re[j] = re[j], re[i]
+            im[i], im[j] = im[j], im[i]
+    size = 2
+    while size <= n:
+        ang = -2.0 * math.pi / size
+        wr, wi = math.cos(ang), math.sin(ang)
+        half = size // 2
+        for start in range(0, n, size):
+            cr, ci = 1.0, 0.0
+            for k in range(half):
+                a = start + k
+                b = a + half
+                tr = cr * re[b] - ci * im[b]
+                ti = cr * im[b] + ci * re[b]
+                re[b] = re[a] - tr
+                im[b] = im[a] - ti
+                re[a] += tr
+                im[a] += ti
+                cr, ci = cr * wr - ci * wi, cr * wi + ci * wr
+        size *= 2
+
+
+@njit(cache=True)
+def dominant_frequency_kernel(t, p, w0):
+    """Dominant angular frequency [rad/s] of ``p`` over the samples ``w0 ..`` of ``t`` [s].
+
+    The window is resampled linearly onto ``N`` (the next power of 2 of its sample count)
+    uniform points, its mean removed, a Hann window applied; the peak of the FFT magnitude
+    (bins 2 .. N/2 - 2, i.e. at least two periods in the window) is refined by a parabola
+    through the logarithms of the peak bin and its neighbours.  NaN for fewer than 8 samples
+    or a flat window."""
+    n = t.shape[0]
+    nw = n - w0
+    if nw < 8:
+        return math.nan
+    T = t[n - 1] - t[w0]
+    if not T > 0.0:
+        return math.nan
+    N = 8
+    while N < nw:
+        N *= 2
+    re = np.empty(N)
+    im = np.zeros(N)
+    d = T / (N - 1)
+    j = w0
+    mean = 0.0
+    for i in range(N):
+        ti = t[w0] + i * d if i < N - 1 else t[n - 1]
+        while j < n - 2 and t[j + 1] < ti:
+            j += 1
+        dt = t[j + 1] - t[j]
+        fr = (ti - t[j]) / dt if dt > 0.0 else 0.0
+        if fr < 0.0:
+            fr = 0.0
+        elif fr > 1.0:
+            fr = 1.0
+        re[i] = p[j] + fr * (p[j + 1] - p[j])
+        mean += re[i]
+    mean /= N
+    for i in range(N):
+        re[i] = (re[i] - mean) * (0.5 - 0.5 * math.cos(2.0 * math.pi * i / (N - 1)))     # Hann
+    _fft(re, im)
+    kbest = -1
+    best = 0.0
+    for k in range(2, N // 2 - 1):
+        a = re[k] * re[k] + im[k] * im[k]
+        if a > best:
+            best = a
+            kbest = k
+    if kbest < 0 or not best > 0.0:
+        return math.nan
+    la = 0.5 * math.log(max(re[kbest - 1] ** 2 + im[kbest - 1] ** 2, 1e-300))
+    lb = 0.5 * math.log(best)
+    lg = 0.5 * math.log(max(re[kbest + 1] ** 2 + im[kbest + 1] ** 2, 1e-300))
+    den = la - 2.0 * lb + lg
+    delta = 0.5 * (la - lg) / den if den < 0.0 else 0.0
+    return 2.0 * math.pi * (kbest + delta) / (N * d)
 
 
 @njit(cache=True)
@@ -768,6 +1000,7 @@ def metrics_kernel(t, p, t0, window, out):
     out[M_PEAK] = peak
     out[M_RIPPLE] = ripple
     out[M_FREQ] = freq
+    out[M_DOMFREQ] = dominant_frequency_kernel(t, p, w0) if ripple >= 1e-3 * af else math.nan
 
 
 @njit(cache=True, parallel=True)

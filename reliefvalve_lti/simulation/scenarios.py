@@ -17,11 +17,11 @@ from ..linear_model import check_model, STATE_NAMES
 from ..nonlinear_model import EVENT_TIME_TOL, STATE_INDEX, equilibrium_state, seat_forces
 from ..parameters import resolve_params
 from ..steady_state import operating_point, resolve_flow
-from .metrics import WINDOW, step_metrics
+from .metrics import METRIC_NAMES, WINDOW, impact_metrics, step_metrics
 from .profile import FlowProfile, check_flow, output_times
 from .result import SimulationResult
 from .solvers import (DEFAULT_RTOL, DEFAULT_ATOL, DEFAULT_DT_FIXED, check_solver_args, kernel_constants,
-                      warm_up, run_compiled, run_fixed, run_scipy, raise_failure, solver_info)
+                      set_impact_window, warm_up, run_compiled, run_fixed, run_scipy, raise_failure, solver_info)
 
 __all__ = ["simulate", "simulate_step", "simulate_ramp"]
 
@@ -34,13 +34,19 @@ def _initial(params, model, flow0):
         return np.zeros(n), np.array([1, 1], dtype=np.int64)
     op = operating_point(params, flow=flow0, warn=False)
     z0 = equilibrium_state(params, flow=flow0, model=model, op=op)
+    idx = STATE_INDEX[model]
+    for name, stop in (("y", params.y_max), ("x", params.x_max)):
+        if stop is not None and z0[idx[name]] > stop:   # a stop below the equilibrium (allow_implausible)
+            z0[idx[name]] = stop
     return z0, np.array([0 if op.main_open else 1, 0 if op.pilot_open else 1], dtype=np.int64)
 
 
 def _result(t_out, out, profile, model, scenario, t0, stats, solver, params, window):
     from . import kernels as K
-    metrics = step_metrics(t_out, out[:, 0], t_step=t0, window=window)
-    metrics["min_pressure"] = float(stats[K.S_PMIN])
+    trace = step_metrics(t_out, out[:, 0], t_step=t0, window=window)
+    trace["min_pressure"] = float(stats[K.S_PMIN])
+    trace.update(impact_metrics(stats, trace["ripple"], trace["final_p_s"]))
+    metrics = {k: trace[k] for k in METRIC_NAMES}
     return SimulationResult(t=t_out, states=out, model=model, scenario=scenario,
                             t_step=t0, metrics=metrics, solver=solver, params=params, profile=profile)
 
@@ -125,15 +131,17 @@ def simulate(params=None, *, model: str = "original", profile: FlowProfile | Non
     if method in ("rodas4", "fixed-rk"):
         warm_up(method)
     start = time.perf_counter()
+    t_window = float(t_out[-1]) - window          # seat impacts from here on count for the chatter flag
     if method == "rodas4":
-        C = kernel_constants(p)[None, :]
+        C = set_impact_window(kernel_constants(p)[None, :], t_window)
         OUT, STATS, ZF = run_compiled(C, model, zi[None, :], si[None, :], profile, t_out, rtol, atol,
                                        len(zi), max_steps, h_max, event_tol)
         out, stats = OUT[0], STATS[0]
     elif method == "fixed-rk":
-        out, stats, _ = run_fixed(kernel_constants(p), model, zi, si, profile, t_out, dt, len(zi))
+        out, stats, _ = run_fixed(set_impact_window(kernel_constants(p), t_window), model, zi, si, profile, t_out,
+                                  dt, len(zi))
     else:
-        out, stats, _ = run_scipy(p, model, zi, si, profile, t_out, method, rtol, atol)
+        out, stats, _ = run_scipy(p, model, zi, si, profile, t_out, method, rtol, atol, t_window=t_window)
     wall = time.perf_counter() - start
     if stats[0] != 0:
         raise_failure(stats, p, model, f"{scenario}, method {method}")

@@ -68,7 +68,7 @@ from ..steady_state import flow_force_coefficients
 from .profile import FlowProfile
 
 __all__ = ["METHODS", "DEFAULT_RTOL", "DEFAULT_ATOL", "DEFAULT_DT_FIXED", "STATE_SCALE", "kernel_constants",
-           "CompilationWarning", "COMPILE_SECONDS", "kernels_cached", "as_batch", "state_scales", "describe_params", "check_solver_args", "warm_up", "run_compiled",
+           "set_impact_window", "CompilationWarning", "COMPILE_SECONDS", "kernels_cached", "as_batch", "state_scales", "describe_params", "check_solver_args", "warm_up", "run_compiled",
            "run_compiled_metrics", "run_fixed", "run_scipy", "raise_failure", "solver_info"]
 
 METHODS = ("rodas4", "LSODA", "Radau", "BDF", "fixed-rk")
@@ -114,12 +114,28 @@ def kernel_constants(params) -> np.ndarray:
         K.I_FM2: p.mu * p.A_p / p.delta_2,                                           # Eq. (17)
         K.I_FT2: p.C_d2 * np.pi * p.d_2 * p.l_2 * np.sin(p.beta) * np.sqrt(2 * np.asarray(p.rho, float)),   # Eq. (18)
         K.I_REG: DP_REG,
+        K.I_YMAX: _stop(p.y_max), K.I_XMAX: _stop(p.x_max),                        # stroke stops (inf: none)
+        K.I_REST: p.restitution,                                                     # impact law, v -> -e v
+        K.I_TW: -np.inf,                  # count every impact as in the window; the scenarios set the window
     }
     shape = np.shape(p.E)
     c = np.zeros(shape + (K.NC,))
     for i, v in cols.items():
         c[..., i] = v
     return c.reshape(-1, K.NC) if shape else c
+
+
+def _stop(value):
+    """A stroke limit as the kernels take it [m]: None (no stop) is inf."""
+    return np.inf if value is None else value
+
+
+def set_impact_window(C, t_start):
+    """Count the seat impacts at ``t >= t_start`` [s] (the metrics window) in the statistics
+    ``S_WSEATY``, ``S_WSEATX`` of the runs of the constants ``C`` (modified in place and returned)."""
+    from . import kernels as K
+    C[..., K.I_TW] = t_start
+    return C
 
 
 def as_batch(params) -> ParameterBatch:
@@ -302,8 +318,10 @@ def run_fixed(c, model, z0, seat0, profile, t_out, dt, n_store):
     return out, stats, zf
 
 
-def run_scipy(params, model, z0, seat0, profile, t_out, method, rtol, atol, max_events=100000):
-    """Hybrid integration with ``solve_ivp``: the seat contacts are terminal events."""
+def run_scipy(params, model, z0, seat0, profile, t_out, method, rtol, atol, max_events=100000, t_window=None):
+    """Hybrid integration with ``solve_ivp``: the seat and stop contacts are terminal events
+    (impact law of :mod:`reliefvalve_lti.simulation.kernels`); seat impacts at ``t >= t_window``
+    [s] are also counted in ``S_WSEATY``, ``S_WSEATX`` (None: all)."""
     from scipy.integrate import solve_ivp
     from . import kernels as K
     f = PlainRHS(params, model=model)
@@ -327,6 +345,10 @@ def run_scipy(params, model, z0, seat0, profile, t_out, method, rtol, atol, max_
     # start of a segment (just after an impact or a lift-off), where scipy's root
     # bracketing would otherwise fail
     y_eps, f_eps = 1e-15, 1e-12     # [m], [N]
+    ymax, xmax = _stop(params.y_max), _stop(params.x_max)
+    e_rest = float(params.restitution)
+    t_window = -math.inf if t_window is None else float(t_window)
+    stop_y = stop_x = False         # held at the stroke stop (with f.seat_y / f.seat_x true)
 
     def ev_y(t, z):
         return z[iy] + y_eps
@@ -340,9 +362,35 @@ def run_scipy(params, model, z0, seat0, profile, t_out, method, rtol, atol, max_
     def ev_fx(t, z):
         return f.force_x(z) - f_eps
 
-    for e, d in ((ev_y, -1), (ev_fy, 1), (ev_x, -1), (ev_fx, 1)):
+    def ev_ymax(t, z):
+        return z[iy] - ymax - y_eps
+
+    def ev_fymax(t, z):
+        return f.force_y(z) + f_eps
+
+    def ev_xmax(t, z):
+        return z[ix] - xmax - y_eps
+
+    def ev_fxmax(t, z):
+        return f.force_x(z) + f_eps
+
+    for e, d in ((ev_y, -1), (ev_fy, 1), (ev_x, -1), (ev_fx, 1), (ev_ymax, 1), (ev_fymax, -1), (ev_xmax, 1),
+                 (ev_fxmax, -1)):
         e.terminal = True
         e.direction = d
+
+    def impact(z, i, v_stop, at_stop, force):
+        """Apply the impact law at the seat (``at_stop`` False) or stop of the state index ``i``;
+        return whether the poppet is held there."""
+        v = z[i + 1]
+        z[i] = v_stop
+        vr = -e_rest * v
+        if (vr >= K.V_REBOUND_MIN) if not at_stop else (vr <= -K.V_REBOUND_MIN):
+            z[i + 1] = vr
+            return False
+        z[i + 1] = 0.0
+        return force(z) >= 0.0 if at_stop else force(z) <= 0.0
+
     status = 0
     for seg in range(len(tk) - 1):
         ta, tb = float(tk[seg]), float(tk[seg + 1])
@@ -352,7 +400,9 @@ def run_scipy(params, model, z0, seat0, profile, t_out, method, rtol, atol, max_
         f.dq = (float(qk[seg + 1]) - float(qk[seg])) / (tb - ta)
         t = ta
         while t < tb:
-            events = [ev_fy if f.seat_y else ev_y, ev_fx if f.seat_x else ev_x]
+            ey = [ev_fymax] if stop_y else [ev_fy] if f.seat_y else [ev_y] + ([ev_ymax] if ymax < math.inf else [])
+            ex = [ev_fxmax] if stop_x else [ev_fx] if f.seat_x else [ev_x] + ([ev_xmax] if xmax < math.inf else [])
+            events = ey + ex
             try:
                 sol = solve_ivp(f, (t, tb), z, method=method, rtol=rtol, atol=atol_v, events=events,
                                 dense_output=True)
@@ -377,18 +427,25 @@ def run_scipy(params, model, z0, seat0, profile, t_out, method, rtol, atol, max_
                 if n_events > max_events:
                     status = K.MAX_STEPS
                     break
-                if len(sol.t_events[0]):
-                    if f.seat_y:
-                        f.seat_y = False
-                    else:
-                        z[iy] = z[iy + 1] = 0.0
-                        f.seat_y = f.force_y(z) <= 0.0
-                if len(sol.t_events[1]):
-                    if f.seat_x:
-                        f.seat_x = False
-                    else:
-                        z[ix] = z[ix + 1] = 0.0
-                        f.seat_x = f.force_x(z) <= 0.0
+                fired = {e for e, te in zip(events, sol.t_events) if len(te)}
+                if ev_fy in fired or ev_fymax in fired:
+                    f.seat_y = stop_y = False                # lift-off / release from the stop
+                elif ev_y in fired:
+                    stats[K.S_NSEATY] += 1
+                    stats[K.S_WSEATY] += t >= t_window
+                    f.seat_y = impact(z, iy, 0.0, False, f.force_y)
+                elif ev_ymax in fired:
+                    stats[K.S_NSTOPY] += 1
+                    f.seat_y = stop_y = impact(z, iy, ymax, True, f.force_y)
+                if ev_fx in fired or ev_fxmax in fired:
+                    f.seat_x = stop_x = False
+                elif ev_x in fired:
+                    stats[K.S_NSEATX] += 1
+                    stats[K.S_WSEATX] += t >= t_window
+                    f.seat_x = impact(z, ix, 0.0, False, f.force_x)
+                elif ev_xmax in fired:
+                    stats[K.S_NSTOPX] += 1
+                    f.seat_x = stop_x = impact(z, ix, xmax, True, f.force_x)
         if status:
             break
     stats[K.S_STATUS] = status
@@ -396,7 +453,8 @@ def run_scipy(params, model, z0, seat0, profile, t_out, method, rtol, atol, max_
     stats[K.S_EVENTS] = n_events
     stats[K.S_TLAST] = t
     stats[K.S_PMIN] = pmin
-    stats[K.S_SEATY], stats[K.S_SEATX] = float(f.seat_y), float(f.seat_x)
+    stats[K.S_SEATY], stats[K.S_SEATX] = float(f.seat_y and not stop_y), float(f.seat_x and not stop_x)
+    stats[K.S_STOPY], stats[K.S_STOPX] = float(stop_y), float(stop_x)
     return out, stats, z
 
 
