@@ -32,7 +32,7 @@ __all__ = ["OperatingPoint", "operating_point", "static_characteristic", "Static
            "cracking_pressures", "CrackingPressures", "SmallOpeningWarning", "RATED_FLOW",
            "flow_force_coefficients", "static_residuals", "resolve_flow", "default_flow_range", "default_flows",
            "FLOW_RANGE_LPM_AT_RATED", "FLOW_LIMIT_FACTOR", "P_S_LIMIT", "SMALL_OPENING_LIMIT",
-           "plausibility_problems", "check_plausible", "set_cracking_pressure", "static_flows", "small_opening_mask"]
+           "plausibility_problems", "check_plausible", "stop_problems", "check_stops", "set_cracking_pressure", "static_flows", "small_opening_mask"]
 
 RATED_FLOW = 90e-3 / 60.0
 """Rated flow of the paper's valve, 90 L/min [m^3/s] (Table 4); the default of
@@ -589,6 +589,73 @@ def small_opening_mask(op: OperatingPoint) -> np.ndarray:
     return (ry > SMALL_OPENING_LIMIT) | (rx > SMALL_OPENING_LIMIT)
 
 
+def stop_problems(params=None, *, flow=None, op=None) -> list:
+    """Stroke stops that cut the static opening: ``y_max`` / ``x_max`` below the equilibrium
+    opening ``y`` / ``x`` at the flow (empty list without stops or if they clear it).
+
+    A stop below the equilibrium holds the poppet off its steady state: the static curve, the
+    linearisation and every analysis built on them no longer describe the valve.
+
+    Parameters
+    ----------
+    params : ValveParameters, optional
+        The valve, default Table 3.
+    flow : float, optional
+        Flow [m^3/s], default the rated flow.
+    op : OperatingPoint, optional
+        The operating point at ``flow`` if already solved.
+
+    Returns
+    -------
+    list of str
+        One message per stop that cuts the opening.
+    """
+    p = resolve_params(params)
+    if getattr(p, "y_max", None) is None and getattr(p, "x_max", None) is None:
+        return []
+    q = resolve_flow(p, flow)
+    if op is None:
+        op = operating_point(p, q, warn=False)
+    problems = []
+    for stage, sym, stop in (("main", "y", p.y_max), ("pilot", "x", p.x_max)):
+        opening = float(np.max(np.atleast_1d(getattr(op, sym))))
+        if stop is not None and stop < opening:
+            problems.append(
+                f"{sym}_max = {to_mm(stop):.4g} mm is below the {stage} opening {sym} = {to_mm(opening):.4g} mm "
+                f"at {to_lpm(float(np.max(q))):.4g} L/min: the stop holds the poppet off its equilibrium")
+    return problems
+
+
+def check_stops(params=None, *, flow=None, op=None, allow_implausible: bool = False) -> None:
+    """Refuse stroke stops below the equilibrium openings (:func:`stop_problems`) at the flow and
+    at the rated flow, unless ``allow_implausible``.
+
+    Parameters
+    ----------
+    params : ValveParameters, optional
+        The valve, default Table 3.
+    flow : float, optional
+        Flow [m^3/s], default the rated flow.
+    op : OperatingPoint, optional
+        The operating point at ``flow`` if already solved.
+    allow_implausible : bool
+        Accept such stops.
+
+    Raises
+    ------
+    ParameterError
+        One line naming the stop, the opening and how to override the check.
+    """
+    p = resolve_params(params)
+    if allow_implausible or (getattr(p, "y_max", None) is None and getattr(p, "x_max", None) is None):
+        return
+    problems = stop_problems(p, flow=flow, op=op)
+    if not problems and flow is not None:
+        problems = stop_problems(p)
+    if problems:
+        raise ParameterError(f"{problems[0]}. Pass allow_implausible=True (CLI: --allow-implausible) to use it anyway")
+
+
 def check_plausible(params=None, *, flow=None, allow_implausible: bool = False,
                     openings: bool = True) -> OperatingPoint:
     """Solve the operating point and refuse it if it lies outside the model's assumptions.
@@ -613,6 +680,8 @@ def check_plausible(params=None, *, flow=None, allow_implausible: bool = False,
     ------
     OperatingPointError
         One line: the first problem found and how to override the check.
+    ParameterError
+        A stroke stop below the equilibrium opening (:func:`check_stops`).
 
     Examples
     --------
@@ -627,6 +696,8 @@ def check_plausible(params=None, *, flow=None, allow_implausible: bool = False,
     p = resolve_params(params)
     op = operating_point(p, resolve_flow(p, flow), warn=False)
     if not allow_implausible:
+        if np.ndim(op.p_s) == 0:
+            check_stops(p, flow=op.flow, op=op)
         problems = plausibility_problems(p, flow=op.flow, op=op, openings=openings)
         if problems:
             raise OperatingPointError(

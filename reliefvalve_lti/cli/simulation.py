@@ -45,7 +45,9 @@ def register(sub, common):
                         description="Flow step from --flow-initial (default 0: start at rest, poppets seated) to "
                                     "--flow at --t-step; metrics: reach_time (98 % of the final p_s), "
                                     "settling_time (+-2 %), overshoot, final_p_s, ripple (peak-to-peak of p_s over "
-                                    "the last 20 ms), oscillation_frequency.")
+                                    "the last 20 ms), oscillation_frequency, dominant_frequency (FFT peak), the seat and "
+                                    "stop impacts of both poppets and chatter (3 or more seat impacts of a poppet "
+                                    "in the last 20 ms while p_s oscillates).")
     s.add_argument("--t-step", metavar="T", default="50 ms", help="time of the step (default 50 ms)")
     s.add_argument("--t-end", metavar="T", default="150 ms", help="end of the run (default 150 ms)")
     s.set_defaults(func=cmd_step)
@@ -142,12 +144,13 @@ def cmd_ramp(args):
 
 
 _DISPLAY = {"Pa": (to_mpa, "MPa"), "s": (to_ms, "ms"), "-": (lambda v: 100.0 * v, "%"),
-            "rad/s": (lambda v: v / (2 * math.pi), "Hz")}
+            "rad/s": (lambda v: v / (2 * math.pi), "Hz"), "count": (lambda v: v, "")}
 """Display of a metric by its SI unit (the units come from the library's METRIC_UNITS): times in ms,
-pressures in MPa, the overshoot in %, the oscillation frequency in Hz."""
+pressures in MPa, the overshoot in %, the frequencies in Hz, the impact counts as numbers (the
+chatter flag is shown as yes/no)."""
 
 _MISSING = {"reach_time": "not reached", "settling_time": "not settled", "oscillation_frequency": "no oscillation",
-            "overshoot": "none"}
+            "dominant_frequency": "no oscillation", "overshoot": "none"}
 """What a NaN metric means, in words (the definitions in reliefvalve_lti.simulation.metrics)."""
 
 
@@ -164,6 +167,9 @@ def _emit(args, res, title):
     for k, v in res.metrics.items():
         si = METRIC_UNITS.get(k, "")
         conv, u = _DISPLAY.get(si, (lambda x: x, si))
+        if si == "flag" and math.isfinite(v):
+            rows.append([k, "yes" if v else "no", ""])
+            continue
         rows.append([k, f"{conv(v):.4g}", u] if math.isfinite(v) else [k, _MISSING.get(k, "not defined"), ""])
     emit_table(rows, ["metric", "value", "unit"], title=title)
     s = res.solver

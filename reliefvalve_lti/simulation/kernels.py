@@ -863,7 +863,7 @@ def dominant_frequency_kernel(t, p, w0):
     """Dominant angular frequency [rad/s] of ``p`` over the samples ``w0 ..`` of ``t`` [s].
 
     The window is resampled linearly onto ``N`` (the next power of 2 of its sample count)
-    uniform points, its mean removed, a Hann window applied; the peak of the FFT magnitude
+    uniform points, its mean and linear trend removed, a Hann window applied; the peak of the FFT magnitude
     (bins 2 .. N/2 - 2, i.e. at least two periods in the window) is refined by a parabola
     through the logarithms of the peak bin and its neighbours.  NaN for fewer than 8 samples
     or a flat window."""
@@ -895,8 +895,15 @@ def dominant_frequency_kernel(t, p, w0):
         re[i] = p[j] + fr * (p[j + 1] - p[j])
         mean += re[i]
     mean /= N
+    sxy = 0.0                                   # least-squares trend: slope over the centred index
+    sxx = 0.0
     for i in range(N):
-        re[i] = (re[i] - mean) * (0.5 - 0.5 * math.cos(2.0 * math.pi * i / (N - 1)))     # Hann
+        xi = i - 0.5 * (N - 1)
+        sxy += xi * (re[i] - mean)
+        sxx += xi * xi
+    slope = sxy / sxx
+    for i in range(N):
+        re[i] = (re[i] - mean - slope * (i - 0.5 * (N - 1))) * (0.5 - 0.5 * math.cos(2.0 * math.pi * i / (N - 1)))
     _fft(re, im)
     kbest = -1
     best = 0.0

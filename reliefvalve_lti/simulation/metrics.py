@@ -37,7 +37,7 @@ the last 20 ms of the run):
 ``dominant_frequency`` [rad/s]
     The peak of the spectrum of ``p_s`` over the last ``W``: the window resampled
     linearly onto ``N`` uniform points (``N`` the next power of 2 of its sample count),
-    mean removed, Hann window, FFT; the largest bin among ``2 .. N/2 - 2`` (at least two
+    mean and least-squares linear trend removed, Hann window, FFT; the largest bin among ``2 .. N/2 - 2`` (at least two
     periods in the window) refined by a parabola through the logarithms of its magnitude
     and its two neighbours.  Within 0.3 % of a pure sine with five or more periods in the
     window.  NaN under the same amplitude threshold as ``oscillation_frequency`` (ripple

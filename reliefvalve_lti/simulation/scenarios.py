@@ -16,7 +16,7 @@ from ..errors import SimulationError
 from ..linear_model import check_model, STATE_NAMES
 from ..nonlinear_model import EVENT_TIME_TOL, STATE_INDEX, equilibrium_state, seat_forces
 from ..parameters import resolve_params
-from ..steady_state import operating_point, resolve_flow
+from ..steady_state import check_stops, operating_point, resolve_flow
 from .metrics import METRIC_NAMES, WINDOW, impact_metrics, step_metrics
 from .profile import FlowProfile, check_flow, output_times
 from .result import SimulationResult
@@ -55,7 +55,8 @@ def simulate(params=None, *, model: str = "original", profile: FlowProfile | Non
              z0=None, seated=None, scenario: str = "custom", t_metrics: float | None = None,
              method: str = "rodas4", rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL,
              dt: float = DEFAULT_DT_FIXED, dt_out: float = 1e-5, window: float = WINDOW,
-             max_steps: int = 2_000_000, h_max: float = 1e-2, event_tol: float = EVENT_TIME_TOL) -> SimulationResult:
+             max_steps: int = 2_000_000, h_max: float = 1e-2, event_tol: float = EVENT_TIME_TOL,
+             allow_implausible: bool = False) -> SimulationResult:
     """Simulate the nonlinear model for a piecewise-linear flow input.
 
     Parameters
@@ -92,7 +93,10 @@ def simulate(params=None, *, model: str = "original", profile: FlowProfile | Non
     h_max : float
         Largest step [s].
     event_tol : float
-        Time tolerance of the seat-event location [s].
+        Time tolerance of the seat- and stop-event location [s].
+    allow_implausible : bool
+        Accept stroke stops (``y_max``, ``x_max``) below the equilibrium openings at the
+        rated flow (:func:`reliefvalve_lti.steady_state.check_stops`).
 
     Returns
     -------
@@ -103,11 +107,14 @@ def simulate(params=None, *, model: str = "original", profile: FlowProfile | Non
     SimulationError
         For invalid solver settings, or when the solver cannot complete the run (the
         message names the parameter set and the time of failure).
+    ParameterError
+        For a stroke stop below the equilibrium opening, unless ``allow_implausible``.
     """
     check_model(model)
     p = resolve_params(params)
     profile = FlowProfile.step(resolve_flow(p, None)) if profile is None else profile
     check_solver_args(method, rtol, atol, dt_out)
+    check_stops(p, allow_implausible=allow_implausible)
     if method == "fixed-rk" and not (math.isfinite(dt) and dt > 0):
         raise SimulationError(f"dt: value {dt!r} must be a positive step in s")
     t_out = output_times(profile, dt_out)
@@ -169,7 +176,8 @@ def simulate_step(params=None, *, model: str = "original", flow: float | None = 
         Flow before the step [m^3/s]; 0 (default) starts from rest (zero pressure, both
         poppets seated), a positive flow from the equilibrium at that flow.
     **solver
-        ``method, rtol, atol, dt, dt_out, window, max_steps, h_max, event_tol`` of :func:`simulate`.
+        ``method, rtol, atol, dt, dt_out, window, max_steps, h_max, event_tol, allow_implausible``
+        of :func:`simulate`.
 
     Returns
     -------
