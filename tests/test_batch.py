@@ -132,10 +132,11 @@ def test_static_fields_are_exactly_those_that_move_the_operating_point():
     base = ValveParameters()
     q = base.rated_flow        # at a given flow: rated_flow only moves the default flow
     op0 = rv.operating_point(base, flow=q)
+    new_value = {"y_max": 1e-3, "x_max": 0.2e-3, "restitution": 0.5}     # the stops: None / 0 by default
     for name in PARAMETER_NAMES:
         v = getattr(base, name)
-        changed = rv.operating_point(base.replace(allow_implausible=True, **{name: v * (0.97 if "C_" in name else 1.1)}),
-                                     flow=q)
+        v = new_value[name] if name in new_value else v * (0.97 if "C_" in name else 1.1)
+        changed = rv.operating_point(base.replace(allow_implausible=True, **{name: v}), flow=q)
         moved = abs(changed.p_s - op0.p_s) > 0 or abs(changed.x - op0.x) > 0 or abs(changed.y - op0.y) > 0
         assert moved == (name in batch.STATIC_FIELDS), name
 

@@ -10,7 +10,8 @@ from reliefvalve_lti.steady_state import static_residuals, SmallOpeningWarning
 from reliefvalve_lti.parameters import PARAMETER_NAMES
 
 BASE = ValveParameters()
-SCALED = [n for n in PARAMETER_NAMES if n not in ("alpha", "beta", "C_r1", "C_d1", "C_d2", "C_v1", "C_v2")]
+SCALED = [n for n in PARAMETER_NAMES if n not in ("alpha", "beta", "C_r1", "C_d1", "C_d2", "C_v1", "C_v2",
+                                                 "y_max", "x_max", "restitution")]   # the stops: None by default
 
 
 @st.composite
@@ -68,7 +69,8 @@ def test_toml_round_trip_of_every_field(tmp_path_factory, pf):
     back = ValveParameters.from_toml(f, allow_implausible=True)
     assert "rated_flow" in SCALED
     for n in PARAMETER_NAMES:
-        assert getattr(back, n) == pytest.approx(getattr(params, n), rel=1e-9), n
+        want = getattr(params, n)
+        assert getattr(back, n) == (None if want is None else pytest.approx(want, rel=1e-9)), n
 
 
 @settings(max_examples=40, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])

@@ -31,7 +31,9 @@ def test_parameter_table_is_what_the_code_produces(readme):
     block = _block(readme, PARAMETER_TABLE_BEGIN, PARAMETER_TABLE_END)
     assert block == parameter_table_markdown()
     rows = [r for r in block.splitlines() if r.startswith("| `")]
-    assert [r.split("`")[1] for r in rows] == list(PARAMETER_NAMES)
+    from reliefvalve_lti.parameters import EXTENSION_SOURCE, parameter_info
+    paper = [n for n in PARAMETER_NAMES if parameter_info(n)["source"] != EXTENSION_SOURCE]   # no stops here
+    assert [r.split("`")[1] for r in rows] == paper
     assert "| `d_r2` | diameter of the dynamic pressure feedback orifice R2 (B to C) | mm | m | 0.8 |" in rows
     assert rows[-1] == "| `rated_flow` | rated flow: the default flow of every analysis | L/min | m^3/s | 90 (Table 4) |"
 

@@ -1,5 +1,6 @@
 """`reliefvalve simulate step|ramp`, the time-response plots and the "simulation" report section."""
 import json
+import re
 
 import numpy as np
 import pytest
@@ -29,7 +30,10 @@ def test_step_table(capsys):
     assert rows["final_p_s"][1:] == [f"{to_mpa(r.metrics['final_p_s']):.4g}", "MPa"]
     assert rows["overshoot"][1:] == [f"{100 * r.metrics['overshoot']:.4g}", "%"]
     assert rows["oscillation_frequency"][1:] == ["no", "oscillation"]
-    assert "nan" not in out.lower()
+    assert rows["dominant_frequency"][1:] == ["no", "oscillation"]
+    assert rows["main_seat_impacts"][1:] == [f"{r.metrics['main_seat_impacts']:.4g}"]
+    assert rows["chatter"][1:] == ["no"]
+    assert not re.search(r"\bnan\b", out.lower())          # (as a word: 'dominant' contains it)
     assert "solver: rodas4 (rtol = 1e-06, atol = 1e-06)" in out
 
 

@@ -70,7 +70,7 @@ def _unit(text):
 
 
 class ParametersDirective(SphinxDirective):
-    """Table 3 from the metadata of ValveParameters."""
+    """Table 3 (and the fields beyond the paper) from the metadata of ValveParameters."""
 
     def run(self):
         import dataclasses
@@ -78,10 +78,16 @@ class ParametersDirective(SphinxDirective):
         rows = []
         for f in dataclasses.fields(ValveParameters):
             m = f.metadata
-            shown = f"{m['table_value']:g} {_unit(m['table_unit'])}".strip()
+            if m["table_value"] is None:
+                shown = "none"
+            else:
+                shown = f"{m['table_value']:g} {_unit(m['table_unit'])}".strip()
+            if m["source"] not in ("Table 3",):
+                shown += f" ({m['source']})"
             lo, hi = m["plausible"]
-            rows.append([_literal(f.name), m["description"], _unit(m["unit"]), shown,
-                         f"{lo:g} to {hi:g}" if m["kind"] == "positive" else m["kind"]])
+            rng = {"positive": f"{lo:g} to {hi:g}", "stroke": f"{lo:g} to {hi:g}, or none",
+                   "restitution": "0 to 1 (1 excluded)"}.get(m["kind"], m["kind"])
+            rows.append([_literal(f.name), m["description"], _unit(m["unit"]), shown, rng])
         return [_table(["symbol", "meaning", "SI unit", "Table 3", "plausible range (SI)"], rows,
                        [10, 40, 10, 12, 18])]
 

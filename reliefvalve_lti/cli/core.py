@@ -95,6 +95,9 @@ def cmd_params(args):
     rows = []
     for name, v in d.items():
         info = parameter_info(name)
+        if v is None:                       # a stroke stop that is not set
+            rows.append([name, "none", info["unit"].replace("**", "^"), "none", info["description"]])
+            continue
         tu = info["table_unit"] or ""
         shown = format_quantity(v, info["unit"], tu or None, digits=6).replace("**", "^")
         rows.append([name, f"{v:.6g}", info["unit"].replace("**", "^"), shown, info["description"]])

@@ -86,7 +86,7 @@ class BatchResult:
     def to_csv(self, path=None) -> str:
         """One row per run: index, ok, the metrics (SI), and the parameters that vary."""
         d = self.params.to_dict()
-        varying = [k for k, v in d.items() if np.ptp(np.ravel(v)) > 0]
+        varying = [k for k, v in d.items() if np.unique(np.ravel(v)).size > 1]     # inf (no stop) included
         cols = {"index": np.arange(len(self)), "ok": np.asarray(self.ok, dtype=bool)}
         cols.update({k: np.ravel(d[k]).astype(float) for k in varying})
         cols.update({k: np.asarray(self.metrics[k], dtype=float) for k in self.metrics})
