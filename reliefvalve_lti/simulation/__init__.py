@@ -18,6 +18,16 @@ scenarios (Sec. 5):
 * :func:`linear_step_comparison`, :func:`charging_time_bound`,
   :func:`stiffness_report` -- checks against the linear model and bounds.
 
+Stroke stops and impacts (beyond the paper): with ``ValveParameters(y_max=..., x_max=...,
+restitution=e)`` a poppet reaching its seat or its stop leaves with ``-e v``, or is held there
+when the rebound would be slower than 1 mm/s (always for ``e = 0``, the paper's perfectly
+inelastic seat contact) while its net force keeps it there.  All three solver routes apply the
+same law (kernels: located events; fixed-step RK: projection; scipy: terminal events).  The
+metrics count the seat and stop impacts of both poppets, flag ``chatter`` (3 or more seat
+impacts of one poppet within the metrics window while ``p_s`` oscillates) and give the
+``dominant_frequency`` (FFT peak) of ``p_s`` in the window; definitions in
+:mod:`reliefvalve_lti.simulation.metrics`.
+
 The comparison with the paper's numbers (verdicts) is
 :func:`reliefvalve_lti.reproduction.simulation.paper_comparison`.
 

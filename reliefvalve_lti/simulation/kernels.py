@@ -23,7 +23,16 @@ Contents
   :mod:`reliefvalve_lti.simulation.dormand_prince`), with the seat contacts
   applied by projection at the end of each step.
 * :func:`metrics_kernel` -- the step metrics of one ``p_s`` trace (definitions in
-  :mod:`reliefvalve_lti.simulation.metrics`).
+  :mod:`reliefvalve_lti.simulation.metrics`), with :func:`dominant_frequency_kernel` (FFT peak).
+
+Stroke stops and impacts (beyond the paper; defaults ``c[I_YMAX] = c[I_XMAX] = inf``,
+``c[I_REST] = 0`` give bit-identical results): a free poppet crossing its seat ``0`` or its
+stop ``y_max`` / ``x_max`` is an event located like the seat contact; at the end of the step
+that ends on it the velocity becomes ``-e v``.  If that rebound is slower than
+:data:`V_REBOUND_MIN` the poppet is held (seat: while its net force is <= 0; stop: while it is
+>= 0, flag ``ty`` / ``tx`` with ``sy`` / ``sx``, the rows frozen as when seated) and released
+when the force reverses (a located event too).  Every seat and stop arrival is counted in the
+statistics (``S_NSEAT*``, ``S_NSTOP*``; seat arrivals at ``t >= c[I_TW]`` also in ``S_WSEAT*``).
 
 Layout of the constants vector ``c`` (per parameter set, SI): see the ``I_*``
 indices below and :func:`reliefvalve_lti.simulation.solvers.kernel_constants`.
