@@ -138,8 +138,9 @@ class ValveParameters:
     (Table 4), so ``ValveParameters()`` is Table 3 rated at 90 L/min.  ``y_max``, ``x_max`` and
     ``restitution`` extend the paper's model (stroke stops and an impact law, used by the
     nonlinear simulation only); their defaults leave it unchanged.  A stop below the
-    equilibrium opening is refused by :func:`reliefvalve_lti.steady_state.check_plausible`
-    (and the simulation) unless ``allow_implausible``.
+    equilibrium opening is refused by :func:`reliefvalve_lti.steady_state.check_stops` (called
+    by ``check_plausible``, hence by every subcommand, and by the simulation) unless
+    ``allow_implausible``.
 
     Examples
     --------
