@@ -153,6 +153,11 @@ def _load(name) -> Callable:
     return importlib.import_module(f"{__name__}.{name}").build
 
 
+def _g(value):
+    """A parameter value for the report (SI, 6 digits); an unset stroke stop is "none"."""
+    return "none" if value is None else f"{value:.6g}"
+
+
 def render_report(ctx: Context, sections: list[Section], elapsed: float) -> str:
     """REPORT.md from the sections: a summary table of verdicts, then each section."""
     from .. import __version__
@@ -163,7 +168,7 @@ def render_report(ctx: Context, sections: list[Section], elapsed: float) -> str:
     diffs = ctx.params.differences()
     if diffs:
         lines.append("**Parameter set differs from Table 3:** " + ", ".join(
-            f"`{k}` = {v[0]:.6g} (Table 3: {v[1]:.6g})" for k, v in diffs.items()) + " (SI).")
+            f"`{k}` = {_g(v[0])} (Table 3: {_g(v[1])})" for k, v in diffs.items()) + " (SI).")
     else:
         lines.append("Parameters: exactly Table 3 of the paper.")
     lines += [f"Operating flow: {to_lpm(ctx.flow):.4g} L/min.", "", "## Summary", "",
