@@ -207,3 +207,18 @@ def test_chatter_needs_impacts_in_the_window():
     st[K.S_WSEATX] = CHATTER_IMPACTS - 1
     assert impact_metrics(st, 1e5, 2e7)["chatter"] == 0.0
     assert impact_metrics(st, 1e5, 2e7)["pilot_seat_impacts"] == 10.0
+
+
+def test_batch_metrics_csv_and_json_carry_the_impacts(tmp_path):
+    """Two valves in one batch, one with stops: the impact counts, chatter and dominant_frequency are
+    batch metrics, in the CSV (with the varying stop column, inf = no stop) and the JSON."""
+    op = operating_point(None, flow=from_lpm(90.0))
+    b = ValveParameters.batch(y_max=[None, 1.01 * op.y], x_max=[None, 1.02 * op.x], restitution=[0.0, 0.3])
+    res = simulate_batch(b, model="contrast")
+    assert res.metrics["main_stop_impacts"].tolist() == [0.0, 10.0]       # as the single run above
+    assert res.metrics["pilot_stop_impacts"].tolist() == [0.0, 16.0]
+    text = res.to_csv(tmp_path / "b.csv")
+    header = text.splitlines()[0].split(",")
+    for k in ("y_max", "restitution", "dominant_frequency", "main_seat_impacts", "chatter"):
+        assert any(h.split(" ")[0] == k for h in header), k
+    assert res.to_dict()["metrics"]["pilot_stop_impacts"] == [0.0, 16.0]

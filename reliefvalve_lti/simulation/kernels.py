@@ -320,7 +320,7 @@ def _pmin(c, model, z, pmin):
 @njit(cache=True)
 def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc, h_init, h_max,
                     max_steps, evt_tol, out, stats, zf):
-    """Integrate one run with RODAS4 and seat-contact events.
+    """Integrate one run with RODAS4 and seat- and stop-contact events (impact law in the module docstring).
 
     Parameters
     ----------
