@@ -81,7 +81,8 @@ class ParametersDirective(SphinxDirective):
             m = f.metadata
             lo, hi = m["plausible"]
             rows.append([_literal(f.name), _unit(m["unit"]),
-                         f"{lo:g} to {hi:g}" if m["kind"] == "positive" else m["kind"]])
+                         {"positive": f"{lo:g} to {hi:g}", "stroke": f"{lo:g} to {hi:g}, or none",
+                          "restitution": "0 to 1 (1 excluded)"}.get(m["kind"], m["kind"])])
         return [_table(["symbol", "SI unit", "plausible range (SI)"], rows, [10, 10, 20])]
 
 

@@ -16,12 +16,12 @@ from ..errors import SimulationError
 from ..linear_model import check_model, STATE_NAMES
 from ..nonlinear_model import EVENT_TIME_TOL, STATE_INDEX, equilibrium_state, seat_forces
 from ..parameters import resolve_params
-from ..steady_state import operating_point, resolve_flow
-from .metrics import WINDOW, step_metrics
+from ..steady_state import check_stops, operating_point, resolve_flow
+from .metrics import METRIC_NAMES, WINDOW, impact_metrics, step_metrics
 from .profile import FlowProfile, check_flow, output_times
 from .result import SimulationResult
 from .solvers import (DEFAULT_RTOL, DEFAULT_ATOL, DEFAULT_DT_FIXED, check_solver_args, kernel_constants,
-                      warm_up, run_compiled, run_fixed, run_scipy, raise_failure, solver_info)
+                      set_impact_window, warm_up, run_compiled, run_fixed, run_scipy, raise_failure, solver_info)
 from .inlet_line import check_circuit, line_equilibrium, line_pack, with_port_compliance
 
 __all__ = ["simulate", "simulate_step", "simulate_ramp"]
@@ -35,13 +35,19 @@ def _initial(params, model, flow0):
         return np.zeros(n), np.array([1, 1], dtype=np.int64)
     op = operating_point(params, flow=flow0, warn=False)
     z0 = equilibrium_state(params, flow=flow0, model=model, op=op)
+    idx = STATE_INDEX[model]
+    for name, stop in (("y", params.y_max), ("x", params.x_max)):
+        if stop is not None and z0[idx[name]] > stop:   # a stop below the equilibrium (allow_implausible)
+            z0[idx[name]] = stop
     return z0, np.array([0 if op.main_open else 1, 0 if op.pilot_open else 1], dtype=np.int64)
 
 
 def _result(t_out, out, profile, model, scenario, t0, stats, solver, params, window, **extra):
     from . import kernels as K
-    metrics = step_metrics(t_out, out[:, 0], t_step=t0, window=window)
-    metrics["min_pressure"] = float(stats[K.S_PMIN])
+    trace = step_metrics(t_out, out[:, 0], t_step=t0, window=window)
+    trace["min_pressure"] = float(stats[K.S_PMIN])
+    trace.update(impact_metrics(stats, trace["ripple"], trace["final_p_s"]))
+    metrics = {k: trace[k] for k in METRIC_NAMES}
     return SimulationResult(t=t_out, states=out, model=model, scenario=scenario,
                             t_step=t0, metrics=metrics, solver=solver, params=params, profile=profile, **extra)
 
@@ -52,7 +58,7 @@ def simulate(params=None, *, model: str = "original", profile: FlowProfile | Non
              dt: float = DEFAULT_DT_FIXED, dt_out: float = 1e-5, window: float = WINDOW,
              max_steps: int = 2_000_000, h_max: float = 1e-2, event_tol: float = EVENT_TIME_TOL,
              circuit=None, line_order: int | None = None, line_band: float | None = None,
-             line_tol: float | None = None) -> SimulationResult:
+             line_tol: float | None = None, allow_implausible: bool = False) -> SimulationResult:
     """Simulate the nonlinear model for a piecewise-linear flow input, alone or fed through an inlet line.
 
     Parameters
@@ -92,7 +98,7 @@ def simulate(params=None, *, model: str = "original", profile: FlowProfile | Non
     h_max : float
         Largest step [s].
     event_tol : float
-        Time tolerance of the seat-event location [s].
+        Time tolerance of the seat- and stop-event location [s].
     circuit : Circuit, optional
         Pump, source volume and inlet line (:class:`reliefvalve_lti.circuit.Circuit`); None
         (default) is the isolated valve, with results unchanged.  With a circuit the profile
@@ -103,6 +109,9 @@ def simulate(params=None, *, model: str = "original", profile: FlowProfile | Non
     line_order, line_band, line_tol : int, float, float, optional
         ``order``, ``band`` [rad/s] and ``tol`` [-] of :func:`reliefvalve_lti.line.modal_line`
         (None: its defaults).
+    allow_implausible : bool
+        Accept stroke stops (``y_max``, ``x_max``) below the equilibrium openings at the
+        rated flow (:func:`reliefvalve_lti.steady_state.check_stops`).
 
     Returns
     -------
@@ -113,11 +122,14 @@ def simulate(params=None, *, model: str = "original", profile: FlowProfile | Non
     SimulationError
         For invalid solver settings, or when the solver cannot complete the run (the
         message names the parameter set and the time of failure).
+    ParameterError
+        For a stroke stop below the equilibrium opening, unless ``allow_implausible``.
     """
     check_model(model)
     p = resolve_params(params)
     profile = FlowProfile.step(resolve_flow(p, None)) if profile is None else profile
     check_solver_args(method, rtol, atol, dt_out)
+    check_stops(p, allow_implausible=allow_implausible)
     if method == "fixed-rk" and not (math.isfinite(dt) and dt > 0):
         raise SimulationError(f"dt: value {dt!r} must be a positive step in s")
     t_out = output_times(profile, dt_out)
@@ -145,15 +157,17 @@ def simulate(params=None, *, model: str = "original", profile: FlowProfile | Non
     if method in ("rodas4", "fixed-rk"):
         warm_up(method)
     start = time.perf_counter()
+    t_window = float(t_out[-1]) - window          # seat impacts from here on count for the chatter flag
     if method == "rodas4":
-        C = kernel_constants(p)[None, :]
+        C = set_impact_window(kernel_constants(p)[None, :], t_window)
         OUT, STATS, ZF = run_compiled(C, model, zi[None, :], si[None, :], profile, t_out, rtol, atol,
                                        len(zi), max_steps, h_max, event_tol)
         out, stats, zf = OUT[0], STATS[0], ZF[0]
     elif method == "fixed-rk":
-        out, stats, zf = run_fixed(kernel_constants(p), model, zi, si, profile, t_out, dt, len(zi))
+        out, stats, zf = run_fixed(set_impact_window(kernel_constants(p), t_window), model, zi, si, profile, t_out,
+                                  dt, len(zi))
     else:
-        out, stats, zf = run_scipy(p, model, zi, si, profile, t_out, method, rtol, atol)
+        out, stats, zf = run_scipy(p, model, zi, si, profile, t_out, method, rtol, atol, t_window=t_window)
     wall = time.perf_counter() - start
     if stats[0] != 0:
         raise_failure(stats, p, model, f"{scenario}, method {method}")
@@ -202,7 +216,7 @@ def _simulate_circuit(p, model, profile, z0, seated, scenario, t_metrics, circui
     t_metrics = _metrics_origin(profile, t_metrics)
     warm_up("rodas4")
     start = time.perf_counter()
-    C = with_port_compliance(kernel_constants(p)[None, :], p, pack.C_res)
+    C = with_port_compliance(set_impact_window(kernel_constants(p)[None, :], float(t_out[-1]) - window), p, pack.C_res)
     OUT, STATS, ZF = run_compiled(C, model, zi[None, :], si[None, :], profile, t_out, rtol, atol, nv, max_steps,
                                   h_max, event_tol, line=pack, pump_pressure=True)
     wall = time.perf_counter() - start
@@ -238,7 +252,7 @@ def simulate_step(params=None, *, model: str = "original", flow: float | None = 
         Flow before the step [m^3/s]; 0 (default) starts from rest (zero pressure, both
         poppets seated), a positive flow from the equilibrium at that flow.
     **solver
-        ``method, rtol, atol, dt, dt_out, window, max_steps, h_max, event_tol`` and the
+        ``method, rtol, atol, dt, dt_out, window, max_steps, h_max, event_tol, allow_implausible`` and the
         circuit options ``circuit, line_order, line_band, line_tol`` of :func:`simulate`
         (with a circuit, ``flow`` is the pump flow and the run starts at rest or at the
         coupled equilibrium at ``flow_initial``).
