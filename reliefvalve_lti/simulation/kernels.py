@@ -528,6 +528,9 @@ def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc
     tx = False
     ymax = c[I_YMAX]
     xmax = c[I_XMAX]
+    if model == MODEL_ORIFICE:                # no poppets (the constants vector has another layout)
+        ymax = math.inf
+        xmax = math.inf
     n_out = t_out.shape[0]
     ko = 0
     t = knots_t[0]
