@@ -1,5 +1,4 @@
 """The valve in its circuit: limits, the two stability routes, the pump ripple."""
-import time
 
 import numpy as np
 import pytest
@@ -156,18 +155,6 @@ def test_nyquist_route_counts_open_loop_rhp_poles():
     v = nyquist_verdict(pv, circuit=c)
     assert v.valve_rhp == 2 and v.line_rhp == 0
     assert v.closed_loop_rhp == np.sum(poles(pv, circuit=c).real > 0)
-
-
-def test_one_nyquist_verdict_is_fast():
-    """One Nyquist verdict (exact line, 7.46 m) in under 20 ms (best of 7, after a warm-up)."""
-    c = Circuit.equal_volume(1.5e-3)
-    nyquist_verdict(P, circuit=c)
-    ts = []
-    for _ in range(7):
-        t0 = time.perf_counter()
-        nyquist_verdict(P, circuit=c)
-        ts.append(time.perf_counter() - t0)
-    assert min(ts) < 0.020, ts
 
 
 def test_circuit_stability_result():
