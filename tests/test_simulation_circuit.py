@@ -144,6 +144,33 @@ def test_small_perturbation_follows_the_linear_response(c):
     assert np.max(np.abs(r.p_pump - steady.p_pump[0] - lp1)) < 1e-4 * np.max(np.abs(lp1))
 
 
+@pytest.mark.slow
+def test_compiled_line_equals_plain_python_radau():
+    """Independent route: scipy Radau on the plain-Python right-hand side with the line appended
+    (PlainCircuitRHS) against the compiled kernel's Schur-complement RODAS4, 2 m line, rtol = atol
+    = 1e-9: p_s within 1e-8 of the final p_s (measured 3.6e-10 over the whole 0.15 s step), p_pump
+    within 1e-6."""
+    c = Circuit(line_length=2.0)
+    kw = dict(circuit=c, t_step=0.002, t_end=0.045, rtol=1e-9, atol=1e-9, window=0.01)
+    a = simulate_step(**kw)
+    b = simulate_step(method="Radau", **kw)
+    fp = a.metrics["final_p_s"]
+    assert np.max(np.abs(a.p_s - b.p_s)) < 1e-8 * fp
+    assert np.max(np.abs(a.p_pump - b.p_pump)) < 1e-6 * fp
+    assert np.max(np.abs(a.y - b.y)) < 1e-7 * np.max(a.y)
+
+
+def test_default_tolerances_with_a_line():
+    """Default tolerances against rtol = atol = 1e-9 (7.5 m line, the step 0 -> 90 L/min): p_s within
+    1e-5 of the final p_s (measured 3.7e-7 for 2 m), p_pump within 1e-3 (measured 3.4e-5)."""
+    c = Circuit(line_length=7.5)
+    a = simulate_step(circuit=c, rtol=1e-9, atol=1e-9)
+    d = simulate_step(circuit=c)
+    fp = a.metrics["final_p_s"]
+    assert np.max(np.abs(d.p_s - a.p_s)) < 1e-5 * fp
+    assert np.max(np.abs(d.p_pump - a.p_pump)) < 1e-3 * fp
+
+
 # -- batches over circuits --------------------------------------------------------------------------------
 def test_batch_over_line_lengths_equals_single_runs():
     """A batch over two line lengths (orders 10 and 37, padded to 37 modes) gives the single runs exactly."""
@@ -218,11 +245,14 @@ def test_simulate_line_steady_state_and_closure():
     rise = np.mean(r.p_inlet[sel]) - p0
     assert rise == pytest.approx(float(c.characteristic_impedance(p)) * Q, rel=0.03)
     assert r.line["closed"] and r.model == "orifice" and r.to_csv().splitlines()[0].endswith("p_pump [Pa]")
+    import matplotlib.pyplot as plt
+    drawn = r.plot()
+    assert sorted(drawn) == ["flow", "p_pump", "p_s"]
+    plt.close("all")
 
 
 # -- bad input -----------------------------------------------------------------------------------------
 @pytest.mark.parametrize("kw,match", [
-    (dict(method="LSODA"), "does not simulate an inlet line"),
     (dict(method="fixed-rk"), "does not simulate an inlet line"),
     (dict(z0=np.zeros(7)), "z0: expected 27"),
 ])
@@ -230,6 +260,11 @@ def test_bad_circuit_input(kw, match):
     with pytest.raises(SimulationError, match=match) as e:
         simulate_step(circuit=Circuit(line_length=2.0), **kw)
     assert "\n" not in str(e.value)
+
+
+def test_batch_with_a_circuit_runs_rodas4_only():
+    with pytest.raises(SimulationError, match="circuit: expected a Circuit"):
+        simulate_batch(circuit=2.0)
 
 
 def test_bad_circuit_objects():

@@ -13,10 +13,25 @@ scenarios (Sec. 5):
 * :func:`simulate` -- any piecewise-linear flow :class:`FlowProfile`;
 * :func:`simulate_batch` -- many parameter sets in one call, in parallel over the
   cores, optionally metrics only (no traces stored), for design sweeps;
+* :func:`simulate_line` -- the inlet line ended by a fixed orifice (water hammer, the decay
+  of the line's modes): the validation case of the line in the simulator;
 * :func:`step_metrics` -- the time-domain metrics of a step response (reach time,
   settling time, overshoot, ripple, ...);
 * :func:`linear_step_comparison`, :func:`charging_time_bound`,
   :func:`stiffness_report` -- checks against the linear model and bounds.
+
+The inlet line in the simulator
+-------------------------------
+Every scenario takes ``circuit=`` (:class:`reliefvalve_lti.circuit.Circuit`; None, the default,
+is the isolated valve with results unchanged bit for bit): the pump flow then feeds the valve
+through the line's modal model (:func:`reliefvalve_lti.line.modal_line`), appended to the
+valve's states in the compiled RODAS4 kernel and coupled as the linear model couples them
+(``valve.Q = line.Q_2``, ``line.p_2 = valve.p_s``, the residual compliance in chamber A).  The
+simulator's Jacobian at an equilibrium is therefore the coupled linear model's ``A`` matrix, and
+the small-signal growth rate of a simulation agrees with
+:func:`reliefvalve_lti.linear_model.poles` (``circuit=``) by construction: the reason for the
+modal route rather than the method of characteristics.  The line's turbulent friction is
+linearised at the run's final flow.  Details: :mod:`reliefvalve_lti.simulation.inlet_line`.
 
 The comparison with the paper's numbers (verdicts) is
 :func:`reliefvalve_lti.reproduction.simulation.paper_comparison`.
@@ -29,6 +44,8 @@ Modules
     :func:`simulate_batch`, :class:`BatchResult`.
 ``result``
     :class:`SimulationResult`.
+``inlet_line``
+    The line's modal states in the kernel (packing, coupled equilibrium), :func:`simulate_line`.
 ``profile``
     :class:`FlowProfile`, the flow input.
 ``metrics``

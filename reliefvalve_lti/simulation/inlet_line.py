@@ -123,8 +123,11 @@ def check_circuit(circuit, method="rodas4", single=True):
     """Raise :class:`SimulationError` unless ``circuit`` is a :class:`Circuit` the method can simulate."""
     if not isinstance(circuit, Circuit):
         raise SimulationError(f"circuit: expected a Circuit, got {type(circuit).__name__}")
-    if method != "rodas4":
-        raise SimulationError(f"method: {method!r} does not simulate an inlet line; use method='rodas4' with circuit=")
+    if method not in ("rodas4", "LSODA", "Radau", "BDF"):
+        raise SimulationError(f"method: {method!r} does not simulate an inlet line; use method='rodas4' "
+                              "(or a scipy method) with circuit=")
+    if not single and method != "rodas4":
+        raise SimulationError(f"method: {method!r} does not simulate batches; simulate_batch runs rodas4")
     if single and circuit.shape != ():
         raise SimulationError(f"circuit: simulate takes one circuit, got a batch of shape {circuit.shape}; "
                               "use simulate_batch")

@@ -395,6 +395,20 @@ def _solve(E, piv, b, nv, nl, jr, Linv, g, w):
         b[nv + i] = w[i] + g[i] * b[0]
 
 
+@njit(cache=True)
+def _q_at(knots_t, knots_q, seg, t):
+    """The profile's flow at ``t`` within segment ``seg``, right-continuous at a jump (as
+    ``FlowProfile.__call__``): at the segment's end the value after any jump there."""
+    ta = knots_t[seg]
+    tb = knots_t[seg + 1]
+    if t >= tb:
+        j = seg + 1
+        while j + 1 < knots_t.shape[0] and knots_t[j + 1] == tb:
+            j += 1
+        return knots_q[j]
+    return knots_q[seg] + (knots_q[seg + 1] - knots_q[seg]) * (t - ta) / (tb - ta)
+
+
 @njit(cache=True, inline="always")
 def _p1(nv, nl, lC, lD, qp, ps, x):
     """Pump-end pressure ``p_1 = C_1 x_l + D_11 q_p + D_12 p_s`` [Pa] (``x`` holds the line states at ``nv``)."""
@@ -679,7 +693,7 @@ def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc
                 if p1_col >= 0:
                     for i in range(n):
                         zo[i] = sc[i] * ((1.0 - th) * u[i] + th * (unew[i] + (1.0 - th) * (cd2[i] + th * cd3[i])))
-                    out[ko, p1_col] = _p1(nv, nl, lC, lD, qa + dq * (t_out[ko] - ta), zo[0], zo)
+                    out[ko, p1_col] = _p1(nv, nl, lC, lD, _q_at(knots_t, knots_q, seg, t_out[ko]), zo[0], zo)
                 # the interpolant of a free poppet near its seat may dip ~1e-12 m below it: clip
                 if iy < n_store and out[ko, iy] < 0.0:
                     out[ko, iy] = 0.0

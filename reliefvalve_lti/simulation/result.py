@@ -166,8 +166,13 @@ class SimulationResult:
     def plot(self, ax=None, **kwargs):
         """p_s, x, y against time (see :func:`reliefvalve_lti.plotting.timeresp.plot_time_response`).
 
-        Returns ``{quantity: Line2D}`` of the traces drawn."""
+        Returns ``{quantity: Line2D}`` of the traces drawn.  The orifice model of
+        :func:`~reliefvalve_lti.simulation.simulate_line` draws ``p_s``, ``p_pump`` and the flow."""
         from ..plotting.timeresp import plot_time_response
+        if self.model == "orifice":
+            kwargs.setdefault("quantities", ("p_s", "p_pump", "flow"))
+            kwargs.setdefault("mark_metrics", False)
+            kwargs.setdefault("title", f"line ended by an orifice: {self.circuit.describe()}")
         return plot_time_response(self, ax=ax, **kwargs)
 
     def static_deviation(self, flow_min: float | None = None):

@@ -125,7 +125,7 @@ def simulate(params=None, *, model: str = "original", profile: FlowProfile | Non
     if circuit is not None:
         check_circuit(circuit, method)
         return _simulate_circuit(p, model, profile, z0, seated, scenario, t_metrics, circuit, line_order, line_band,
-                                 line_tol, t_out, rtol, atol, window, max_steps, h_max, event_tol)
+                                 line_tol, t_out, rtol, atol, window, max_steps, h_max, event_tol, method)
     zi, si = _initial(p, model, q0)
     if z0 is not None:
         zi = np.asarray(z0, float)
@@ -173,8 +173,9 @@ def _metrics_origin(profile, t_metrics):
 
 
 def _simulate_circuit(p, model, profile, z0, seated, scenario, t_metrics, circuit, line_order, line_band, line_tol,
-                      t_out, rtol, atol, window, max_steps, h_max, event_tol):
-    """:func:`simulate` with the inlet line's modal states appended (compiled RODAS4)."""
+                      t_out, rtol, atol, window, max_steps, h_max, event_tol, method="rodas4"):
+    """:func:`simulate` with the inlet line's modal states appended (compiled RODAS4, or the
+    plain-Python reference with a scipy method)."""
     from . import kernels as K
     nv = len(STATE_NAMES[model])
     q_final = float(profile.flows[-1])
@@ -200,21 +201,32 @@ def _simulate_circuit(p, model, profile, z0, seated, scenario, t_metrics, circui
     if seated is not None:
         si = np.array([bool(seated[0]), bool(seated[1])], dtype=np.int64)
     t_metrics = _metrics_origin(profile, t_metrics)
-    warm_up("rodas4")
-    start = time.perf_counter()
-    C = with_port_compliance(kernel_constants(p)[None, :], p, pack.C_res)
-    OUT, STATS, ZF = run_compiled(C, model, zi[None, :], si[None, :], profile, t_out, rtol, atol, nv, max_steps,
-                                  h_max, event_tol, line=pack, pump_pressure=True)
-    wall = time.perf_counter() - start
-    stats = STATS[0]
+    if method == "rodas4":
+        warm_up("rodas4")
+        start = time.perf_counter()
+        C = with_port_compliance(kernel_constants(p)[None, :], p, pack.C_res)
+        OUT, STATS, ZF = run_compiled(C, model, zi[None, :], si[None, :], profile, t_out, rtol, atol, nv, max_steps,
+                                      h_max, event_tol, line=pack, pump_pressure=True)
+        wall = time.perf_counter() - start
+        out, p1, stats, zf = OUT[0, :, :nv], OUT[0, :, nv], STATS[0], ZF[0]
+    else:
+        Al, Bl, Cl, Dl = pack.modal.uniform().matrices()
+        line = (Al[0], Bl[0], Cl[0], Dl[0])
+        p_eff = p.replace(V_A=p.V_A + p.E * float(pack.C_res[0]))      # E / (V_A + E C_res), as the kernel
+        start = time.perf_counter()
+        full, stats, zf = run_scipy(p_eff, model, zi, si, profile, t_out, method, rtol, atol, line=line,
+                                    line_scale=pack.scale[0, :nl])
+        wall = time.perf_counter() - start
+        out = full[:, :nv]
+        p1 = full[:, nv:] @ Cl[0, 0] + Dl[0, 0, 0] * profile(t_out) + Dl[0, 0, 1] * full[:, 0]
     if stats[0] != 0:
-        raise_failure(stats, p, model, f"{scenario}, method rodas4, {circuit.describe()}")
-    solver = solver_info("rodas4", rtol, atol, None, stats, wall)
+        raise_failure(stats, p, model, f"{scenario}, method {method}, {circuit.describe()}")
+    solver = solver_info(method, rtol, atol, None, stats, wall)
     solver.update(line_order=int(pack.orders[0]), line_states=nl)
     line = {"order": int(pack.orders[0]), "states": nl, "residual_compliance": float(pack.C_res[0]),
             "flow": q_final}
-    return _result(t_out, OUT[0, :, :nv], profile, model, scenario, t_metrics, stats, solver, p, window,
-                   pump_pressure=OUT[0, :, nv], circuit=circuit, final_state=ZF[0].copy(),
+    return _result(t_out, out, profile, model, scenario, t_metrics, stats, solver, p, window,
+                   pump_pressure=p1, circuit=circuit, final_state=np.array(zf, float),
                    final_seated=(bool(stats[K.S_SEATY]), bool(stats[K.S_SEATX])), line=line)
 
 

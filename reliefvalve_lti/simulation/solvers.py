@@ -22,7 +22,8 @@ implicit:
     order 4 with an embedded order-3 error estimate and order-3 dense output,
     with the analytic Jacobian of Eqs. (8)-(18), compiled with numba
     (:mod:`reliefvalve_lti.simulation.kernels`, ``cache=True``).  Rosenbrock methods need no
-    Newton iteration (one LU of a 7 x 7 matrix per step, six right-hand sides),
+    Newton iteration (one LU of a 7 x 7 matrix per step, six right-hand sides; with an inlet
+    line the line's block is eliminated by its Schur complement, so the LU stays 7 x 7),
     which suits a small system with a cheap exact Jacobian and frequent restarts at
     the seat events.  Batches run in parallel over the cores (``numba.prange``).
     Why numba: the right-hand side is ~60 flops, so a Python-level solver spends
@@ -44,7 +45,9 @@ implicit:
 
 Tolerances: ``rtol`` is relative; ``atol`` is relative to the state scales
 :data:`STATE_SCALE` (10 MPa for pressures, 1 mm for openings, 1 m/s for
-velocities), i.e. the absolute tolerance of a pressure is ``atol * 1e7`` Pa.  The
+velocities), i.e. the absolute tolerance of a pressure is ``atol * 1e7`` Pa (the modal
+states of an inlet line, :mod:`reliefvalve_lti.simulation.inlet_line`: ``1e7 / |lambda_k|``,
+their pressure-equivalent amplitude).  The
 defaults meet an error of 0.1 % of the final ``p_s`` with a wide margin (measured
 in ``tests/test_simulation.py`` against a reference at ``rtol = 1e-11``).
 
@@ -355,15 +358,56 @@ def run_fixed(c, model, z0, seat0, profile, t_out, dt, n_store):
     return out, stats, zf
 
 
-def run_scipy(params, model, z0, seat0, profile, t_out, method, rtol, atol, max_events=100000):
-    """Hybrid integration with ``solve_ivp``: the seat contacts are terminal events."""
+class PlainCircuitRHS:
+    """:class:`~reliefvalve_lti.nonlinear_model.PlainRHS` with the inlet line's modal states appended
+    (the plain-Python reference of the compiled kernel with a line, for ``solve_ivp``).
+
+    ``A, B, C, D``: the line's dense matrices (inputs ``q_p, p_s``; outputs ``p_1, Q_2``); chamber A
+    receives ``Q_2``; the residual compliance is in ``valve`` (its ``V_A`` increased by ``E C_res``).
+    Seat modes, the flow segment (``q0, dq, t0``: the pump flow) and the forces as ``PlainRHS``."""
+
+    def __init__(self, valve: PlainRHS, A, B, C, D):
+        self.valve = valve
+        self.nv = 7 if valve.original else 6
+        self.A, self.B, self.C, self.D = (np.asarray(a, float) for a in (A, B, C, D))
+        self.iy, self.ix = valve.iy, valve.ix
+        self.q0 = self.dq = self.t0 = 0.0
+
+    seat_y = property(lambda self: self.valve.seat_y, lambda self, v: setattr(self.valve, "seat_y", v))
+    seat_x = property(lambda self: self.valve.seat_x, lambda self, v: setattr(self.valve, "seat_x", v))
+    nfev = property(lambda self: self.valve.nfev)
+
+    def __call__(self, t, z):
+        nv = self.nv
+        qp = self.q0 + self.dq * (t - self.t0)
+        xl = np.asarray(z[nv:])
+        v = self.valve
+        v.q0, v.dq, v.t0 = float(self.C[1] @ xl + self.D[1, 0] * qp + self.D[1, 1] * z[0]), 0.0, t
+        fv = v(t, z[:nv])
+        return np.concatenate([fv, self.A @ xl + self.B[:, 0] * qp + self.B[:, 1] * z[0]])
+
+    def force_y(self, z):
+        return self.valve.force_y(z[:self.nv])
+
+    def force_x(self, z):
+        return self.valve.force_x(z[:self.nv])
+
+
+def run_scipy(params, model, z0, seat0, profile, t_out, method, rtol, atol, max_events=100000, line=None,
+              line_scale=None):
+    """Hybrid integration with ``solve_ivp``: the seat contacts are terminal events.
+
+    ``line``: ``(A, B, C, D)`` of an inlet line (:class:`PlainCircuitRHS`; ``params.V_A`` then
+    includes the residual compliance), with ``line_scale`` the scales of its states."""
     from scipy.integrate import solve_ivp
     from . import kernels as K
     f = PlainRHS(params, model=model)
+    if line is not None:
+        f = PlainCircuitRHS(f, *line)
     f.seat_y, f.seat_x = bool(seat0[0]), bool(seat0[1])
     n = len(z0)
     iy, ix = f.iy, f.ix
-    atol_v = atol * state_scales(model)
+    atol_v = atol * (state_scales(model) if line is None else np.concatenate([state_scales(model), line_scale]))
     out = np.zeros((len(t_out), n))
     stats = np.zeros(K.NSTAT)
     z = np.array(z0, float)
