@@ -27,8 +27,8 @@ The line's friction (the turbulent correction of :mod:`reliefvalve_lti.line`) is
 one flow, the run's final flow (the flow the valve settles at); the laminar frequency-dependent
 friction does not depend on the flow.  The mean pressure drop along the line is therefore the
 incremental resistance times the flow: for turbulent flow 1.75 times the Blasius drop
-(``Delta p ~ Q^1.75``); at 90 L/min in a 7.5 m x 16 mm line that is a few hundredths of the
-valve's pressure, which only ``p_pump`` shows.
+(``Delta p ~ Q^1.75``): at 90 L/min in a 7.5 m x 16 mm line 0.40 MPa (1.7 % of the valve's
+pressure) against Blasius' 0.23 MPa, which only ``p_pump`` shows.
 
 Kernel layout: :func:`line_pack` (the arrays of
 :func:`reliefvalve_lti.simulation.kernels.integrate_many`), line state scales ``10 MPa /

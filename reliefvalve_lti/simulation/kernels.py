@@ -523,7 +523,7 @@ def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc
         for i in range(n_store):
             out[ko, i] = u[i] * sc[i]
         if p1_col >= 0:
-            out[ko, p1_col] = _p1(nv, nl, lC, lD, knots_q[0], z0[0], z0)
+            out[ko, p1_col] = _p1(nv, nl, lC, lD, _q_at(knots_t, knots_q, 0, t), z0[0], z0)
         ko += 1
     pmin = _pmin(c, model, z0, 1e300)
     h = h_init

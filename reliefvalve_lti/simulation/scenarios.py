@@ -98,8 +98,9 @@ def simulate(params=None, *, model: str = "original", profile: FlowProfile | Non
         (default) is the isolated valve, with results unchanged.  With a circuit the profile
         is the pump flow ``q_p``, ``params.V_A`` is the valve's own chamber, and the line is
         its modal model (:func:`reliefvalve_lti.line.modal_line`) linearised at the profile's
-        final flow, coupled as in the linear model (``method="rodas4"`` only; see
-        :mod:`reliefvalve_lti.simulation.inlet_line`).
+        final flow, coupled as in the linear model (see
+        :mod:`reliefvalve_lti.simulation.inlet_line`).  ``method="rodas4"`` or, as a slow
+        plain-Python reference, a scipy method; ``"fixed-rk"`` raises.
     line_order, line_band, line_tol : int, float, float, optional
         ``order``, ``band`` [rad/s] and ``tol`` [-] of :func:`reliefvalve_lti.line.modal_line`
         (None: its defaults).
