@@ -185,6 +185,8 @@ def test_batch_over_line_lengths_equals_single_runs():
         assert bm.metrics["final_p_s"][i] == r.metrics["final_p_s"]
         assert b[i].circuit.line_length == L and np.array_equal(b[i].p_pump, r.p_pump)
     assert b.to_csv().splitlines()[0].startswith("index,ok,line_length,")
+    bp = simulate_batch(circuit=c, keep="p_s")
+    assert np.array_equal(bp.p_s, b.p_s) and np.array_equal(bp.p_pump, b.p_pump)
 
 
 def test_batch_broadcasts_circuits_against_parameters():
