@@ -27,8 +27,8 @@ The line's friction (the turbulent correction of :mod:`reliefvalve_lti.line`) is
 one flow, the run's final flow (the flow the valve settles at); the laminar frequency-dependent
 friction does not depend on the flow.  The mean pressure drop along the line is therefore the
 incremental resistance times the flow: for turbulent flow 1.75 times the Blasius drop
-(``Delta p ~ Q^1.75``); at 90 L/min in a 7.5 m x 16 mm line that is a few hundredths of the
-valve's pressure, which only ``p_pump`` shows.
+(``Delta p ~ Q^1.75``): at 90 L/min in a 7.5 m x 16 mm line 0.40 MPa (1.7 % of the valve's
+pressure) against Blasius' 0.23 MPa, which only ``p_pump`` shows.
 
 Kernel layout: :func:`line_pack` (the arrays of
 :func:`reliefvalve_lti.simulation.kernels.integrate_many`), line state scales ``10 MPa /
@@ -123,8 +123,11 @@ def check_circuit(circuit, method="rodas4", single=True):
     """Raise :class:`SimulationError` unless ``circuit`` is a :class:`Circuit` the method can simulate."""
     if not isinstance(circuit, Circuit):
         raise SimulationError(f"circuit: expected a Circuit, got {type(circuit).__name__}")
-    if method != "rodas4":
-        raise SimulationError(f"method: {method!r} does not simulate an inlet line; use method='rodas4' with circuit=")
+    if method not in ("rodas4", "LSODA", "Radau", "BDF"):
+        raise SimulationError(f"method: {method!r} does not simulate an inlet line; use method='rodas4' "
+                              "(or a scipy method) with circuit=")
+    if not single and method != "rodas4":
+        raise SimulationError(f"method: {method!r} does not simulate batches; simulate_batch runs rodas4")
     if single and circuit.shape != ():
         raise SimulationError(f"circuit: simulate takes one circuit, got a batch of shape {circuit.shape}; "
                               "use simulate_batch")
