@@ -1,0 +1,527 @@
+"""The onset of the oscillation and its hysteresis: a slow sweep up and down with continuation.
+
+A relief valve in liquid service often starts to oscillate *subcritically* (hard
+self-excitation): when a parameter is raised slowly past the value where its equilibrium
+loses stability, the valve jumps into a large-amplitude oscillation, and once oscillating
+it keeps oscillating when the parameter is brought back below that value.  The
+oscillation then stops at an *offset* before the *onset*: the width between them is the
+hysteresis.  In a *supercritical* (soft) onset the amplitude grows from zero at the linear
+boundary and vanishes there again on the way back.
+
+:func:`hysteresis_sweep` finds out which one a valve (or a valve in its circuit) has, by
+simulation (:func:`reliefvalve_lti.simulation.simulate`, Eqs. 8-18):
+
+* one parameter -- the flow, a field of
+  :class:`~reliefvalve_lti.parameters.ValveParameters` such as ``d_r2``, or with a
+  circuit ``line_length`` / ``line_diameter`` -- takes its ``values`` one after the
+  other (the *forward* branch, in the order given), then the same values in reverse
+  (the *backward* branch);
+* every point starts from the final state (and seat modes) of the previous one
+  (continuation), receives a small kick of ``p_s`` (``disturbance`` times ``p_s``; the
+  "noise" that lets an unstable equilibrium leave, too small to push a stable one into a
+  large cycle) and dwells (criterion below);
+* the amplitude is the peak-to-peak of ``p_s`` over the last ``window`` of the dwell.
+
+Dwell criterion: a point is simulated for ``dwell`` seconds; while the peak-to-peak of
+its last window differs from that of the window before by more than ``tol`` (relative)
+and is above the threshold, the run is extended by another ``dwell``, up to
+``max_dwell`` in total (a point that still drifts is flagged ``converged = False``).
+
+The two branches are independent tasks (the backward branch starts from the
+equilibrium at its own first value, i.e. the last value of the forward branch, kicked
+the same way; when that value is past the onset, the oscillation builds up there),
+run through :func:`reliefvalve_lti.parallel.run_tasks` on the executor of the other
+studies (threads, the shared process pool, a Dask cluster); :func:`hysteresis_sweeps`
+runs several sweeps (valves, cases) as one batch of tasks.
+
+The linear boundary is where the least damping ratio ``zeta = -Re(p)/|p|`` of the
+linear model (:func:`reliefvalve_lti.batch.evaluate_linear`, the poles of
+:func:`reliefvalve_lti.linear_model.poles`, with ``circuit=`` the coupled valve + line
+model) crosses 0, refined between the grid values by bisection.
+"""
+from __future__ import annotations
+
+import inspect
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .batch import evaluate_linear
+from .errors import ParameterError, ReliefValveError
+from .export import write_csv
+from .linear_model import check_model
+from .nonlinear_model import STATE_INDEX
+from .parallel import run_tasks
+from .parameters import ParameterBatch, ValveParameters, resolve_params
+from .steady_state import default_flows, resolve_flow
+from .study import AXIS_FLOW, axis_unit, axis_values, check_circuit_axes, is_circuit_axis
+
+__all__ = ["hysteresis_sweep", "hysteresis_sweeps", "HysteresisResult", "DEFAULT_DWELL", "DEFAULT_DISTURBANCE",
+           "DEFAULT_THRESHOLD", "VERDICTS"]
+
+DEFAULT_DWELL = 0.1
+"""Dwell of every point of a sweep before its amplitude is measured [s] (about 90 periods of
+the least damped mode of Table 3, 0.89 kHz)."""
+
+DEFAULT_DISTURBANCE = 1e-5
+"""Kick of ``p_s`` at the start of every point, relative to ``p_s`` [-] (230 Pa at 23 MPa)."""
+
+DEFAULT_THRESHOLD = 1e-4
+"""Peak-to-peak of ``p_s`` above which a point oscillates, relative to its mean ``p_s`` [-]
+(2.3 kPa at 23 MPa; ten times the kick, far above what is left of a decayed kick)."""
+
+VERDICTS = ("supercritical", "subcritical", "no oscillation", "always oscillating")
+"""Verdicts of :class:`HysteresisResult`: onset and offset together (within the grid step),
+apart (hysteresis), no point oscillates, or every point oscillates on both branches."""
+
+
+@dataclass
+class HysteresisResult:
+    """A sweep of one parameter forward and back, with continuation (see :mod:`reliefvalve_lti.hysteresis`).
+
+    Attributes
+    ----------
+    parameter : str
+        The swept quantity (``"flow"``, a valve parameter or a circuit field).
+    values : ndarray, shape (n,)
+        Its values in the order of the forward branch [SI unit of :attr:`unit`].
+    amplitude_up, amplitude_down : ndarray, shape (n,)
+        Peak-to-peak of ``p_s`` over the last window at each value, forward and backward
+        branch (both indexed like :attr:`values`) [Pa].
+    mean_up, mean_down : ndarray, shape (n,)
+        Mean ``p_s`` over that window [Pa].
+    converged_up, converged_down : ndarray of bool, shape (n,)
+        Whether the dwell criterion was met at each point.
+    min_damping : ndarray, shape (n,)
+        Least damping ratio of the linear model at each value [-] (NaN where the main stage is seated).
+    linear_boundaries : tuple of float
+        Values where ``min_damping`` crosses 0 [SI unit of :attr:`unit`].
+    threshold : float
+        Relative peak-to-peak above which a point oscillates [-].
+    model : str
+    params : ValveParameters
+    flow : float
+        Flow of a sweep over a parameter [m^3/s] (NaN for a sweep of the flow).
+    circuit : Circuit or None
+    dwell, window, max_dwell, disturbance : float
+        Settings of the run [s, s, s, -].
+    wall_time : float
+        Wall-clock time of the simulations [s].
+    """
+
+    parameter: str
+    values: np.ndarray
+    amplitude_up: np.ndarray
+    amplitude_down: np.ndarray
+    mean_up: np.ndarray
+    mean_down: np.ndarray
+    converged_up: np.ndarray
+    converged_down: np.ndarray
+    min_damping: np.ndarray
+    linear_boundaries: tuple
+    threshold: float = DEFAULT_THRESHOLD
+    model: str = "original"
+    params: ValveParameters = field(default_factory=ValveParameters, repr=False)
+    flow: float = math.nan
+    circuit: Any = field(default=None, repr=False)
+    dwell: float = DEFAULT_DWELL
+    window: float = DEFAULT_DWELL / 5
+    max_dwell: float = 4 * DEFAULT_DWELL
+    disturbance: float = DEFAULT_DISTURBANCE
+    wall_time: float = math.nan
+
+    # -- derived ---------------------------------------------------------------------------
+    @property
+    def unit(self) -> str:
+        """SI unit of the swept quantity."""
+        return axis_unit(self.parameter)
+
+    @property
+    def oscillating_up(self) -> np.ndarray:
+        """Points of the forward branch above the threshold (bool, shape (n,))."""
+        return self.amplitude_up > self.threshold * self.mean_up
+
+    @property
+    def oscillating_down(self) -> np.ndarray:
+        """Points of the backward branch above the threshold (bool, shape (n,))."""
+        return self.amplitude_down > self.threshold * self.mean_down
+
+    @property
+    def onset(self) -> float:
+        """First value of the forward branch that oscillates [SI] (NaN if none)."""
+        k = np.nonzero(self.oscillating_up)[0]
+        return float(self.values[k[0]]) if k.size else math.nan
+
+    @property
+    def offset(self) -> float:
+        """Last value of the backward branch that still oscillates [SI] (NaN if none)."""
+        k = np.nonzero(self.oscillating_down)[0]
+        return float(self.values[k[0]]) if k.size else math.nan
+
+    @property
+    def step(self) -> float:
+        """Largest grid step of :attr:`values` [SI]."""
+        return float(np.max(np.abs(np.diff(self.values)))) if self.values.size > 1 else math.nan
+
+    @property
+    def width(self) -> float:
+        """Width of the hysteresis ``|onset - offset|`` [SI] (NaN without oscillation)."""
+        return abs(self.onset - self.offset)
+
+    @property
+    def linear_boundary(self) -> float:
+        """First linear boundary in the order of the forward branch [SI] (NaN if none)."""
+        if not self.linear_boundaries:
+            return math.nan
+        b = np.asarray(self.linear_boundaries)
+        pos = np.abs(b - self.values[0])
+        return float(b[np.argmin(pos)])
+
+    @property
+    def verdict(self) -> str:
+        """One of :data:`VERDICTS`: onset and offset within one grid step is supercritical,
+        farther apart subcritical."""
+        if not (self.oscillating_up.any() or self.oscillating_down.any()):
+            return "no oscillation"
+        if self.oscillating_up.all() and self.oscillating_down.all():
+            return "always oscillating"
+        if math.isnan(self.onset) or math.isnan(self.offset):
+            return "subcritical"
+        return "supercritical" if self.width <= 1.0001 * self.step else "subcritical"
+
+    # -- output ----------------------------------------------------------------------------
+    def _fmt(self, v) -> str:
+        from .units import to_lpm, to_mm
+        if math.isnan(v):
+            return "none"
+        if self.parameter == AXIS_FLOW:
+            return f"{to_lpm(v):.4g} L/min"
+        if self.unit == "m" and not is_circuit_axis(self.parameter):
+            return f"{to_mm(v):.4g} mm"
+        return f"{v:.4g} {self.unit}"
+
+    def summary(self) -> str:
+        """One line: the verdict with the onset, offset, width and linear boundary."""
+        from .units import to_mpa
+        amp = max(np.nanmax(self.amplitude_up), np.nanmax(self.amplitude_down))
+        return (f"{self.parameter}: {self.verdict}; onset {self._fmt(self.onset)}, offset {self._fmt(self.offset)}, "
+                f"width {self._fmt(self.width) if not math.isnan(self.width) else 'none'} (grid step "
+                f"{self._fmt(self.step)}); linear boundary {self._fmt(self.linear_boundary)}; largest "
+                f"peak-to-peak {to_mpa(amp):.3g} MPa")
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict (SI): values, amplitudes, onset, offset, width, verdict, linear boundary."""
+        def num(v):
+            return None if math.isnan(v) else float(v)
+        d = {"parameter": self.parameter, "unit": self.unit, "model": self.model,
+             "values": self.values.tolist(),
+             "amplitude_up": self.amplitude_up.tolist(), "amplitude_down": self.amplitude_down.tolist(),
+             "mean_up": self.mean_up.tolist(), "mean_down": self.mean_down.tolist(),
+             "converged_up": self.converged_up.tolist(), "converged_down": self.converged_down.tolist(),
+             "min_damping": [num(v) for v in self.min_damping],
+             "onset": num(self.onset), "offset": num(self.offset), "width": num(self.width),
+             "step": num(self.step), "verdict": self.verdict,
+             "linear_boundary": num(self.linear_boundary),
+             "linear_boundaries": [float(b) for b in self.linear_boundaries],
+             "threshold": self.threshold, "flow": num(self.flow), "dwell": self.dwell, "window": self.window,
+             "max_dwell": self.max_dwell, "disturbance": self.disturbance,
+             "parameters": {k: v[0] for k, v in self.params.differences().items()},
+             "units": {"amplitude": "Pa", "mean": "Pa", "min_damping": "-", "flow": "m^3/s"}}
+        if self.circuit is not None:
+            d["circuit"] = self.circuit.to_dict()
+        return d
+
+    def to_csv(self, path=None) -> str:
+        """One row per value, SI units; written atomically to ``path`` if given.  Returns the text."""
+        return write_csv(path, {f"{self.parameter} [{self.unit}]": self.values,
+                                "amplitude_up [Pa]": self.amplitude_up, "amplitude_down [Pa]": self.amplitude_down,
+                                "mean_up [Pa]": self.mean_up, "mean_down [Pa]": self.mean_down,
+                                "converged_up": self.converged_up.astype(int),
+                                "converged_down": self.converged_down.astype(int),
+                                "min_damping [-]": self.min_damping})
+
+    def plot(self, ax=None, **kw):
+        """The bifurcation diagram (see :func:`reliefvalve_lti.plotting.design.plot_hysteresis`).
+
+        Returns ``{"ax": Axes, "up": Line2D, "down": Line2D, "boundary": Line2D or None}``."""
+        from .plotting.design import plot_hysteresis
+        return plot_hysteresis(self, ax=ax, **kw)
+
+
+# -- one branch (a task) ----------------------------------------------------------------------
+def _point(p, model, q_from, q_to, ramp, duration, z, seated, circuit, solver):
+    """Simulate one point: the flow from ``q_from`` to ``q_to`` over ``ramp``, held to ``duration``."""
+    from .simulation import FlowProfile, simulate
+    if q_from != q_to and ramp > 0:
+        prof = FlowProfile((0.0, ramp, duration), (q_from, q_to, q_to))
+    else:
+        prof = FlowProfile((0.0, duration), (q_to, q_to))
+    kw = dict(solver)
+    kw["window"] = min(kw.get("window", duration / 2), duration / 2)     # the step metrics' window (unused)
+    if circuit is not None:
+        kw["circuit"] = circuit
+    r = simulate(p, model=model, profile=prof, z0=z, seated=seated, scenario="hysteresis", **kw)
+    zf = getattr(r, "final_state", None)
+    zf = np.array(r.states[-1] if zf is None else zf, dtype=float)
+    sf = getattr(r, "final_seated", None)
+    return r, zf, (None if sf is None else tuple(bool(s) for s in sf))
+
+
+def _window_stats(t, ps, window):
+    """Peak-to-peak and mean of ``ps`` over the last ``window`` and p-p of the window before."""
+    last = t >= t[-1] - window
+    prev = (t >= t[-1] - 2 * window) & ~last
+    w = ps[last]
+    pp_prev = float(np.ptp(ps[prev])) if prev.any() else math.nan
+    return float(np.ptp(w)), float(np.mean(w)), pp_prev
+
+
+def _settled(pp, pp_prev, mean, threshold, tol):
+    """The dwell criterion: the peak-to-peak of the last two windows agree within ``tol``, or it
+    is below the threshold and not growing (a decaying kick)."""
+    if abs(pp - pp_prev) <= tol * pp:
+        return True
+    return pp <= threshold * mean and pp <= (1.0 + tol) * pp_prev
+
+
+def _run_branch(payload):
+    """One branch of a sweep (module level, so processes and Dask can run it)."""
+    (base, model, name, values, flow, circuit_dict, opts) = payload
+    from .circuit import Circuit
+    dwell, window, max_dwell = opts["dwell"], opts["window"], opts["max_dwell"]
+    tol, threshold, disturbance, ramp = opts["tol"], opts["threshold"], opts["disturbance"], opts["ramp"]
+    solver = dict(opts.get("solver") or {})
+    solver.setdefault("dt_out", opts["dt_out"])
+    i_ps = STATE_INDEX[model]["p_s"]
+    n = len(values)
+    out = {k: np.full(n, np.nan) for k in ("amplitude", "mean", "converged", "duration")}
+    z = seated = None
+    q_prev = None
+    for i, v in enumerate(values):
+        circuit = None
+        if circuit_dict is not None:
+            cd = dict(circuit_dict)
+            if is_circuit_axis(name):
+                cd[name] = float(v)
+            circuit = Circuit(**cd)
+        if name == AXIS_FLOW:
+            p, q = base, float(v)
+        else:
+            p, q = (base if is_circuit_axis(name) else base.replace(**{name: float(v)})), float(flow)
+        if z is None:                                  # the first point: its own equilibrium (simulate's default)
+            _, z, seated = _point(p, model, q, q, 0.0, min(1e-3, dwell), None, None, circuit, solver)
+            q_prev = q
+        z = z.copy()
+        z[i_ps] *= 1.0 + disturbance                   # the kick
+        r, z, seated = _point(p, model, q_prev, q, ramp, dwell, z, seated, circuit, solver)
+        pp, mean, pp_prev = _window_stats(r.t, r.p_s, window)
+        total = dwell
+        while not _settled(pp, pp_prev, mean, threshold, tol) and total + dwell <= max_dwell + 1e-12:
+            r, z, seated = _point(p, model, q, q, 0.0, dwell, z, seated, circuit, solver)
+            pp, mean, pp_prev = _window_stats(r.t, r.p_s, window)
+            total += dwell
+        out["amplitude"][i], out["mean"][i] = pp, mean
+        out["converged"][i] = float(_settled(pp, pp_prev, mean, threshold, tol))
+        out["duration"][i] = total
+        q_prev = q
+    return out
+
+
+# -- the linear boundary ----------------------------------------------------------------------
+def _min_damping(base, model, name, values, flow, circuit):
+    """Least damping ratio of the linear model at each value [-] (NaN where the main stage is seated)."""
+    values = np.atleast_1d(np.asarray(values, dtype=float))
+    if name == AXIS_FLOW:
+        r = evaluate_linear(base, flow=values, model=model, circuit=circuit)
+    elif is_circuit_axis(name):
+        import dataclasses
+        r = evaluate_linear(base, flow=np.full(values.shape, flow), model=model,
+                            circuit=dataclasses.replace(circuit, **{name: values}))
+    else:
+        r = evaluate_linear(ParameterBatch.from_base(base, **{name: values}), flow=flow, model=model,
+                            circuit=circuit)
+    return np.broadcast_to(np.asarray(r["min_damping"], dtype=float), values.shape).copy()
+
+
+def _linear_boundaries(base, model, name, values, flow, circuit, zeta):
+    """Values where ``zeta`` changes sign between grid points, refined by bisection [SI]."""
+    out = []
+    order = np.argsort(values)
+    v, z = values[order], zeta[order]
+    for k in range(len(v) - 1):
+        a, b, za, zb = v[k], v[k + 1], z[k], z[k + 1]
+        if not (np.isfinite(za) and np.isfinite(zb)) or np.sign(za) == np.sign(zb) or za == 0:
+            continue
+        for _ in range(40):                            # bisection to 1e-12 of the interval
+            m = 0.5 * (a + b)
+            zm = float(_min_damping(base, model, name, [m], flow, circuit)[0])
+            if not np.isfinite(zm):
+                break
+            if np.sign(zm) == np.sign(za):
+                a, za = m, zm
+            else:
+                b = m
+            if b - a <= 1e-9 * abs(v[k + 1] - v[k]):
+                break
+        out.append(float(0.5 * (a + b)))
+    return tuple(out)
+
+
+# -- the studies --------------------------------------------------------------------------------
+def _prepare(params, parameter, values, model, circuit, flow):
+    check_model(model)
+    base = resolve_params(params)
+    if values is None:
+        if parameter != AXIS_FLOW:
+            raise ParameterError(f"values: give the values of {parameter!r} to sweep")
+        values = default_flows(base, 12)
+    name, vals = axis_values(parameter, values, "parameter")
+    check_circuit_axes([name], circuit, option="parameter")
+    if circuit is not None and "circuit" not in inspect.signature(_simulate()).parameters:
+        raise ParameterError("circuit: this simulator models the isolated valve only (simulate has no circuit=)")
+    if model == "contrast" and name in ("d_r2", "l_r2"):
+        raise ReliefValveError(f"parameter: the contrast valve has no orifice R2, so sweeping {name} needs "
+                               f"model='original'")
+    if vals.size < 2:
+        raise ParameterError("values: a hysteresis sweep needs at least 2 values")
+    q = math.nan if name == AXIS_FLOW else float(resolve_flow(base, flow))
+    return base, name, vals, q
+
+
+def _simulate():
+    from .simulation import simulate
+    return simulate
+
+
+def _options(dwell, window, max_dwell, tol, threshold, disturbance, ramp, dt_out, sim_options):
+    window = dwell / 5 if window is None else float(window)
+    max_dwell = 4 * dwell if max_dwell is None else float(max_dwell)
+    for nm, v in (("dwell", dwell), ("window", window), ("dt_out", dt_out)):
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            raise ParameterError(f"{nm}: {v!r} must be a positive time in s")
+    if window > dwell / 2:
+        raise ParameterError(f"window: {window!r} s must be at most half the dwell ({dwell!r} s)")
+    if max_dwell < dwell:
+        raise ParameterError(f"max_dwell: {max_dwell!r} s must be at least the dwell ({dwell!r} s)")
+    for nm, v in (("tol", tol), ("threshold", threshold), ("disturbance", disturbance)):
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 <= v < 1):
+            raise ParameterError(f"{nm}: {v!r} must be a fraction in [0, 1)")
+    if not (math.isfinite(ramp) and 0 <= ramp < dwell):
+        raise ParameterError(f"ramp: {ramp!r} s must lie in [0, dwell)")
+    return {"dwell": float(dwell), "window": window, "max_dwell": max_dwell, "tol": float(tol),
+            "threshold": float(threshold), "disturbance": float(disturbance), "ramp": float(ramp),
+            "dt_out": float(dt_out), "solver": dict(sim_options or {})}
+
+
+def hysteresis_sweeps(cases, *, executor=None, client=None, progress: bool | None = None) -> list:
+    """Several hysteresis sweeps as one batch of tasks (two per sweep: the branches).
+
+    Parameters
+    ----------
+    cases : sequence of dict
+        Keyword arguments of :func:`hysteresis_sweep` per sweep (``params``,
+        ``parameter``, ``values``, ``model``, ``circuit``, ``flow``, ``dwell`` ... [SI]).
+    executor, client, progress
+        See :func:`reliefvalve_lti.parallel.run_tasks`.
+
+    Returns
+    -------
+    list of HysteresisResult
+        In the order of ``cases``.
+    """
+    import time
+    known = set(inspect.signature(hysteresis_sweep).parameters) - {"executor", "client", "progress"}
+    prepared, payloads = [], []
+    for j, case in enumerate(cases):
+        case = dict(case)
+        bad = set(case) - known
+        if bad:
+            raise ParameterError(f"cases[{j}]: unknown option {sorted(bad)[0]!r}")
+        d = {k: v.default for k, v in inspect.signature(hysteresis_sweep).parameters.items() if k in known}
+        d.update(case)
+        base, name, vals, q = _prepare(d["params"], d["parameter"], d["values"], d["model"], d["circuit"], d["flow"])
+        opts = _options(d["dwell"], d["window"], d["max_dwell"], d["tol"], d["threshold"], d["disturbance"],
+                        d["ramp"], d["dt_out"], d["sim_options"])
+        cdict = None if d["circuit"] is None else d["circuit"].to_dict()
+        prepared.append((base, name, vals, q, d, opts))
+        payloads += [(base, d["model"], name, vals, q, cdict, opts),
+                     (base, d["model"], name, vals[::-1].copy(), q, cdict, opts)]
+    start = time.perf_counter()
+    parts = run_tasks(_run_branch, payloads, executor=executor, client=client, progress=progress,
+                      desc="hysteresis branches")
+    wall = time.perf_counter() - start
+    results = []
+    for j, (base, name, vals, q, d, opts) in enumerate(prepared):
+        up, dn = parts[2 * j], {k: v[::-1] for k, v in parts[2 * j + 1].items()}
+        zeta = _min_damping(base, d["model"], name, vals, q, d["circuit"])
+        bounds = _linear_boundaries(base, d["model"], name, vals, q, d["circuit"], zeta)
+        results.append(HysteresisResult(
+            parameter=name, values=vals, amplitude_up=up["amplitude"], amplitude_down=dn["amplitude"],
+            mean_up=up["mean"], mean_down=dn["mean"], converged_up=up["converged"].astype(bool),
+            converged_down=dn["converged"].astype(bool), min_damping=zeta, linear_boundaries=bounds,
+            threshold=opts["threshold"], model=d["model"], params=base, flow=q, circuit=d["circuit"],
+            dwell=opts["dwell"], window=opts["window"], max_dwell=opts["max_dwell"],
+            disturbance=opts["disturbance"], wall_time=wall))
+    return results
+
+
+def hysteresis_sweep(params=None, *, parameter: str = "flow", values=None, model: str = "original", circuit=None,
+                     flow=None, dwell: float = DEFAULT_DWELL, window: float | None = None,
+                     max_dwell: float | None = None, tol: float = 0.1, threshold: float = DEFAULT_THRESHOLD,
+                     disturbance: float = DEFAULT_DISTURBANCE, ramp: float = 0.0, dt_out: float = 1e-5,
+                     sim_options: dict | None = None, executor=None, client=None,
+                     progress: bool | None = None) -> HysteresisResult:
+    """Sweep one parameter forward and back with continuation; measure the oscillation of ``p_s``.
+
+    Parameters
+    ----------
+    params : ValveParameters, optional
+        Default Table 3 (:func:`reliefvalve_lti.parameters.resolve_params`).
+    parameter : str
+        ``"flow"``, a field of :class:`~reliefvalve_lti.parameters.ValveParameters`
+        (``"d_r2"``...) or, with a circuit, ``"line_length"`` / ``"line_diameter"``.
+    values : array_like, optional
+        The values of the forward branch, in order (SI numbers or strings with units)
+        [SI unit of the parameter]; default for the flow 12 flows over the valve's range
+        (:func:`reliefvalve_lti.steady_state.default_flows`).
+    model : {"original", "contrast"}
+    circuit : Circuit, optional
+        The valve in its circuit (needs the simulator with the inlet line).
+    flow : float, optional
+        Flow of a sweep over a parameter [m^3/s]; default the operating flow.
+    dwell : float
+        Simulated time per point before the amplitude is measured [s]; default 0.1 s.
+    window : float, optional
+        Window of the peak-to-peak at the end of the dwell [s]; default ``dwell / 5``.
+    max_dwell : float, optional
+        Longest time per point while the amplitude still drifts [s]; default ``4 dwell``.
+    tol : float
+        Relative change of the peak-to-peak between two windows accepted as settled [-].
+    threshold : float
+        Relative peak-to-peak (to the mean ``p_s``) above which a point oscillates [-].
+    disturbance : float
+        Relative kick of ``p_s`` at the start of every point [-].
+    ramp : float
+        For a sweep of the flow: time over which the flow moves from one value to the
+        next at the start of a point [s] (0: a step).
+    dt_out : float
+        Output sampling of the simulations [s].
+    sim_options : dict, optional
+        Solver options of :func:`reliefvalve_lti.simulation.simulate`.
+    executor, client, progress
+        Where the two branches run (:func:`reliefvalve_lti.parallel.run_tasks`).
+
+    Returns
+    -------
+    HysteresisResult
+
+    Examples
+    --------
+    >>> r = hysteresis_sweep(parameter="d_r2", values=["0.3 mm", "0.25 mm"], dwell=0.02, executor="serial")
+    >>> r.verdict, round(r.linear_boundary * 1e3, 3)
+    ('no oscillation', 0.238)
+    """
+    case = {k: v for k, v in locals().items() if k not in ("executor", "client", "progress")}
+    return hysteresis_sweeps([case], executor=executor, client=client, progress=progress)[0]
