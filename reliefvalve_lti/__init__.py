@@ -40,6 +40,7 @@ _SUBMODULE_NAMES = {
     "stability_map": ["linear_stability_map", "LinearStabilityMap", "nonlinear_stability_map",
                       "NonlinearStabilityMap"],
     "sweep": ["parameter_sweep", "orifice_tradeoff", "SweepResult"],
+    "hysteresis": ["hysteresis_sweep", "hysteresis_sweeps", "HysteresisResult"],
     "recommend": ["recommend", "Recommendation", "OrificeChoice"],
     "uncertainty": ["uncertainty_study", "UncertaintyResult"],
     "modes": ["modes", "Modes", "participation_factors"],

@@ -61,16 +61,16 @@ from .study import AXIS_FLOW, axis_unit, axis_values, check_circuit_axes, is_cir
 __all__ = ["hysteresis_sweep", "hysteresis_sweeps", "HysteresisResult", "DEFAULT_DWELL", "DEFAULT_DISTURBANCE",
            "DEFAULT_THRESHOLD", "VERDICTS"]
 
-DEFAULT_DWELL = 0.1
-"""Dwell of every point of a sweep before its amplitude is measured [s] (about 90 periods of
+DEFAULT_DWELL = 0.2
+"""Dwell of every point of a sweep before its amplitude is measured [s] (about 180 periods of
 the least damped mode of Table 3, 0.89 kHz)."""
 
 DEFAULT_DISTURBANCE = 1e-5
 """Kick of ``p_s`` at the start of every point, relative to ``p_s`` [-] (230 Pa at 23 MPa)."""
 
-DEFAULT_THRESHOLD = 1e-4
+DEFAULT_THRESHOLD = 5e-5
 """Peak-to-peak of ``p_s`` above which a point oscillates, relative to its mean ``p_s`` [-]
-(2.3 kPa at 23 MPa; ten times the kick, far above what is left of a decayed kick)."""
+(1.2 kPa at 23 MPa: five times the kick, far above what is left of a decayed kick)."""
 
 VERDICTS = ("supercritical", "subcritical", "no oscillation", "always oscillating")
 """Verdicts of :class:`HysteresisResult`: onset and offset together (within the grid step),
@@ -492,7 +492,7 @@ def hysteresis_sweep(params=None, *, parameter: str = "flow", values=None, model
     flow : float, optional
         Flow of a sweep over a parameter [m^3/s]; default the operating flow.
     dwell : float
-        Simulated time per point before the amplitude is measured [s]; default 0.1 s.
+        Simulated time per point before the amplitude is measured [s]; default 0.2 s.
     window : float, optional
         Window of the peak-to-peak at the end of the dwell [s]; default ``dwell / 5``.
     max_dwell : float, optional
@@ -519,9 +519,9 @@ def hysteresis_sweep(params=None, *, parameter: str = "flow", values=None, model
 
     Examples
     --------
-    >>> r = hysteresis_sweep(parameter="d_r2", values=["0.3 mm", "0.25 mm"], dwell=0.02, executor="serial")
-    >>> r.verdict, round(r.linear_boundary * 1e3, 3)
-    ('no oscillation', 0.238)
+    >>> r = hysteresis_sweep(parameter="d_r2", values=["0.26 mm", "0.22 mm"], dwell=0.1, executor="serial")
+    >>> r.verdict, round(r.linear_boundary * 1e3, 3), r.onset == r.offset == 0.22e-3
+    ('supercritical', 0.24, True)
     """
     case = {k: v for k, v in locals().items() if k not in ("executor", "client", "progress")}
     return hysteresis_sweeps([case], executor=executor, client=client, progress=progress)[0]

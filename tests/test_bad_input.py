@@ -22,6 +22,7 @@ SUBCOMMANDS = {
     "map": ["map", "--x", "d_r2=0.5mm:1mm:3", "--y", "flow=30:90L/min:3"],
     "uncertainty": ["uncertainty", "--samples", "4"],
     "recommend": ["recommend", "--min-damping", "0.05", "--flow-range", "30:90L/min"],
+    "hysteresis": ["hysteresis", "--param", "d_r2=0.3mm:0.25mm:2", "--dwell", "0.02s"],
     "figures": ["figures", "--only", "core"],
     "circuit": ["circuit", "--line-length", "1 m"],
     "fit": ["fit", "trace.csv", "--out", "fitted.toml"],

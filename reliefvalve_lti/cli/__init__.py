@@ -32,7 +32,7 @@ COMMANDS = {
     "figures": "core",
     "loops": "frequency", "margins": "frequency", "condition": "frequency", "locus": "frequency",
     "simulate": "simulation",
-    "sweep": "design", "map": "design", "uncertainty": "design", "recommend": "design",
+    "sweep": "design", "map": "design", "uncertainty": "design", "recommend": "design", "hysteresis": "design",
     "circuit": "circuit", "fit": "calibration", "report": "report", "explore": "explore",
 }
 """Subcommand -> the module of :data:`MODULES` that registers it (a test checks the table

@@ -1,4 +1,4 @@
-"""Design-exploration subcommands: sweep, map, uncertainty, recommend.
+"""Design-exploration subcommands: sweep, map, uncertainty, recommend, hysteresis.
 
 Ranges are written ``NAME=A:B:N`` (``--x d_r2=0.3mm:2mm:100``, ``--y flow=10:120L/min:100``);
 append ``:log`` for geometric spacing (``--y V_A=10mL:5L:40:log``).  A unit written only
@@ -212,6 +212,39 @@ def register(sub, common):
                         "range A:B:N (0.5m:5m:10); the line's own modes stay lightly damped, so ask e.g. "
                         "--min-damping 0")
     p.set_defaults(func=cmd_recommend, circuit_ok=True)
+
+    p = sub.add_parser("hysteresis", parents=[common],
+                       help="onset of the oscillation and its hysteresis: sweep one parameter forward and back "
+                            "with continuation (simulator), supercritical or subcritical",
+                       description="Sweep one parameter (the flow, a valve parameter or, with a line, line_length) "
+                                   "through its values and back; every point starts from the final state of the "
+                                   "previous one, gets a small kick of p_s and dwells until the peak-to-peak of p_s "
+                                   "settles. Prints the amplitude on both branches, the onset (first oscillating "
+                                   "value going forward), the offset (last one coming back), the verdict "
+                                   "(supercritical: together within a grid step; subcritical: apart) and the linear "
+                                   "boundary (least damping ratio 0).")
+    p.add_argument("--param", metavar="NAME=A:B:N", default=None,
+                   help="swept quantity and values, in the order of the forward branch (A > B sweeps downwards), "
+                        "e.g. d_r2=0.26mm:0.21mm:11 or flow=10:120L/min:12 (default: the flow over the valve's "
+                        "range, 12 values); --flow is the flow of a parameter sweep")
+    p.add_argument("--dwell", metavar="T", default="0.2 s", help="simulated time per point (default 0.2 s)")
+    p.add_argument("--max-dwell", metavar="T", default=None,
+                   help="longest time per point while the amplitude drifts (default 4 x --dwell)")
+    p.add_argument("--threshold", metavar="R", default="5e-5",
+                   help="peak-to-peak of p_s, relative to p_s, above which a point oscillates (default 5e-5)")
+    p.add_argument("--disturbance", metavar="R", default="1e-5",
+                   help="kick of p_s at the start of every point, relative to p_s (default 1e-5)")
+    p.add_argument("--png", metavar="FILE", default=None, help="also draw the bifurcation diagram into a PNG file")
+    g = p.add_argument_group("study options")
+    g.add_argument("--model", choices=["original", "contrast"], default="original",
+                   help="original (with R2) or contrast (no R2) valve (default: original)")
+    g.add_argument("--csv", metavar="FILE", default=None, help="also write the results as CSV (SI units)")
+    g.add_argument("--executor", choices=["threads", "processes", "serial"], default="threads",
+                   help="where the two branches run (default: threads)")
+    g.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="run on a Dask cluster, e.g. tcp://10.0.0.5:8786 (needs dask.distributed)")
+    g.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_hysteresis, circuit_ok=True)
 
 
 # -- commands --------------------------------------------------------------------------------
@@ -461,3 +494,74 @@ def cmd_recommend(args):
 def _ripple_mpa(v):
     """A ripple [Pa] in MPa; below 1 kPa (decayed transients, numerical noise) as '< 0.001 MPa'."""
     return "< 0.001 MPa" if v < 1e3 else f"{to_mpa(v):.3g} MPa"
+
+
+def _fraction(option, text):
+    try:
+        v = float(text)
+    except (TypeError, ValueError):
+        raise CLIError(f"{option}: {text!r} is not a number (a fraction of p_s, e.g. 1e-4)") from None
+    if not (math.isfinite(v) and 0 <= v < 1):
+        raise CLIError(f"{option}: {text!r} must be a fraction in [0, 1)")
+    return v
+
+
+def _duration(option, text):
+    v = to_si(option, text, "s")
+    if not (math.isfinite(v) and 0 < v <= 100):
+        raise CLIError(f"{option}: {text!r} must be a positive time up to 100 s (e.g. '0.2 s')")
+    return v
+
+
+def _check_png(path):
+    """A ``--png`` file name ending in .png whose folder exists, checked before anything runs."""
+    import os
+    if not path.strip() or not path.lower().endswith(".png"):
+        raise CLIError(f"--png: {path!r} must be a file name ending in .png")
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder) or not os.access(folder, os.W_OK | os.X_OK):
+        raise CLIError(f"--png: folder {folder!r} does not exist or cannot be written")
+    if os.path.isdir(path):
+        raise CLIError(f"--png: {path!r} is a folder")
+
+
+def cmd_hysteresis(args):
+    line_axes = _line_axes(args.param)
+    params, flow = resolve(args, line_axes=line_axes)
+    name, values = ("flow", None) if args.param is None else parse_axis("--param", args.param, args.allow_implausible)
+    dwell = _duration("--dwell", args.dwell)
+    max_dwell = None if args.max_dwell is None else _duration("--max-dwell", args.max_dwell)
+    threshold = _fraction("--threshold", args.threshold)
+    disturbance = _fraction("--disturbance", args.disturbance)
+    if args.png:
+        _check_png(args.png)
+    from ..hysteresis import hysteresis_sweep
+    with _executor(args) as kw:
+        res = hysteresis_sweep(params, parameter=name, values=values, model=args.model, circuit=args.circuit,
+                               flow=flow, dwell=dwell, max_dwell=max_dwell, threshold=threshold,
+                               disturbance=disturbance, progress=False if args.quiet else None, **kw)
+    if args.csv:
+        res.to_csv(args.csv)
+    if args.png:
+        from ..plotting.design import save_hysteresis
+        save_hysteresis(res, args.png)
+    if args.json:
+        emit_json(res.to_dict())
+        return 0
+    if name == "flow":
+        head, shown = "flow [L/min]", [f"{to_lpm(v):.4g}" for v in res.values]
+    else:
+        from ..units import format_quantity
+        info = dict(CIRCUIT_AXES[name]) if is_circuit_axis(name) else parameter_info(name)
+        du = info["table_unit"] or info["unit"]
+        head, shown = f"{name} [{du}]", [format_quantity(v, info["unit"], du, digits=5).split(" ")[0]
+                                         for v in res.values]
+    rows = [[s, _fmt(a), "yes" if ou else "no", _fmt(b), "yes" if od else "no", _fmt(z)]
+            for s, a, ou, b, od, z in zip(shown, to_mpa(res.amplitude_up), res.oscillating_up,
+                                          to_mpa(res.amplitude_down), res.oscillating_down, res.min_damping)]
+    where = "" if args.circuit is None else f" behind a {describe_circuit(args.circuit, line_axes)}"
+    emit_table(rows, [head, "p-p forward [MPa]", "osc.", "p-p backward [MPa]", "osc.", "zeta_min"],
+               title=f"Hysteresis sweep of {name}, {args.model} valve{where}; forward in the order shown, "
+                     f"backward reversed")
+    print(res.summary())
+    return 0

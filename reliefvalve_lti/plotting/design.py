@@ -18,10 +18,10 @@ from matplotlib.patches import Patch
 from ._util import axes as _axes
 from .titles import case_title
 from ..parameters import parameter_info
-from ..units import ureg, to_lpm, to_mm
+from ..units import ureg, to_lpm, to_mm, to_mpa
 
 __all__ = ["plot_linear_map", "plot_nonlinear_map", "plot_stability_maps", "plot_tradeoff", "save_stability_maps",
-           "plot_recommendation", "plot_uncertainty", "display"]
+           "plot_recommendation", "plot_uncertainty", "plot_hysteresis", "save_hysteresis", "display"]
 
 _DISPLAY = {"m": "mm", "m**3": "mL", "m**3/s": "L/min", "Pa": "MPa", "s": "ms", "m**2": "mm**2",
             "kg": "g", "N/m": "N/mm"}
@@ -410,6 +410,60 @@ def save_stability_maps(linear, nonlinear, path, dpi: int = 110):
     from ..export import atomic_path
     axes, _ = plot_stability_maps(linear, nonlinear)
     fig = axes[0].figure
+    path = os.fspath(path)
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=dpi, format=(os.path.splitext(path)[1].lstrip(".") or "png"))
+    except OSError as exc:
+        from ..errors import OutputError
+        raise OutputError(f"--png: {path!r} cannot be written: {exc.strerror or exc}") from None
+    finally:
+        plt.close(fig)
+    return path
+
+
+def plot_hysteresis(res, ax=None, title: bool = True):
+    """The bifurcation diagram of a hysteresis sweep: peak-to-peak of ``p_s`` against the swept
+    parameter, forward branch (triangles pointing the way of the sweep) and backward branch, the
+    oscillation threshold and the linear boundary (``zeta_min = 0``) as a vertical line.
+
+    ``res`` is a :class:`reliefvalve_lti.hysteresis.HysteresisResult` (its ``parameter``,
+    ``unit``, ``values`` [SI], ``amplitude_up``/``amplitude_down`` [Pa], ``mean_up``,
+    ``threshold`` [-], ``linear_boundaries`` [SI], ``verdict``, ``summary()``).
+
+    Returns ``{"ax": Axes, "up": Line2D, "down": Line2D, "threshold": Line2D, "boundary": Line2D or None}``.
+    """
+    fig, ax = _axes(ax)
+    xv, xl = display(res.parameter, res.values, res.unit)
+    forward_up = bool(xv[-1] >= xv[0])
+    (up,) = ax.plot(xv, to_mpa(res.amplitude_up), color="C3", lw=1.5, marker=">" if forward_up else "<",
+                    ms=6, label="forward branch (values in order)")
+    (dn,) = ax.plot(xv, to_mpa(res.amplitude_down), color="C0", lw=1.2, ls="--",
+                    marker="<" if forward_up else ">", ms=6, mfc="none", label="backward branch (values reversed)")
+    (thr,) = ax.plot(xv, to_mpa(res.threshold * np.asarray(res.mean_up)), color="0.5", lw=0.8, ls=":",
+                     label=f"oscillation threshold ({res.threshold:g} of $p_s$)")
+    bl = None
+    for k, b in enumerate(res.linear_boundaries):
+        bv, _ = display(res.parameter, [b], res.unit)
+        bl_k = ax.axvline(float(bv[0]), color="k", lw=1.0, ls="-.",
+                          label="linear boundary $\\zeta_{min} = 0$" if k == 0 else None)
+        bl = bl if bl is not None else bl_k
+    ax.set_xlabel(xl)
+    ax.set_ylabel("peak-to-peak of $p_s$ [MPa]")
+    ax.set_ylim(bottom=0.0)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="best")
+    if title:
+        ax.set_title(f"onset of the oscillation: {res.verdict}", fontsize=10)
+    return {"ax": ax, "up": up, "down": dn, "threshold": thr, "boundary": bl}
+
+
+def save_hysteresis(res, path, dpi: int = 110):
+    """Draw :func:`plot_hysteresis` into an image file (atomic write); returns the path."""
+    import os
+    from ..export import atomic_path
+    drawn = plot_hysteresis(res)
+    fig = drawn["ax"].figure
     path = os.fspath(path)
     try:
         with atomic_path(path) as tmp:
