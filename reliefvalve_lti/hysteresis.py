@@ -20,12 +20,15 @@ simulation (:func:`reliefvalve_lti.simulation.simulate`, Eqs. 8-18):
   (continuation), receives a small kick of ``p_s`` (``disturbance`` times ``p_s``; the
   "noise" that lets an unstable equilibrium leave, too small to push a stable one into a
   large cycle) and dwells (criterion below);
-* the amplitude is the peak-to-peak of ``p_s`` over the last ``window`` of the dwell.
+* the amplitude is the peak-to-peak of ``p_s`` over the last ``window`` of the dwell, about its
+  least-squares straight line (the slow drift of the mean ``p_s`` after a change of the flow
+  is not counted).
 
-Dwell criterion: a point is simulated for ``dwell`` seconds; while the peak-to-peak of
-its last window differs from that of the window before by more than ``tol`` (relative)
-and is above the threshold, the run is extended by another ``dwell``, up to
-``max_dwell`` in total (a point that still drifts is flagged ``converged = False``).
+Dwell criterion: a point is simulated for ``dwell`` seconds; unless the peak-to-peak of its
+last three windows agree within ``tol`` (relative), or it is below the threshold and not
+growing (a decaying kick), the run is extended by another ``dwell``, up to ``max_dwell`` in
+total (a point that still drifts is flagged ``converged = False``; its trend, the ratio of the
+last two windows, tells a growing oscillation from a decaying one).
 
 The two branches are independent tasks (the backward branch starts from the
 equilibrium at its own first value, i.e. the last value of the forward branch, kicked
@@ -59,7 +62,7 @@ from .steady_state import default_flows, resolve_flow
 from .study import AXIS_FLOW, axis_unit, axis_values, check_circuit_axes, is_circuit_axis
 
 __all__ = ["hysteresis_sweep", "hysteresis_sweeps", "HysteresisResult", "DEFAULT_DWELL", "DEFAULT_DISTURBANCE",
-           "DEFAULT_THRESHOLD", "VERDICTS"]
+           "DEFAULT_THRESHOLD", "DEFAULT_TOL", "VERDICTS", "SIM_TOL"]
 
 DEFAULT_DWELL = 0.2
 """Dwell of every point of a sweep before its amplitude is measured [s] (about 180 periods of
@@ -71,6 +74,17 @@ DEFAULT_DISTURBANCE = 1e-5
 DEFAULT_THRESHOLD = 5e-5
 """Peak-to-peak of ``p_s`` above which a point oscillates, relative to its mean ``p_s`` [-]
 (1.2 kPa at 23 MPa: five times the kick, far above what is left of a decayed kick)."""
+
+DEFAULT_TOL = 0.03
+"""Relative change of the peak-to-peak between the last two windows accepted as settled [-].
+Near the boundary the cycle is approached slowly (Table 3, ``d_r2`` = 0.2375 mm: 2929, 2614,
+2567, 2559 Pa in successive 50 ms windows), so a loose tolerance stops early."""
+
+SIM_TOL = 1e-8
+"""Default ``rtol`` and ``atol`` of the simulations of a sweep [-].  The simulator's default
+(1e-6, ``atol`` relative to 10 MPa) damps an oscillation of a few tens of Pa numerically (a
+1e-6 kick of Table 3 with ``d_1`` = 9.4 mm, linearly unstable, decays at 1e-6 and grows to the
+26 kPa cycle at 1e-8 and 1e-9), which would hide the onset."""
 
 VERDICTS = ("supercritical", "subcritical", "no oscillation", "always oscillating")
 """Verdicts of :class:`HysteresisResult`: onset and offset together (within the grid step),
@@ -94,6 +108,9 @@ class HysteresisResult:
         Mean ``p_s`` over that window [Pa].
     converged_up, converged_down : ndarray of bool, shape (n,)
         Whether the dwell criterion was met at each point.
+    trend_up, trend_down : ndarray, shape (n,)
+        Peak-to-peak of the last window over that of the window before [-] (> 1 growing,
+        < 1 decaying).
     min_damping : ndarray, shape (n,)
         Least damping ratio of the linear model at each value [-] (NaN where the main stage is seated).
     linear_boundaries : tuple of float
@@ -105,8 +122,8 @@ class HysteresisResult:
     flow : float
         Flow of a sweep over a parameter [m^3/s] (NaN for a sweep of the flow).
     circuit : Circuit or None
-    dwell, window, max_dwell, disturbance : float
-        Settings of the run [s, s, s, -].
+    dwell, window, max_dwell, disturbance, tol : float
+        Settings of the run [s, s, s, -, -].
     wall_time : float
         Wall-clock time of the simulations [s].
     """
@@ -119,6 +136,8 @@ class HysteresisResult:
     mean_down: np.ndarray
     converged_up: np.ndarray
     converged_down: np.ndarray
+    trend_up: np.ndarray
+    trend_down: np.ndarray
     min_damping: np.ndarray
     linear_boundaries: tuple
     threshold: float = DEFAULT_THRESHOLD
@@ -130,6 +149,7 @@ class HysteresisResult:
     window: float = DEFAULT_DWELL / 5
     max_dwell: float = 4 * DEFAULT_DWELL
     disturbance: float = DEFAULT_DISTURBANCE
+    tol: float = 0.03
     wall_time: float = math.nan
 
     # -- derived ---------------------------------------------------------------------------
@@ -138,27 +158,44 @@ class HysteresisResult:
         """SI unit of the swept quantity."""
         return axis_unit(self.parameter)
 
+    def _oscillating(self, amp, mean, trend):
+        tol = self.tol
+        above = (amp > self.threshold * mean) & ~(trend < 1.0 - tol)     # sustained, not a decaying transient
+        growing = (trend > 1.0 + tol) & (amp > 1e-3 * self.threshold * mean)   # still growing: unstable
+        return above | growing
+
     @property
     def oscillating_up(self) -> np.ndarray:
-        """Points of the forward branch above the threshold (bool, shape (n,))."""
-        return self.amplitude_up > self.threshold * self.mean_up
+        """Points of the forward branch that oscillate (bool, shape (n,)): peak-to-peak above the
+        threshold and not decaying, or still growing at the end of the dwell."""
+        return self._oscillating(self.amplitude_up, self.mean_up, self.trend_up)
 
     @property
     def oscillating_down(self) -> np.ndarray:
-        """Points of the backward branch above the threshold (bool, shape (n,))."""
-        return self.amplitude_down > self.threshold * self.mean_down
+        """Points of the backward branch that oscillate (bool, shape (n,)), as :attr:`oscillating_up`."""
+        return self._oscillating(self.amplitude_down, self.mean_down, self.trend_down)
+
+    @property
+    def _i_onset(self):
+        k = np.nonzero(self.oscillating_up)[0]
+        return int(k[0]) if k.size else None
+
+    @property
+    def _i_offset(self):
+        k = np.nonzero(self.oscillating_down)[0]
+        return int(k[0]) if k.size else None
 
     @property
     def onset(self) -> float:
         """First value of the forward branch that oscillates [SI] (NaN if none)."""
-        k = np.nonzero(self.oscillating_up)[0]
-        return float(self.values[k[0]]) if k.size else math.nan
+        i = self._i_onset
+        return math.nan if i is None else float(self.values[i])
 
     @property
     def offset(self) -> float:
         """Last value of the backward branch that still oscillates [SI] (NaN if none)."""
-        k = np.nonzero(self.oscillating_down)[0]
-        return float(self.values[k[0]]) if k.size else math.nan
+        i = self._i_offset
+        return math.nan if i is None else float(self.values[i])
 
     @property
     def step(self) -> float:
@@ -167,8 +204,12 @@ class HysteresisResult:
 
     @property
     def width(self) -> float:
-        """Width of the hysteresis ``|onset - offset|`` [SI] (NaN without oscillation)."""
-        return abs(self.onset - self.offset)
+        """Width of the hysteresis [SI]: ``|onset - offset|`` when the backward branch still
+        oscillates at values before the onset, else 0 (NaN when a branch never oscillates)."""
+        i, j = self._i_onset, self._i_offset
+        if i is None or j is None:
+            return math.nan
+        return abs(float(self.values[i] - self.values[j])) if j < i else 0.0
 
     @property
     def linear_boundary(self) -> float:
@@ -181,15 +222,28 @@ class HysteresisResult:
 
     @property
     def verdict(self) -> str:
-        """One of :data:`VERDICTS`: onset and offset within one grid step is supercritical,
-        farther apart subcritical."""
-        if not (self.oscillating_up.any() or self.oscillating_down.any()):
+        """One of :data:`VERDICTS`.  ``"supercritical"``: the oscillation starts and stops at
+        the same grid value (onset = offset, within the grid step); ``"subcritical"``: the
+        backward branch still oscillates at one value or more where the forward branch did not
+        (a hysteresis of :attr:`width`), or only the backward branch oscillates (the
+        equilibrium is stable over the whole grid but a large oscillation survives)."""
+        up, dn = self.oscillating_up, self.oscillating_down
+        if not (up.any() or dn.any()):
             return "no oscillation"
-        if self.oscillating_up.all() and self.oscillating_down.all():
+        if up.all() and dn.all():
             return "always oscillating"
-        if math.isnan(self.onset) or math.isnan(self.offset):
+        if not up.any() and dn.any():
             return "subcritical"
-        return "supercritical" if self.width <= 1.0001 * self.step else "subcritical"
+        return "subcritical" if self.width > 0 else "supercritical"
+
+    @property
+    def amplitude_at_offset(self) -> float:
+        """Peak-to-peak at the offset over the largest of the backward branch [-]: small for a
+        soft (supercritical) onset on a fine grid, near 1 for a jump (NaN without offset)."""
+        j = self._i_offset
+        if j is None:
+            return math.nan
+        return float(self.amplitude_down[j] / np.max(self.amplitude_down))
 
     # -- output ----------------------------------------------------------------------------
     def _fmt(self, v) -> str:
@@ -206,7 +260,9 @@ class HysteresisResult:
         """One line: the verdict with the onset, offset, width and linear boundary."""
         from .units import to_mpa
         amp = max(np.nanmax(self.amplitude_up), np.nanmax(self.amplitude_down))
-        return (f"{self.parameter}: {self.verdict}; onset {self._fmt(self.onset)}, offset {self._fmt(self.offset)}, "
+        j = self._i_offset
+        z_off = f" (zeta_min there {self.min_damping[j]:+.3g})" if j is not None else ""
+        return (f"{self.parameter}: {self.verdict}; onset {self._fmt(self.onset)}, offset {self._fmt(self.offset)}{z_off}, "
                 f"width {self._fmt(self.width) if not math.isnan(self.width) else 'none'} (grid step "
                 f"{self._fmt(self.step)}); linear boundary {self._fmt(self.linear_boundary)}; largest "
                 f"peak-to-peak {to_mpa(amp):.3g} MPa")
@@ -220,13 +276,15 @@ class HysteresisResult:
              "amplitude_up": self.amplitude_up.tolist(), "amplitude_down": self.amplitude_down.tolist(),
              "mean_up": self.mean_up.tolist(), "mean_down": self.mean_down.tolist(),
              "converged_up": self.converged_up.tolist(), "converged_down": self.converged_down.tolist(),
+             "trend_up": self.trend_up.tolist(), "trend_down": self.trend_down.tolist(),
+             "oscillating_up": self.oscillating_up.tolist(), "oscillating_down": self.oscillating_down.tolist(),
              "min_damping": [num(v) for v in self.min_damping],
              "onset": num(self.onset), "offset": num(self.offset), "width": num(self.width),
-             "step": num(self.step), "verdict": self.verdict,
+             "step": num(self.step), "verdict": self.verdict, "amplitude_at_offset": num(self.amplitude_at_offset),
              "linear_boundary": num(self.linear_boundary),
              "linear_boundaries": [float(b) for b in self.linear_boundaries],
              "threshold": self.threshold, "flow": num(self.flow), "dwell": self.dwell, "window": self.window,
-             "max_dwell": self.max_dwell, "disturbance": self.disturbance,
+             "max_dwell": self.max_dwell, "disturbance": self.disturbance, "tol": self.tol,
              "parameters": {k: v[0] for k, v in self.params.differences().items()},
              "units": {"amplitude": "Pa", "mean": "Pa", "min_damping": "-", "flow": "m^3/s"}}
         if self.circuit is not None:
@@ -240,6 +298,9 @@ class HysteresisResult:
                                 "mean_up [Pa]": self.mean_up, "mean_down [Pa]": self.mean_down,
                                 "converged_up": self.converged_up.astype(int),
                                 "converged_down": self.converged_down.astype(int),
+                                "trend_up [-]": self.trend_up, "trend_down [-]": self.trend_down,
+                                "oscillating_up": self.oscillating_up.astype(int),
+                                "oscillating_down": self.oscillating_down.astype(int),
                                 "min_damping [-]": self.min_damping})
 
     def plot(self, ax=None, **kw):
@@ -269,21 +330,35 @@ def _point(p, model, q_from, q_to, ramp, duration, z, seated, circuit, solver):
     return r, zf, (None if sf is None else tuple(bool(s) for s in sf))
 
 
+def _ptp_detrended(t, x):
+    """Peak-to-peak of ``x`` about its least-squares straight line (a slow drift of the mean
+    ``p_s`` after a change of the flow is not an oscillation)."""
+    if x.size < 3:
+        return float(np.ptp(x))
+    tc = t - t.mean()
+    slope = float(np.dot(tc, x - x.mean()) / np.dot(tc, tc))
+    return float(np.ptp(x - slope * tc))
+
+
 def _window_stats(t, ps, window):
-    """Peak-to-peak and mean of ``ps`` over the last ``window`` and p-p of the window before."""
+    """Peak-to-peak (detrended) and mean of ``ps`` over the last ``window``, and the
+    peak-to-peak of the two windows before ``(pp, mean, (pp_1, pp_2))`` (NaN where the run is
+    shorter)."""
     last = t >= t[-1] - window
-    prev = (t >= t[-1] - 2 * window) & ~last
-    w = ps[last]
-    pp_prev = float(np.ptp(ps[prev])) if prev.any() else math.nan
-    return float(np.ptp(w)), float(np.mean(w)), pp_prev
+    prev = []
+    for k in (1, 2):
+        sel = (t >= t[-1] - (k + 1) * window) & (t < t[-1] - k * window)
+        prev.append(_ptp_detrended(t[sel], ps[sel]) if np.count_nonzero(sel) > 2 else math.nan)
+    return _ptp_detrended(t[last], ps[last]), float(np.mean(ps[last])), tuple(prev)
 
 
 def _settled(pp, pp_prev, mean, threshold, tol):
-    """The dwell criterion: the peak-to-peak of the last two windows agree within ``tol``, or it
-    is below the threshold and not growing (a decaying kick)."""
-    if abs(pp - pp_prev) <= tol * pp:
+    """The dwell criterion: the peak-to-peak of the last three windows agree within ``tol`` (two
+    windows could agree by chance at a turn of a transient's envelope), or it is below the
+    threshold and not growing (a decaying kick)."""
+    if all(abs(pp - q) <= tol * pp for q in pp_prev):
         return True
-    return pp <= threshold * mean and pp <= (1.0 + tol) * pp_prev
+    return pp <= threshold * mean and pp <= (1.0 + tol) * pp_prev[0]
 
 
 def _run_branch(payload):
@@ -296,7 +371,7 @@ def _run_branch(payload):
     solver.setdefault("dt_out", opts["dt_out"])
     i_ps = STATE_INDEX[model]["p_s"]
     n = len(values)
-    out = {k: np.full(n, np.nan) for k in ("amplitude", "mean", "converged", "duration")}
+    out = {k: np.full(n, np.nan) for k in ("amplitude", "mean", "converged", "duration", "trend")}
     z = seated = None
     q_prev = None
     for i, v in enumerate(values):
@@ -325,6 +400,7 @@ def _run_branch(payload):
         out["amplitude"][i], out["mean"][i] = pp, mean
         out["converged"][i] = float(_settled(pp, pp_prev, mean, threshold, tol))
         out["duration"][i] = total
+        out["trend"][i] = pp / pp_prev[0] if pp_prev[0] > 0 else 1.0
         q_prev = q
     return out
 
@@ -401,8 +477,8 @@ def _options(dwell, window, max_dwell, tol, threshold, disturbance, ramp, dt_out
     for nm, v in (("dwell", dwell), ("window", window), ("dt_out", dt_out)):
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
             raise ParameterError(f"{nm}: {v!r} must be a positive time in s")
-    if window > dwell / 2:
-        raise ParameterError(f"window: {window!r} s must be at most half the dwell ({dwell!r} s)")
+    if window > dwell / 3:
+        raise ParameterError(f"window: {window!r} s must be at most a third of the dwell ({dwell!r} s)")
     if max_dwell < dwell:
         raise ParameterError(f"max_dwell: {max_dwell!r} s must be at least the dwell ({dwell!r} s)")
     for nm, v in (("tol", tol), ("threshold", threshold), ("disturbance", disturbance)):
@@ -412,7 +488,7 @@ def _options(dwell, window, max_dwell, tol, threshold, disturbance, ramp, dt_out
         raise ParameterError(f"ramp: {ramp!r} s must lie in [0, dwell)")
     return {"dwell": float(dwell), "window": window, "max_dwell": max_dwell, "tol": float(tol),
             "threshold": float(threshold), "disturbance": float(disturbance), "ramp": float(ramp),
-            "dt_out": float(dt_out), "solver": dict(sim_options or {})}
+            "dt_out": float(dt_out), "solver": {"rtol": SIM_TOL, "atol": SIM_TOL, **dict(sim_options or {})}}
 
 
 def hysteresis_sweeps(cases, *, executor=None, client=None, progress: bool | None = None) -> list:
@@ -460,16 +536,16 @@ def hysteresis_sweeps(cases, *, executor=None, client=None, progress: bool | Non
         results.append(HysteresisResult(
             parameter=name, values=vals, amplitude_up=up["amplitude"], amplitude_down=dn["amplitude"],
             mean_up=up["mean"], mean_down=dn["mean"], converged_up=up["converged"].astype(bool),
-            converged_down=dn["converged"].astype(bool), min_damping=zeta, linear_boundaries=bounds,
+            converged_down=dn["converged"].astype(bool), trend_up=up["trend"], trend_down=dn["trend"], min_damping=zeta, linear_boundaries=bounds,
             threshold=opts["threshold"], model=d["model"], params=base, flow=q, circuit=d["circuit"],
             dwell=opts["dwell"], window=opts["window"], max_dwell=opts["max_dwell"],
-            disturbance=opts["disturbance"], wall_time=wall))
+            disturbance=opts["disturbance"], tol=opts["tol"], wall_time=wall))
     return results
 
 
 def hysteresis_sweep(params=None, *, parameter: str = "flow", values=None, model: str = "original", circuit=None,
                      flow=None, dwell: float = DEFAULT_DWELL, window: float | None = None,
-                     max_dwell: float | None = None, tol: float = 0.1, threshold: float = DEFAULT_THRESHOLD,
+                     max_dwell: float | None = None, tol: float = DEFAULT_TOL, threshold: float = DEFAULT_THRESHOLD,
                      disturbance: float = DEFAULT_DISTURBANCE, ramp: float = 0.0, dt_out: float = 1e-5,
                      sim_options: dict | None = None, executor=None, client=None,
                      progress: bool | None = None) -> HysteresisResult:
@@ -498,7 +574,8 @@ def hysteresis_sweep(params=None, *, parameter: str = "flow", values=None, model
     max_dwell : float, optional
         Longest time per point while the amplitude still drifts [s]; default ``4 dwell``.
     tol : float
-        Relative change of the peak-to-peak between two windows accepted as settled [-].
+        Relative change of the peak-to-peak between two windows accepted as settled [-];
+        default :data:`DEFAULT_TOL`.
     threshold : float
         Relative peak-to-peak (to the mean ``p_s``) above which a point oscillates [-].
     disturbance : float
@@ -509,7 +586,8 @@ def hysteresis_sweep(params=None, *, parameter: str = "flow", values=None, model
     dt_out : float
         Output sampling of the simulations [s].
     sim_options : dict, optional
-        Solver options of :func:`reliefvalve_lti.simulation.simulate`.
+        Solver options of :func:`reliefvalve_lti.simulation.simulate` (default ``rtol = atol =``
+        :data:`SIM_TOL`).
     executor, client, progress
         Where the two branches run (:func:`reliefvalve_lti.parallel.run_tasks`).
 

@@ -1,0 +1,157 @@
+"""The onset of the oscillation and its hysteresis (reliefvalve_lti.hysteresis): a supercritical
+and a subcritical case of the simulated valve (Eqs. 8-18), measured against the linear boundary
+(least damping ratio of the poles of Eqs. 19-27 crossing 0), the exports, the figure and the CLI.
+
+Cases (found with the simulator, numbers in docs/design.md, "Onset and hysteresis of the oscillation"):
+
+* supercritical: Table 3, original valve, 90 L/min, the orifice d_r2 swept down 0.2475 -> 0.2175 mm
+  (linear boundary 0.2399 mm, the pilot mode at 1.45 kHz): the oscillation starts and stops at the
+  same grid value and grows from zero (amplitude^2 roughly linear in the distance to the boundary);
+* subcritical: Table 3 with the main seat diameter d_1 swept down 10.0 -> 9.4 mm (linear boundary
+  9.705 mm, the pilot mode at 1.5 kHz): once oscillating (the pilot poppet hitting its seat every
+  cycle) the valve keeps a 28 kPa peak-to-peak oscillation at d_1 = 9.8 mm, where the linear model
+  is stable (zeta_min = +0.0073).
+"""
+import json
+
+import numpy as np
+import pytest
+
+from reliefvalve_lti import hysteresis_sweep, HysteresisResult
+from reliefvalve_lti.errors import ParameterError, ReliefValveError
+from reliefvalve_lti.linear_model import poles
+from reliefvalve_lti.lti import damping_ratio
+from reliefvalve_lti.parameters import ValveParameters
+from reliefvalve_lti.units import from_lpm
+
+D_R2 = np.linspace(0.2475e-3, 0.2175e-3, 7)          # step 0.005 mm, no grid value at the boundary
+D_1 = np.linspace(10.0e-3, 9.4e-3, 7)                # step 0.1 mm
+
+
+@pytest.fixture(scope="module")
+def supercritical():
+    return hysteresis_sweep(parameter="d_r2", values=D_R2, model="original")
+
+
+@pytest.fixture(scope="module")
+def subcritical():
+    return hysteresis_sweep(parameter="d_1", values=D_1, model="original")
+
+
+def _zeta(**change):
+    p = ValveParameters().replace(**change)
+    return float(np.min(damping_ratio(poles(p, flow=from_lpm(90), model="original"))))
+
+
+@pytest.mark.slow
+def test_supercritical_onset_equals_offset_at_the_linear_boundary(supercritical):
+    r = supercritical
+    assert r.verdict == "supercritical"
+    assert r.onset == r.offset == pytest.approx(0.2375e-3)
+    assert r.width == 0.0
+    # the linear boundary: zeta_min of the poles (Eqs. 19-27) changes sign there
+    b = r.linear_boundary
+    assert b == pytest.approx(0.2399e-3, abs=1e-7)
+    assert _zeta(d_r2=b - 1e-8) < 0 < _zeta(d_r2=b + 1e-8)
+    assert abs(r.onset - b) < r.step
+    np.testing.assert_allclose(r.min_damping, [_zeta(d_r2=v) for v in D_R2], rtol=1e-9)
+    # both branches agree at every value (no hysteresis), within 12 % where they oscillate
+    np.testing.assert_array_equal(r.oscillating_up, r.oscillating_down)
+    osc = r.oscillating_up
+    np.testing.assert_allclose(r.amplitude_up[osc], r.amplitude_down[osc], rtol=0.12)
+
+
+@pytest.mark.slow
+def test_supercritical_amplitude_grows_from_zero(supercritical):
+    """Soft onset (Hopf normal form: amplitude^2 proportional to the distance past the boundary):
+    the line of amplitude^2 through the two oscillating values next to the boundary meets zero
+    within a fifth of a grid step of the linear boundary; the amplitude there is about half the
+    largest (2.6 against 4.7 kPa), not the full cycle at once."""
+    r = supercritical
+    i = int(np.nonzero(r.oscillating_up)[0][0])
+    v1, v2 = r.values[i], r.values[i + 1]
+    a1, a2 = r.amplitude_up[i] ** 2, r.amplitude_up[i + 1] ** 2
+    v0 = v1 + (v1 - v2) * a1 / (a2 - a1)             # amplitude^2 = 0
+    assert abs(v0 - r.linear_boundary) < 0.2 * r.step
+    assert 1.5e3 < r.amplitude_up[i] < 0.7 * np.max(r.amplitude_up)
+    assert 3e3 < np.max(r.amplitude_up) < 6e3          # a few kPa at 23 MPa: the pilot mode, no seat impacts
+    assert r.amplitude_at_offset < 0.7
+
+
+@pytest.mark.slow
+def test_subcritical_hysteresis_beyond_the_linear_boundary(subcritical):
+    r = subcritical
+    assert r.verdict == "subcritical"
+    assert r.linear_boundary == pytest.approx(9.705e-3, abs=1e-6)
+    assert r.onset == pytest.approx(9.7e-3)            # first value past the boundary (still growing there)
+    assert r.offset == pytest.approx(9.8e-3)            # the oscillation survives where the equilibrium is stable
+    assert r.width > r.step * 0.99 and r.width == pytest.approx(0.1e-3)
+    j = int(np.argmin(np.abs(r.values - r.offset)))
+    assert r.min_damping[j] == pytest.approx(_zeta(d_1=9.8e-3)) and r.min_damping[j] > 0.005
+    assert not r.oscillating_up[j] and r.oscillating_down[j]
+    assert r.amplitude_up[j] < 10.0 and r.amplitude_down[j] > 2e4   # kick decayed vs. a 28 kPa cycle
+    # a hard onset: the cycle appears at (nearly) full size
+    assert r.amplitude_at_offset > 0.9
+
+
+def test_bifurcation_diagram_draws_both_branches_and_the_boundary(supercritical):
+    d = supercritical.plot()
+    np.testing.assert_allclose(d["up"].get_xdata(), D_R2 * 1e3)
+    np.testing.assert_allclose(d["up"].get_ydata(), supercritical.amplitude_up / 1e6)
+    np.testing.assert_allclose(d["down"].get_ydata(), supercritical.amplitude_down / 1e6)
+    assert d["boundary"].get_xdata()[0] == pytest.approx(supercritical.linear_boundary * 1e3)
+    assert "[mm]" in d["ax"].get_xlabel() and "MPa" in d["ax"].get_ylabel()
+    assert "supercritical" in d["ax"].get_title()
+
+
+def test_exports_and_summary(supercritical, tmp_path):
+    r = supercritical
+    d = json.loads(json.dumps(r.to_dict()))
+    assert d["verdict"] == "supercritical" and d["onset"] == pytest.approx(0.2375e-3)
+    assert d["linear_boundary"] == pytest.approx(r.linear_boundary)
+    assert d["amplitude_up"] == pytest.approx(r.amplitude_up.tolist())
+    text = r.to_csv(tmp_path / "h.csv")
+    assert (tmp_path / "h.csv").read_text() == text
+    lines = text.splitlines()
+    assert lines[0].startswith("d_r2 [m],amplitude_up [Pa],amplitude_down [Pa]") and len(lines) == 8
+    assert float(lines[3].split(",")[1]) == pytest.approx(r.amplitude_up[2])
+    s = r.summary()
+    assert s.startswith("d_r2: supercritical; onset 0.2375 mm, offset 0.2375 mm") and "0.2399 mm" in s
+
+
+def test_stable_everywhere_and_bad_input():
+    r = hysteresis_sweep(parameter="flow", values=["60 L/min", "90 L/min"], ramp=0.02, executor="serial")
+    assert isinstance(r, HysteresisResult)
+    assert r.verdict == "no oscillation" and np.isnan(r.onset) and r.linear_boundaries == ()
+    assert np.all(r.min_damping > 0.1)                # Table 3 is well damped (zeta_min 0.107 at 90 L/min)
+    assert np.all(r.amplitude_up < 50.0) and np.isnan(r.flow)
+    with pytest.raises(ParameterError, match="give the values"):
+        hysteresis_sweep(parameter="d_r2")
+    with pytest.raises(ParameterError, match="at least 2 values"):
+        hysteresis_sweep(parameter="d_r2", values=[0.8e-3])
+    with pytest.raises(ReliefValveError, match="no orifice R2"):
+        hysteresis_sweep(parameter="d_r2", values=[0.8e-3, 0.7e-3], model="contrast")
+    with pytest.raises(ParameterError, match="line_length needs circuit"):
+        hysteresis_sweep(parameter="line_length", values=[1.0, 2.0])
+    with pytest.raises(ParameterError, match="dwell"):
+        hysteresis_sweep(parameter="d_r2", values=[0.8e-3, 0.7e-3], dwell=-1.0)
+    with pytest.raises(ParameterError, match="threshold"):
+        hysteresis_sweep(parameter="d_r2", values=[0.8e-3, 0.7e-3], threshold=2.0)
+
+
+def test_cli_table_verdict_json_csv_png(tmp_path, capsys):
+    from reliefvalve_lti.cli import main
+    argv = ["hysteresis", "--param", "d_r2=0.26mm:0.22mm:2", "--dwell", "0.1 s", "--executor", "serial"]
+    assert main(argv + ["--csv", str(tmp_path / "h.csv"), "--png", str(tmp_path / "h.png")]) == 0
+    out = capsys.readouterr().out
+    assert "d_r2 [mm]" in out and out.strip().splitlines()[-1].startswith("d_r2: supercritical; onset 0.22 mm")
+    assert (tmp_path / "h.csv").read_text().startswith("d_r2 [m],")
+    assert (tmp_path / "h.png").read_bytes()[:4] == b"\x89PNG"
+    assert main(argv + ["--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["verdict"] == "supercritical" and d["linear_boundary"] == pytest.approx(0.2399e-3, abs=1e-7)
+    for bad, needle in ((["--dwell", "-1s"], "--dwell"), (["--threshold", "x"], "--threshold"),
+                        (["--png", str(tmp_path / "h.txt")], "--png")):
+        assert main(["hysteresis", "--param", "d_r2=0.26mm:0.22mm:2"] + bad) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and needle in err
