@@ -466,6 +466,25 @@ def _prepare(params, parameter, values, model, circuit, flow):
     return base, name, vals, q
 
 
+def _line_order(base, name, values, flow, circuit, solver):
+    """One modal order of the line for the whole sweep (the largest that
+    :func:`reliefvalve_lti.line.modal_line` chooses over the values), so that every point has
+    the same state vector and the line's modal states carry over from point to point."""
+    import dataclasses
+    from .line import modal_line
+    kw = {k: solver[s] for k, s in (("band", "line_band"), ("tol", "line_tol")) if solver.get(s) is not None}
+    orders = []
+    for v in values:
+        c, q = circuit, flow
+        if name == AXIS_FLOW:
+            q = float(v)
+        elif is_circuit_axis(name):
+            c = dataclasses.replace(circuit, **{name: float(v)})
+        p = base if (name == AXIS_FLOW or is_circuit_axis(name)) else base.replace(**{name: float(v)})
+        orders.append(int(np.max(modal_line(p, circuit=c, flow=q, **kw).orders)))
+    return max(orders)
+
+
 def _simulate():
     from .simulation import simulate
     return simulate
@@ -521,6 +540,8 @@ def hysteresis_sweeps(cases, *, executor=None, client=None, progress: bool | Non
         opts = _options(d["dwell"], d["window"], d["max_dwell"], d["tol"], d["threshold"], d["disturbance"],
                         d["ramp"], d["dt_out"], d["sim_options"])
         cdict = None if d["circuit"] is None else d["circuit"].to_dict()
+        if d["circuit"] is not None and opts["solver"].get("line_order") is None:
+            opts["solver"]["line_order"] = _line_order(base, name, vals, q, d["circuit"], opts["solver"])
         prepared.append((base, name, vals, q, d, opts))
         payloads += [(base, d["model"], name, vals, q, cdict, opts),
                      (base, d["model"], name, vals[::-1].copy(), q, cdict, opts)]
@@ -564,7 +585,11 @@ def hysteresis_sweep(params=None, *, parameter: str = "flow", values=None, model
         (:func:`reliefvalve_lti.steady_state.default_flows`).
     model : {"original", "contrast"}
     circuit : Circuit, optional
-        The valve in its circuit (needs the simulator with the inlet line).
+        The valve in its circuit (:class:`reliefvalve_lti.circuit.Circuit`): the simulator with
+        the inlet line as modal states (``params.V_A`` is then the valve's own chamber).  Every
+        point uses the same modal order (the largest chosen over the sweep, unless
+        ``sim_options`` gives ``line_order``), so the line's modal states carry over with the
+        valve's; the line is linearised at each point's flow.
     flow : float, optional
         Flow of a sweep over a parameter [m^3/s]; default the operating flow.
     dwell : float
