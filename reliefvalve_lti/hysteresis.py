@@ -86,9 +86,10 @@ SIM_TOL = 1e-8
 1e-6 kick of Table 3 with ``d_1`` = 9.4 mm, linearly unstable, decays at 1e-6 and grows to the
 26 kPa cycle at 1e-8 and 1e-9), which would hide the onset."""
 
-VERDICTS = ("supercritical", "subcritical", "no oscillation", "always oscillating")
+VERDICTS = ("supercritical", "subcritical", "undetermined", "no oscillation", "always oscillating")
 """Verdicts of :class:`HysteresisResult`: onset and offset together (within the grid step),
-apart (hysteresis), no point oscillates, or every point oscillates on both branches."""
+apart (hysteresis), apart only at values too close to the linear boundary to tell, no point
+oscillates, or every point oscillates on both branches."""
 
 
 @dataclass
@@ -113,6 +114,8 @@ class HysteresisResult:
         < 1 decaying).
     min_damping : ndarray, shape (n,)
         Least damping ratio of the linear model at each value [-] (NaN where the main stage is seated).
+    least_damped_frequency : ndarray, shape (n,)
+        ``|p|`` of the least damped pole [rad/s].
     linear_boundaries : tuple of float
         Values where ``min_damping`` crosses 0 [SI unit of :attr:`unit`].
     threshold : float
@@ -139,6 +142,7 @@ class HysteresisResult:
     trend_up: np.ndarray
     trend_down: np.ndarray
     min_damping: np.ndarray
+    least_damped_frequency: np.ndarray
     linear_boundaries: tuple
     threshold: float = DEFAULT_THRESHOLD
     model: str = "original"
@@ -221,20 +225,38 @@ class HysteresisResult:
         return float(b[np.argmin(pos)])
 
     @property
+    def marginal(self) -> np.ndarray:
+        """Values too close to the linear boundary to tell a sustained oscillation from a slowly
+        decaying (or growing) one within the dwell (bool, shape (n,)): the least damped pole's
+        envelope ``exp(-zeta |p| t)`` changes by less than a factor of 2 over ``max_dwell``."""
+        rate = np.abs(self.min_damping * self.least_damped_frequency)
+        return np.isfinite(rate) & (rate * self.max_dwell < math.log(2.0))
+
+    @property
+    def hysteresis_points(self) -> np.ndarray:
+        """Values where the backward branch oscillates and the forward one does not (bool, shape (n,))."""
+        return self.oscillating_down & ~self.oscillating_up
+
+    @property
     def verdict(self) -> str:
         """One of :data:`VERDICTS`.  ``"supercritical"``: the oscillation starts and stops at
         the same grid value (onset = offset, within the grid step); ``"subcritical"``: the
-        backward branch still oscillates at one value or more where the forward branch did not
-        (a hysteresis of :attr:`width`), or only the backward branch oscillates (the
-        equilibrium is stable over the whole grid but a large oscillation survives)."""
+        backward branch still oscillates at a value where the forward branch did not, and that
+        value is not :attr:`marginal` (a hysteresis of :attr:`width`; or only the backward
+        branch oscillates: the equilibrium is stable over the whole grid but a large
+        oscillation survives); ``"undetermined"``: the branches differ only at marginal values
+        (refine the grid away from the boundary or dwell longer)."""
         up, dn = self.oscillating_up, self.oscillating_down
         if not (up.any() or dn.any()):
             return "no oscillation"
         if up.all() and dn.all():
             return "always oscillating"
-        if not up.any() and dn.any():
+        differ = up != dn
+        if not differ.any():
+            return "supercritical"
+        if (self.hysteresis_points & ~self.marginal).any():
             return "subcritical"
-        return "subcritical" if self.width > 0 else "supercritical"
+        return "undetermined"
 
     @property
     def amplitude_at_offset(self) -> float:
@@ -278,6 +300,8 @@ class HysteresisResult:
              "converged_up": self.converged_up.tolist(), "converged_down": self.converged_down.tolist(),
              "trend_up": self.trend_up.tolist(), "trend_down": self.trend_down.tolist(),
              "oscillating_up": self.oscillating_up.tolist(), "oscillating_down": self.oscillating_down.tolist(),
+             "marginal": self.marginal.tolist(),
+             "least_damped_frequency": [num(v) for v in self.least_damped_frequency],
              "min_damping": [num(v) for v in self.min_damping],
              "onset": num(self.onset), "offset": num(self.offset), "width": num(self.width),
              "step": num(self.step), "verdict": self.verdict, "amplitude_at_offset": num(self.amplitude_at_offset),
@@ -286,7 +310,8 @@ class HysteresisResult:
              "threshold": self.threshold, "flow": num(self.flow), "dwell": self.dwell, "window": self.window,
              "max_dwell": self.max_dwell, "disturbance": self.disturbance, "tol": self.tol,
              "parameters": {k: v[0] for k, v in self.params.differences().items()},
-             "units": {"amplitude": "Pa", "mean": "Pa", "min_damping": "-", "flow": "m^3/s"}}
+             "units": {"amplitude": "Pa", "mean": "Pa", "min_damping": "-", "flow": "m^3/s",
+                       "least_damped_frequency": "rad/s"}}
         if self.circuit is not None:
             d["circuit"] = self.circuit.to_dict()
         return d
@@ -301,7 +326,9 @@ class HysteresisResult:
                                 "trend_up [-]": self.trend_up, "trend_down [-]": self.trend_down,
                                 "oscillating_up": self.oscillating_up.astype(int),
                                 "oscillating_down": self.oscillating_down.astype(int),
-                                "min_damping [-]": self.min_damping})
+                                "min_damping [-]": self.min_damping,
+                                "least_damped_frequency [rad/s]": self.least_damped_frequency,
+                                "marginal": self.marginal.astype(int)})
 
     def plot(self, ax=None, **kw):
         """The bifurcation diagram (see :func:`reliefvalve_lti.plotting.design.plot_hysteresis`).
@@ -406,8 +433,9 @@ def _run_branch(payload):
 
 
 # -- the linear boundary ----------------------------------------------------------------------
-def _min_damping(base, model, name, values, flow, circuit):
-    """Least damping ratio of the linear model at each value [-] (NaN where the main stage is seated)."""
+def _min_damping(base, model, name, values, flow, circuit, frequency=False):
+    """Least damping ratio of the linear model at each value [-] (NaN where the main stage is seated);
+    with ``frequency``, also ``|p|`` of the least damped pole [rad/s]."""
     values = np.atleast_1d(np.asarray(values, dtype=float))
     if name == AXIS_FLOW:
         r = evaluate_linear(base, flow=values, model=model, circuit=circuit)
@@ -418,7 +446,10 @@ def _min_damping(base, model, name, values, flow, circuit):
     else:
         r = evaluate_linear(ParameterBatch.from_base(base, **{name: values}), flow=flow, model=model,
                             circuit=circuit)
-    return np.broadcast_to(np.asarray(r["min_damping"], dtype=float), values.shape).copy()
+    zeta = np.broadcast_to(np.asarray(r["min_damping"], dtype=float), values.shape).copy()
+    if not frequency:
+        return zeta
+    return zeta, np.broadcast_to(np.asarray(r["least_damped_frequency"], dtype=float), values.shape).copy()
 
 
 def _linear_boundaries(base, model, name, values, flow, circuit, zeta):
@@ -552,12 +583,12 @@ def hysteresis_sweeps(cases, *, executor=None, client=None, progress: bool | Non
     results = []
     for j, (base, name, vals, q, d, opts) in enumerate(prepared):
         up, dn = parts[2 * j], {k: v[::-1] for k, v in parts[2 * j + 1].items()}
-        zeta = _min_damping(base, d["model"], name, vals, q, d["circuit"])
+        zeta, wn = _min_damping(base, d["model"], name, vals, q, d["circuit"], frequency=True)
         bounds = _linear_boundaries(base, d["model"], name, vals, q, d["circuit"], zeta)
         results.append(HysteresisResult(
             parameter=name, values=vals, amplitude_up=up["amplitude"], amplitude_down=dn["amplitude"],
             mean_up=up["mean"], mean_down=dn["mean"], converged_up=up["converged"].astype(bool),
-            converged_down=dn["converged"].astype(bool), trend_up=up["trend"], trend_down=dn["trend"], min_damping=zeta, linear_boundaries=bounds,
+            converged_down=dn["converged"].astype(bool), trend_up=up["trend"], trend_down=dn["trend"], min_damping=zeta, least_damped_frequency=wn, linear_boundaries=bounds,
             threshold=opts["threshold"], model=d["model"], params=base, flow=q, circuit=d["circuit"],
             dwell=opts["dwell"], window=opts["window"], max_dwell=opts["max_dwell"],
             disturbance=opts["disturbance"], tol=opts["tol"], wall_time=wall))

@@ -155,3 +155,72 @@ def test_cli_table_verdict_json_csv_png(tmp_path, capsys):
         assert main(["hysteresis", "--param", "d_r2=0.26mm:0.22mm:2"] + bad) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and needle in err
+
+
+@pytest.mark.slow
+def test_subcritical_in_a_circuit_line_length():
+    """The valve in its circuit (Table 3 with its own chamber V_A = 20 mL behind a 16 mm line,
+    90 L/min): the line length 0.30 -> 0.35 m.  Once oscillating (2.3 MPa peak-to-peak, the pilot
+    poppet hitting its seat) the valve keeps oscillating at 0.31 m, where the coupled valve + line
+    poles are damped (zeta_min = +0.020, linear boundary 0.3245 m)."""
+    from reliefvalve_lti.circuit import Circuit
+    p = ValveParameters().replace(V_A="20 mL")
+    r = hysteresis_sweep(p, parameter="line_length", values=np.linspace(0.30, 0.35, 6),
+                         circuit=Circuit(line_length=1.0), dwell=0.1)
+    assert r.verdict == "subcritical"
+    assert r.linear_boundary == pytest.approx(0.3245, abs=5e-4)
+    z = [float(np.nanmin(damping_ratio(poles(p, flow=from_lpm(90), circuit=Circuit(line_length=L)))))
+         for L in (r.linear_boundary - 1e-4, r.linear_boundary + 1e-4)]
+    assert z[0] > 0 > z[1]                            # stable below, unstable above (coupled poles)
+    assert r.onset == pytest.approx(0.33) and r.offset == pytest.approx(0.31)
+    assert r.width == pytest.approx(0.02) and r.width > r.step
+    j = 1
+    assert r.min_damping[j] == pytest.approx(0.0201, abs=5e-4) and not r.marginal[j]
+    assert r.amplitude_down[j] > 2e6 and r.amplitude_up[j] < 100.0
+
+
+def _result(up, down, zeta, wn=9000.0, **kw):
+    n = len(up)
+    a_up, a_dn = np.where(up, 3e4, 0.0), np.where(down, 3e4, 0.0)
+    return HysteresisResult(parameter="d_1", values=np.linspace(10e-3, 9.4e-3, n), amplitude_up=a_up,
+                            amplitude_down=a_dn, mean_up=np.full(n, 23e6), mean_down=np.full(n, 23e6),
+                            converged_up=np.ones(n, bool), converged_down=np.ones(n, bool),
+                            trend_up=np.ones(n), trend_down=np.ones(n), min_damping=np.asarray(zeta, float),
+                            least_damped_frequency=np.full(n, wn), linear_boundaries=(9.7e-3,), **kw)
+
+
+def test_verdict_rules():
+    """Onset = first oscillating value forward, offset = last one backward; a hysteresis point
+    counts only where the least damped pole's envelope would change by 2x or more within the
+    longest dwell (zeta |p| max_dwell >= ln 2)."""
+    zeta = [0.02, 0.01, 0.005, -0.005, -0.01]
+    r = _result([0, 0, 0, 1, 1], [0, 0, 0, 1, 1], zeta)
+    assert r.verdict == "supercritical" and r.width == 0.0 and r.onset == pytest.approx(9.55e-3)
+    r = _result([0, 0, 0, 1, 1], [0, 1, 1, 1, 1], zeta)
+    assert r.verdict == "subcritical" and r.offset == pytest.approx(9.85e-3) and r.width == pytest.approx(0.3e-3)
+    # 5e-5 x 9000 rad/s x 0.8 s = 0.36 < ln 2: too close to the boundary to tell
+    r = _result([0, 0, 0, 1, 1], [0, 0, 1, 1, 1], [0.02, 0.01, 5e-5, -0.005, -0.01])
+    assert r.marginal.tolist() == [False, False, True, False, False] and r.verdict == "undetermined"
+    assert _result([0] * 5, [0] * 5, zeta).verdict == "no oscillation"
+    assert _result([1] * 5, [1] * 5, zeta).verdict == "always oscillating"
+    # a decaying transient above the threshold is not an oscillation; a growing one below it is
+    r = _result([0, 0, 0, 1, 1], [0, 0, 1, 1, 1], zeta)
+    r.trend_down[2] = 0.8
+    assert not r.oscillating_down[2] and r.verdict == "supercritical"
+    r.amplitude_up[2], r.trend_up[2] = 50.0, 1.2
+    assert r.oscillating_up[2] and r.onset == pytest.approx(9.7e-3)
+
+
+def test_several_sweeps_in_one_batch_match_single_runs():
+    from reliefvalve_lti import hysteresis_sweeps
+    cases = [dict(parameter="d_r2", values=[0.26e-3, 0.22e-3], dwell=0.05),
+             dict(parameter="flow", values=[from_lpm(60), from_lpm(90)], model="contrast", dwell=0.05)]
+    both = hysteresis_sweeps(cases, executor="threads")
+    for case, r in zip(cases, both):
+        one = hysteresis_sweep(**case, executor="serial")
+        np.testing.assert_array_equal(r.amplitude_up, one.amplitude_up)
+        np.testing.assert_array_equal(r.amplitude_down, one.amplitude_down)
+        assert r.verdict == one.verdict
+    assert both[1].model == "contrast" and both[1].verdict == "no oscillation"
+    with pytest.raises(ParameterError, match="unknown option 'dwel'"):
+        hysteresis_sweeps([dict(parameter="d_r2", values=[1e-3, 0.9e-3], dwel=0.1)])
