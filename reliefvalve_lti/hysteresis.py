@@ -87,7 +87,7 @@ SIM_TOL = 1e-8
 26 kPa cycle at 1e-8 and 1e-9), which would hide the onset."""
 
 VERDICTS = ("supercritical", "subcritical", "undetermined", "no oscillation", "always oscillating")
-"""Verdicts of :class:`HysteresisResult`: onset and offset together (within the grid step),
+"""Verdicts of :class:`~reliefvalve_lti.HysteresisResult`: onset and offset together (within the grid step),
 apart (hysteresis), apart only at values too close to the linear boundary to tell, no point
 oscillates, or every point oscillates on both branches."""
 
@@ -239,7 +239,7 @@ class HysteresisResult:
 
     @property
     def verdict(self) -> str:
-        """One of :data:`VERDICTS`.  ``"supercritical"``: the oscillation starts and stops at
+        """One of :data:`~reliefvalve_lti.hysteresis.VERDICTS`.  ``"supercritical"``: the oscillation starts and stops at
         the same grid value (onset = offset, within the grid step); ``"subcritical"``: the
         backward branch still oscillates at a value where the forward branch did not, and that
         value is not :attr:`marginal` (a hysteresis of :attr:`width`; or only the backward
@@ -631,7 +631,7 @@ def hysteresis_sweep(params=None, *, parameter: str = "flow", values=None, model
         Longest time per point while the amplitude still drifts [s]; default ``4 dwell``.
     tol : float
         Relative change of the peak-to-peak between two windows accepted as settled [-];
-        default :data:`DEFAULT_TOL`.
+        default :data:`~reliefvalve_lti.hysteresis.DEFAULT_TOL`.
     threshold : float
         Relative peak-to-peak (to the mean ``p_s``) above which a point oscillates [-].
     disturbance : float
@@ -643,7 +643,7 @@ def hysteresis_sweep(params=None, *, parameter: str = "flow", values=None, model
         Output sampling of the simulations [s].
     sim_options : dict, optional
         Solver options of :func:`reliefvalve_lti.simulation.simulate` (default ``rtol = atol =``
-        :data:`SIM_TOL`).
+        :data:`~reliefvalve_lti.hysteresis.SIM_TOL`).
     executor, client, progress
         Where the two branches run (:func:`reliefvalve_lti.parallel.run_tasks`).
 

@@ -427,7 +427,7 @@ def plot_hysteresis(res, ax=None, title: bool = True):
     parameter, forward branch (triangles pointing the way of the sweep) and backward branch, the
     oscillation threshold and the linear boundary (``zeta_min = 0``) as a vertical line.
 
-    ``res`` is a :class:`reliefvalve_lti.hysteresis.HysteresisResult` (its ``parameter``,
+    ``res`` is a :class:`reliefvalve_lti.HysteresisResult` (its ``parameter``,
     ``unit``, ``values`` [SI], ``amplitude_up``/``amplitude_down`` [Pa], ``mean_up``,
     ``threshold`` [-], ``linear_boundaries`` [SI], ``verdict``, ``summary()``).
 
