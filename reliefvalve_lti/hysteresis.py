@@ -483,17 +483,15 @@ def _prepare(params, parameter, values, model, circuit, flow):
     if values is None:
         if parameter != AXIS_FLOW:
             raise ParameterError(f"values: give the values of {parameter!r} to sweep")
-        values = default_flows(base, 12)
-    name, vals = axis_values(parameter, values, "parameter")
+        values = default_flows(base, n=12)
+    name, vals = axis_values(parameter, values, option="parameter")
     check_circuit_axes([name], circuit, option="parameter")
-    if circuit is not None and "circuit" not in inspect.signature(_simulate()).parameters:
-        raise ParameterError("circuit: this simulator models the isolated valve only (simulate has no circuit=)")
     if model == "contrast" and name in ("d_r2", "l_r2"):
         raise ReliefValveError(f"parameter: the contrast valve has no orifice R2, so sweeping {name} needs "
                                f"model='original'")
     if vals.size < 2:
         raise ParameterError("values: a hysteresis sweep needs at least 2 values")
-    q = math.nan if name == AXIS_FLOW else float(resolve_flow(base, flow))
+    q = math.nan if name == AXIS_FLOW else float(resolve_flow(base, flow=flow))
     return base, name, vals, q
 
 
@@ -514,11 +512,6 @@ def _line_order(base, name, values, flow, circuit, solver):
         p = base if (name == AXIS_FLOW or is_circuit_axis(name)) else base.replace(**{name: float(v)})
         orders.append(int(np.max(modal_line(p, circuit=c, flow=q, **kw).orders)))
     return max(orders)
-
-
-def _simulate():
-    from .simulation import simulate
-    return simulate
 
 
 def _options(dwell, window, max_dwell, tol, threshold, disturbance, ramp, dt_out, sim_options):
