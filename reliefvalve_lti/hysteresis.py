@@ -233,6 +233,13 @@ class HysteresisResult:
         return np.isfinite(rate) & (rate * self.max_dwell < math.log(2.0))
 
     @property
+    def unsettled(self) -> np.ndarray:
+        """Points above the threshold on either branch that did not meet the dwell criterion
+        within ``max_dwell`` (bool, shape (n,)): dwell longer."""
+        return ((~self.converged_up & (self.amplitude_up > self.threshold * self.mean_up))
+                | (~self.converged_down & (self.amplitude_down > self.threshold * self.mean_down)))
+
+    @property
     def hysteresis_points(self) -> np.ndarray:
         """Values where the backward branch oscillates and the forward one does not (bool, shape (n,))."""
         return self.oscillating_down & ~self.oscillating_up
@@ -245,10 +252,11 @@ class HysteresisResult:
         value is not :attr:`marginal` (a hysteresis of :attr:`width`; or only the backward
         branch oscillates: the equilibrium is stable over the whole grid but a large
         oscillation survives); ``"undetermined"``: the branches differ only at marginal values
-        (refine the grid away from the boundary or dwell longer)."""
+        (refine the grid away from the boundary or dwell longer), or nothing oscillates but some
+        point above the threshold is :attr:`unsettled`."""
         up, dn = self.oscillating_up, self.oscillating_down
         if not (up.any() or dn.any()):
-            return "no oscillation"
+            return "undetermined" if self.unsettled.any() else "no oscillation"
         if up.all() and dn.all():
             return "always oscillating"
         differ = up != dn
@@ -287,7 +295,9 @@ class HysteresisResult:
         return (f"{self.parameter}: {self.verdict}; onset {self._fmt(self.onset)}, offset {self._fmt(self.offset)}{z_off}, "
                 f"width {self._fmt(self.width) if not math.isnan(self.width) else 'none'} (grid step "
                 f"{self._fmt(self.step)}); linear boundary {self._fmt(self.linear_boundary)}; largest "
-                f"peak-to-peak {to_mpa(amp):.3g} MPa")
+                f"peak-to-peak {to_mpa(amp):.3g} MPa"
+                + (f"; {int(self.unsettled.sum())} value(s) not settled within {self.max_dwell:g} s"
+                   if self.unsettled.any() else ""))
 
     def to_dict(self) -> dict:
         """JSON-ready dict (SI): values, amplitudes, onset, offset, width, verdict, linear boundary."""
@@ -300,7 +310,7 @@ class HysteresisResult:
              "converged_up": self.converged_up.tolist(), "converged_down": self.converged_down.tolist(),
              "trend_up": self.trend_up.tolist(), "trend_down": self.trend_down.tolist(),
              "oscillating_up": self.oscillating_up.tolist(), "oscillating_down": self.oscillating_down.tolist(),
-             "marginal": self.marginal.tolist(),
+             "marginal": self.marginal.tolist(), "unsettled": self.unsettled.tolist(),
              "least_damped_frequency": [num(v) for v in self.least_damped_frequency],
              "min_damping": [num(v) for v in self.min_damping],
              "onset": num(self.onset), "offset": num(self.offset), "width": num(self.width),

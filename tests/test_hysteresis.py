@@ -222,5 +222,9 @@ def test_several_sweeps_in_one_batch_match_single_runs():
         np.testing.assert_array_equal(r.amplitude_down, one.amplitude_down)
         assert r.verdict == one.verdict
     assert both[1].model == "contrast" and both[1].verdict == "no oscillation"
+    # 50 ms dwells are too short at 0.22 mm: the 4 kPa oscillation is still settling after its
+    # overshoot (trend < 1), which the verdict and the summary say instead of "no oscillation"
+    assert both[0].unsettled[1] and both[0].verdict == "undetermined"
+    assert "1 value(s) not settled within 0.2 s" in both[0].summary()
     with pytest.raises(ParameterError, match="unknown option 'dwel'"):
         hysteresis_sweeps([dict(parameter="d_r2", values=[1e-3, 0.9e-3], dwel=0.1)])
