@@ -76,7 +76,8 @@ from .steady_state import flow_force_coefficients, operating_point, resolve_flow
 from .linear_model import check_model
 
 __all__ = ["rhs", "equilibrium_state", "equilibrium", "jacobian", "seat_forces", "ssqrt", "rsqrt",
-           "PlainRHS", "DP_REG", "EVENT_TIME_TOL", "STATE_INDEX"]
+           "PlainRHS", "DP_REG", "EVENT_TIME_TOL", "STATE_INDEX", "rhs_circuit", "circuit_outputs",
+           "equilibrium_state_circuit", "PlainCircuitRHS"]
 
 DP_REG = 1.0e3
 """Pressure (difference) below which the square roots are regularised [Pa]."""
@@ -414,3 +415,164 @@ class PlainRHS:
         pc, x = (z[2], z[5]) if self.original else (z[1], z[4])
         xe = x if x > 0.0 else 0.0
         return c["A2"] * pc - c["K2"] * (x + c["X0"]) - c["KG"] * xe * pc
+
+
+# -------------------------------------------------------------------------------------------
+# The valve fed through an inlet line (modal model): the plain reference of the coupled model
+# -------------------------------------------------------------------------------------------
+def _modal(line, params, flow):
+    """``(A_l, B_l, C_l, D_l, C_res)`` of one line: a ModalLine, or a Circuit modelled at ``flow``."""
+    from .circuit import Circuit
+    from .errors import ParameterError
+    from .line import ModalLine, modal_line
+    if isinstance(line, Circuit):
+        line = modal_line(params, circuit=line, flow=flow)
+    if not isinstance(line, ModalLine) or line.poles.ndim != 1:
+        raise ParameterError("line: expected the ModalLine (or Circuit) of one line")
+    A, B, C, D = line.uniform().matrices()
+    return A, B, C, D, float(line.residual_compliance)
+
+
+def rhs_circuit(z, params: ValveParameters | None = None, *, line, flow=None, model: str = "original",
+                seated=(False, False)):
+    """Time derivative of the valve fed through an inlet line (modal model), plain NumPy.
+
+    The reference formulation of the valve in its circuit, coupled exactly as
+    :func:`reliefvalve_lti.linear_model.state_space` with ``circuit=`` couples the linear
+    models: the line's modal model (:meth:`reliefvalve_lti.line.ModalLine.matrices`, inputs
+    ``q_p``, ``p_2``; outputs ``p_1``, ``Q_2``) is driven by the pump flow and by the port
+    pressure ``p_2 = p_s``; the valve (:func:`rhs`, Eqs. 8-18) is fed with ``Q = Q_2``; the
+    line's residual compliance ``C_res`` is added to chamber A, Eq. (8) becoming
+    ``(V_A/E + C_res) dp_s/dt = Q_2 - Q_r1 - Q_y - A_1 dy/dt``.  The line is linear in the
+    absolute pressures and flows (its friction linearised at the flow it was modelled at).
+
+    Parameters
+    ----------
+    z : array_like, shape (n_v + 2 n,)
+        The valve's state (layout of :func:`rhs`) followed by the line's ``2 n`` modal states
+        (``Re``, ``Im`` of each mode) [Pa, m, m/s; line states in Pa s/m^3 ... as the modal model's].
+    params : ValveParameters, optional
+        Default Table 3.
+    line : ModalLine or Circuit
+        The line's modal model (one line); a Circuit is modelled by
+        :func:`reliefvalve_lti.line.modal_line` at ``flow``.
+    flow : float, optional
+        Pump flow ``q_p`` [m^3/s]; default the valve's rated flow.
+    model : {"original", "contrast"}
+    seated : (bool, bool)
+        Seat modes of the (main, pilot) poppets.
+
+    Returns
+    -------
+    ndarray, shape (n_v + 2 n,)
+        ``dz/dt``.
+    """
+    check_model(model)
+    p = resolve_params(params)
+    q_p = resolve_flow(p, flow)
+    Al, Bl, Cl, Dl, C_res = _modal(line, p, q_p)
+    z = np.asarray(z, dtype=float)
+    nv = 7 if model == "original" else 6
+    zv, xl = z[:nv], z[nv:]
+    if xl.shape != (Al.shape[0],):
+        from .errors import ParameterError
+        raise ParameterError(f"z: expected {nv + Al.shape[0]} states (valve {nv}, line {Al.shape[0]}), got {len(z)}")
+    p_s = zv[0]
+    Q_2 = Cl[1] @ xl + Dl[1, 0] * q_p + Dl[1, 1] * p_s                    # line output: flow into the port
+    dv = rhs(zv, p, flow=Q_2, model=model, seated=seated)
+    cap = p.V_A / p.E
+    dv[0] *= cap / (cap + C_res)                                          # Eq. (8) with C_res at chamber A
+    dl = Al @ xl + Bl[:, 0] * q_p + Bl[:, 1] * p_s
+    return np.concatenate([dv, dl])
+
+
+def circuit_outputs(z, params: ValveParameters | None = None, *, line, flow=None, model: str = "original"):
+    """Pump-end pressure ``p_1`` [Pa] and port flow ``Q_2`` [m^3/s] of the state ``z`` of :func:`rhs_circuit`.
+
+    Parameters
+    ----------
+    z : array_like, shape (n_v + 2 n,) or (m, n_v + 2 n)
+        State(s) of :func:`rhs_circuit` [SI].
+    params : ValveParameters, optional
+    line : ModalLine or Circuit
+    flow : float or array_like, optional
+        Pump flow ``q_p`` [m^3/s] (one per state); default the rated flow.
+    model : {"original", "contrast"}
+    """
+    p = resolve_params(params)
+    q_p = np.asarray(resolve_flow(p, flow), dtype=float)
+    Al, Bl, Cl, Dl, _ = _modal(line, p, float(np.max(q_p)) if q_p.ndim else float(q_p))
+    z = np.asarray(z, dtype=float)
+    nv = 7 if model == "original" else 6
+    xl, p_s = z[..., nv:], z[..., 0]
+    p_1 = xl @ Cl[0] + Dl[0, 0] * q_p + Dl[0, 1] * p_s
+    Q_2 = xl @ Cl[1] + Dl[1, 0] * q_p + Dl[1, 1] * p_s
+    return p_1, Q_2
+
+
+def equilibrium_state_circuit(params=None, *, line, flow=None, model: str = "original") -> np.ndarray:
+    """Equilibrium of :func:`rhs_circuit` at the pump flow ``flow`` [m^3/s].
+
+    The line passes the mean flow (its static correction matches ``H_21(0) = 1``,
+    ``H_22(0) = 0``), so the valve sits at its operating point at ``flow``
+    (:func:`equilibrium_state`) and the line's states solve ``A_l x + B_l [q_p, p_s] = 0``.
+    """
+    p = resolve_params(params)
+    q_p = resolve_flow(p, flow)
+    Al, Bl, _, _, _ = _modal(line, p, q_p)
+    zv = equilibrium_state(p, flow=q_p, model=model)
+    xl = np.linalg.solve(Al, -(Bl[:, 0] * q_p + Bl[:, 1] * zv[0]))
+    return np.concatenate([zv, xl])
+
+
+class PlainCircuitRHS:
+    """:func:`rhs_circuit` for ``scipy.integrate.solve_ivp``: the valve in plain Python floats
+    (:class:`PlainRHS`), the line's modal model as NumPy matrix-vector products.
+
+    The plain-Python baseline of the benchmark of the simulation with a line; it has the
+    interface of :class:`PlainRHS` (``seat_y``, ``seat_x``, ``q0``, ``dq``, ``t0``, ``nfev``,
+    ``iy``, ``ix``, ``force_y``, ``force_x``), ``q`` being the pump flow.
+
+    Parameters
+    ----------
+    params : ValveParameters
+    line : ModalLine or Circuit
+        The line's modal model (a Circuit is modelled at ``params.rated_flow``).
+    model : {"original", "contrast"}
+    """
+
+    def __init__(self, params: ValveParameters, line, model: str = "original"):
+        self.valve = PlainRHS(params, model=model)
+        self.Al, self.Bl, self.Cl, self.Dl, C_res = _modal(line, params, resolve_flow(params, None))
+        cap = params.V_A / params.E
+        self.fA = cap / (cap + C_res)
+        self.nv = 7 if model == "original" else 6
+        self.iy, self.ix = self.valve.iy, self.valve.ix
+        self.seat_y = self.seat_x = False
+        self.q0 = self.dq = self.t0 = 0.0
+        self.nfev = 0
+
+    def __call__(self, t, z):
+        self.nfev += 1
+        v = self.valve
+        nv = self.nv
+        xl = z[nv:]
+        p_s = z[0]
+        q = self.q0 + self.dq * (t - self.t0)
+        Dl = self.Dl
+        v.q0, v.dq, v.t0 = float(self.Cl[1] @ xl + Dl[1, 0] * q + Dl[1, 1] * p_s), 0.0, 0.0
+        v.seat_y, v.seat_x = self.seat_y, self.seat_x
+        dv = v(t, z[:nv])
+        dv[0] *= self.fA
+        out = np.empty(len(z))
+        out[:nv] = dv
+        out[nv:] = self.Al @ xl + self.Bl[:, 0] * q + self.Bl[:, 1] * p_s
+        return out
+
+    def force_y(self, z):
+        """Net force on the main poppet without damping [N] (Eq. 9)."""
+        return self.valve.force_y(z)
+
+    def force_x(self, z):
+        """Net force on the pilot poppet without damping [N] (Eq. 15)."""
+        return self.valve.force_x(z)
