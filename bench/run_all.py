@@ -23,6 +23,7 @@ BENCHES = [
     ("The valve in its circuit: 100 x 100 map line length x d_r2, one Nyquist verdict", "bench_circuit.py"),
     ("Calibration: a 2-parameter fit of a 0.15 s step", "bench_calibration.py"),
     ("Interactive explorer: update times over 50 slider moves", "bench_explorer.py"),
+    ("Nonlinear simulation with a 7.5 m inlet line: one step, toolkit vs plain solve_ivp", "bench_line_sim.py"),
 ]
 BEGIN = "<!-- BEGIN GENERATED: python bench/run_all.py --readme README.md -->"
 END = "<!-- END GENERATED BENCH -->"
