@@ -439,7 +439,7 @@ def rhs_circuit(z, params: ValveParameters | None = None, *, line, flow=None, mo
 
     The reference formulation of the valve in its circuit, coupled exactly as
     :func:`reliefvalve_lti.linear_model.state_space` with ``circuit=`` couples the linear
-    models: the line's modal model (:meth:`reliefvalve_lti.line.ModalLine.matrices`, inputs
+    models: the line's modal model (``ModalLine.matrices()`` of :func:`reliefvalve_lti.line.modal_line`, inputs
     ``q_p``, ``p_2``; outputs ``p_1``, ``Q_2``) is driven by the pump flow and by the port
     pressure ``p_2 = p_s``; the valve (:func:`rhs`, Eqs. 8-18) is fed with ``Q = Q_2``; the
     line's residual compliance ``C_res`` is added to chamber A, Eq. (8) becoming

@@ -28,8 +28,8 @@ frequency domain; without a circuit ``T = Z_v`` (isolated valve, lumped ``V_A``)
 peak-to-peak pressure ripple is that of the periodic signal rebuilt from the harmonics
 (magnitudes and phases) over one period.
 
-The time-domain check (:func:`simulate_ripple`) drives the nonlinear simulator of the isolated
-valve with the same ripple flow (a :class:`~reliefvalve_lti.simulation.FlowProfile` sampled
+The time-domain check (:func:`simulate_ripple`) drives the nonlinear simulator (the isolated
+valve, or with ``circuit=`` the valve fed through the simulator's modal line) with the same ripple flow (a :class:`~reliefvalve_lti.simulation.FlowProfile` sampled
 finely) and reads the harmonics of the simulated ``p_s`` by FFT over whole ripple periods.
 """
 from __future__ import annotations
@@ -239,14 +239,37 @@ class SimulatedRipple:
 
 
 def simulate_ripple(params=None, *, pump: PumpRipple | None = None, model: str = "original", flow=None,
-                    n_harmonics: int = 5, settle: float = 0.04, periods: int = 20, knots_per_period: int = 96,
-                    rtol: float = 1e-8) -> SimulatedRipple:
-    """Drive the nonlinear simulator (isolated valve, lumped ``V_A``) with the pump's ripple flow.
+                    circuit=None, n_harmonics: int = 5, settle: float = 0.04, periods: int = 20,
+                    knots_per_period: int = 96, rtol: float = 1e-8) -> SimulatedRipple:
+    """Drive the nonlinear simulator with the pump's ripple flow.
 
     The flow is the kinematic ripple sampled at ``knots_per_period`` points per ripple period
     (piecewise linear, :class:`~reliefvalve_lti.simulation.FlowProfile`); the valve starts at
     its equilibrium at the mean flow, runs ``settle`` [s] and then ``periods`` ripple periods,
     whose ``p_s`` is analysed by FFT.
+
+    Parameters
+    ----------
+    params : ValveParameters, optional
+        Default Table 3.
+    pump : PumpRipple, optional
+        Default ``PumpRipple(mean_flow=flow)``.
+    model : {"original", "contrast"}
+    flow : float, optional
+        Mean flow [m^3/s] of the default pump; default the valve's rated flow.
+    circuit : Circuit, optional
+        The line between pump and valve (the simulator's modal line, the ripple flow entering
+        at the pump end); None (default) for the isolated valve with lumped ``V_A``.
+    n_harmonics : int
+        Number of harmonics analysed [-].
+    settle : float
+        Time simulated before the analysed periods [s].
+    periods : int
+        Number of analysed ripple periods [-].
+    knots_per_period : int
+        Knots of the piecewise-linear flow per ripple period [-].
+    rtol : float
+        Relative tolerance of the simulator [-].
     """
     from .simulation import FlowProfile, simulate
     p = resolve_params(params)
@@ -260,8 +283,9 @@ def simulate_ripple(params=None, *, pump: PumpRipple | None = None, model: str =
     qk[0] = pump.mean_flow                          # start from the equilibrium at the mean flow
     profile = FlowProfile(tuple(tk), tuple(qk))
     samples_per_period = 4 * knots_per_period
+    line = {} if circuit is None else {"circuit": circuit}
     res = simulate(p, model=model, profile=profile, rtol=rtol, dt_out=T / samples_per_period,
-                   z0=None, scenario="pump ripple")
+                   z0=None, scenario="pump ripple", **line)
     t = res.t
     sel = t >= n_settle * T - 1e-12
     x = res.p_s[sel][: periods * samples_per_period]
