@@ -48,15 +48,12 @@ def median_time(fun, repeats):
     return statistics.median(times), out
 
 
-def line_scales(ml):
-    """Absolute-tolerance scales of the line's modal states: the simulator's own when it exposes
-    them, else a mode's state scale ``p_scale / |lambda_k|`` (a mode state is a pressure over a rate)."""
-    try:
-        from reliefvalve_lti.simulation.solvers import line_state_scales
-        return np.asarray(line_state_scales(ml), float)
-    except ImportError:
-        lam = ml.uniform().poles
-        return np.repeat(STATE_SCALE["p"] / np.abs(lam), 2)
+def line_scales(p, c, q):
+    """Absolute-tolerance scales of the line's modal states, the simulator's own
+    (``simulation.inlet_line.line_pack``: ``10 MPa / |lambda_k|`` for both states of mode k)."""
+    from reliefvalve_lti.simulation.inlet_line import line_pack
+    pack = line_pack(p, circuit=c, flow=q)
+    return pack.scale[0, :int(pack.nl[0])]
 
 
 def scipy_step(p, ml, profile, t_out, rtol, atol_v, method="LSODA"):
@@ -140,7 +137,7 @@ def main(argv=None):
     t_out = ref.t
     profile = FlowProfile.step(q)
     assert np.allclose(output_times(profile, 1e-5), t_out)
-    sc = np.concatenate([[STATE_SCALE["p"]] * 3 + [STATE_SCALE["y"], STATE_SCALE["v"]] * 2, line_scales(ml)])
+    sc = np.concatenate([[STATE_SCALE["p"]] * 3 + [STATE_SCALE["y"], STATE_SCALE["v"]] * 2, line_scales(p, c, q)])
     radau, _ = scipy_step(p, ml, profile, t_out, 1e-9, 1e-9 * sc, method="Radau")
     final = abs(ref.metrics["final_p_s"])
     print(f"reference: RODAS4 rtol=atol=1e-11 ({ref.solver['n_steps']} steps); scipy Radau at 1e-9 on the "
