@@ -88,7 +88,9 @@ def fit_damped(t, y, guesses):
         return (M @ coef - y) / np.max(np.abs(y))
 
     x0 = np.ravel([[g.real / abs(g), abs(g.imag) / abs(g)] for g in guesses])
-    r = least_squares(res, x0, xtol=1e-14, ftol=1e-14, gtol=1e-14)
+    from threadpoolctl import threadpool_limits
+    with threadpool_limits(1, user_api="blas"):        # small dense problems: threads only cost
+        r = least_squares(res, x0, xtol=1e-14, ftol=1e-14, gtol=1e-14)
     return np.array([complex(r.x[2 * k] * scale[k], r.x[2 * k + 1] * scale[k]) for k in range(len(guesses))])
 
 
@@ -257,7 +259,7 @@ def _joukowsky(line_model, L=7.5, orifice=4e-3):
 
 def test_joukowsky_lossless(compiled):
     """Lossless line, orifice shut instantaneously: the end pressure rises by rho c dv (Joukowsky;
-    Wylie & Streeter 1993, Eq. 1.3) within 1 % (measured -0.09 %) and the wave returns after
+    Wylie & Streeter 1993, Sec. 1.3) within 1 % (measured -0.10 %) and the wave returns after
     2L/c within 1 % (measured +0.03 %).  The plateau is the mean between the front and 2L/c: the
     truncated modal series (35 modes) rings at the front and, the end being closed by the small
     chamber compliance (1 mL + the residual compliance), at about its highest mode (1.4e4 rad/s,
@@ -287,7 +289,7 @@ def test_line_with_orifice_decays_at_the_exact_dominant_mode(compiled):
     the dominant (least damped) root of the EXACT dissipative four-pole model terminated by the
     linearised orifice ``R_o = 2 Delta p / Q`` and the 1 mL chamber, found by Newton's method from
     the lossless estimate ``-(c/L) atanh(R_o/Z_0) + j pi c / (2L)``: frequency within 1 %, decay
-    rate within 5 % (measured 0.06 % and 0.06 %, fitting the four lowest modes)."""
+    rate within 5 % (measured -0.06 % and +0.04 %, fitting the four lowest modes)."""
     L, q, V = 7.5, P.rated_flow, 1e-6
     c = Circuit(line_length=L)
     cw, Z0 = float(c.wave_speed(P)), float(c.characteristic_impedance(P))
@@ -301,7 +303,7 @@ def test_line_with_orifice_decays_at_the_exact_dominant_mode(compiled):
     assert s_ref.real > s3.real                                      # the fundamental is the least damped
     ts, T = 0.005, 0.25
     prof = FlowProfile((0.0, ts, ts, T), (q, q, 1.01 * q, 1.01 * q))
-    r = simulate_line(P, circuit=c, orifice=d, volume=V, profile=prof, line_flow=q, dt_out=2e-5)
+    r = simulate_line(P, circuit=c, orifice=d, volume=V, profile=prof, line_flow=q, dt_out=5e-5)
     sel = r.t > ts + 1e-3
     y = r.p_s[sel] - r.p_s[-1]
     fit = fit_damped(r.t[sel] - ts, y, [complex(guess.real, (2 * k - 1) * guess.imag) for k in range(1, 5)])[0]
@@ -339,7 +341,6 @@ def test_valve_in_its_line_follows_the_critical_mode(compiled, va, length, T, am
     assert fit.imag == pytest.approx(lam.imag, rel=0.01)
 
 
-@pytest.mark.slow
 def test_paper_volume_line_critical_mode_grows_slowly(compiled):
     """The case of the circuit analysis: equal-volume 7.46 m line, 100 mL chamber A: the critical line
     mode (5607 rad/s, damping ratio -0.0009, Re = +5.07 /s) grows at its linear rate within 5 %
@@ -350,7 +351,6 @@ def test_paper_volume_line_critical_mode_grows_slowly(compiled):
     assert fit.imag == pytest.approx(lam.imag, rel=0.01)
 
 
-@pytest.mark.slow
 def test_pump_ripple_with_the_line_matches_the_frequency_domain(compiled):
     """9-piston pump at 1500 rpm (1.5 % flow ripple) into the Table 3 valve through a 7.5 m x 16 mm
     line: the harmonics of the simulated p_s (``simulate_ripple(circuit=)``, after 0.25 s for the
