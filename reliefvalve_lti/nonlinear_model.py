@@ -77,7 +77,7 @@ from .linear_model import check_model
 
 __all__ = ["rhs", "equilibrium_state", "equilibrium", "jacobian", "seat_forces", "ssqrt", "rsqrt",
            "PlainRHS", "DP_REG", "EVENT_TIME_TOL", "STATE_INDEX", "rhs_circuit", "circuit_outputs",
-           "equilibrium_state_circuit", "PlainCircuitRHS"]
+           "equilibrium_state_circuit"]
 
 DP_REG = 1.0e3
 """Pressure (difference) below which the square roots are regularised [Pa]."""
@@ -523,56 +523,3 @@ def equilibrium_state_circuit(params=None, *, line, flow=None, model: str = "ori
     zv = equilibrium_state(p, flow=q_p, model=model)
     xl = np.linalg.solve(Al, -(Bl[:, 0] * q_p + Bl[:, 1] * zv[0]))
     return np.concatenate([zv, xl])
-
-
-class PlainCircuitRHS:
-    """:func:`rhs_circuit` for ``scipy.integrate.solve_ivp``: the valve in plain Python floats
-    (:class:`PlainRHS`), the line's modal model as NumPy matrix-vector products.
-
-    The plain-Python baseline of the benchmark of the simulation with a line; it has the
-    interface of :class:`PlainRHS` (``seat_y``, ``seat_x``, ``q0``, ``dq``, ``t0``, ``nfev``,
-    ``iy``, ``ix``, ``force_y``, ``force_x``), ``q`` being the pump flow.
-
-    Parameters
-    ----------
-    params : ValveParameters
-    line : ModalLine or Circuit
-        The line's modal model (a Circuit is modelled at ``params.rated_flow``).
-    model : {"original", "contrast"}
-    """
-
-    def __init__(self, params: ValveParameters, line, model: str = "original"):
-        self.valve = PlainRHS(params, model=model)
-        self.Al, self.Bl, self.Cl, self.Dl, C_res = _modal(line, params, resolve_flow(params, None))
-        cap = params.V_A / params.E
-        self.fA = cap / (cap + C_res)
-        self.nv = 7 if model == "original" else 6
-        self.iy, self.ix = self.valve.iy, self.valve.ix
-        self.seat_y = self.seat_x = False
-        self.q0 = self.dq = self.t0 = 0.0
-        self.nfev = 0
-
-    def __call__(self, t, z):
-        self.nfev += 1
-        v = self.valve
-        nv = self.nv
-        xl = z[nv:]
-        p_s = z[0]
-        q = self.q0 + self.dq * (t - self.t0)
-        Dl = self.Dl
-        v.q0, v.dq, v.t0 = float(self.Cl[1] @ xl + Dl[1, 0] * q + Dl[1, 1] * p_s), 0.0, 0.0
-        v.seat_y, v.seat_x = self.seat_y, self.seat_x
-        dv = v(t, z[:nv])
-        dv[0] *= self.fA
-        out = np.empty(len(z))
-        out[:nv] = dv
-        out[nv:] = self.Al @ xl + self.Bl[:, 0] * q + self.Bl[:, 1] * p_s
-        return out
-
-    def force_y(self, z):
-        """Net force on the main poppet without damping [N] (Eq. 9)."""
-        return self.valve.force_y(z)
-
-    def force_x(self, z):
-        """Net force on the pilot poppet without damping [N] (Eq. 15)."""
-        return self.valve.force_x(z)

@@ -18,7 +18,6 @@ import math
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
 from scipy.optimize import least_squares
 
 from reliefvalve_lti import ValveParameters, FlowProfile, simulate, simulate_line
@@ -29,8 +28,8 @@ from reliefvalve_lti.lti import damping_ratio
 from reliefvalve_lti.ripple import PumpRipple, pressure_ripple, simulate_ripple
 from reliefvalve_lti.simulation import warm_up
 from reliefvalve_lti.simulation.inlet_line import circuit_rhs, line_pack
-from reliefvalve_lti.nonlinear_model import (PlainCircuitRHS, circuit_outputs, equilibrium_state_circuit, rhs,
-                                             rhs_circuit)
+from reliefvalve_lti.nonlinear_model import PlainRHS, circuit_outputs, equilibrium_state_circuit, rhs, rhs_circuit
+from reliefvalve_lti.simulation.solvers import PlainCircuitRHS
 
 P = ValveParameters()
 L_EQ = float(Circuit.equal_volume(1.5e-3).line_length)       # 7.46 m of 16 mm bore: the paper's 1.5 L
@@ -134,19 +133,26 @@ def test_reference_rhs_linearises_to_the_coupled_linear_model(model):
     assert max(np.min(np.abs(ev - e)) / abs(e) for e in ref) < 1e-7
 
 
-def test_plain_reference_equals_the_numpy_reference():
-    """``PlainCircuitRHS`` (plain floats for the valve) equals ``rhs_circuit`` at random states to 1e-12."""
+def test_plain_python_route_equals_the_numpy_reference():
+    """The simulator's plain-Python route with a line (``solvers.PlainCircuitRHS``: ``PlainRHS`` in floats,
+    chamber A enlarged by ``E C_res``, the modal line as matrix products; driven by solve_ivp for the scipy
+    methods) equals the NumPy reference ``rhs_circuit`` (``rhs``, Eqs. 8-18, coupled as the linear model)
+    at random states and pump flows to 1e-12 of each component's scale."""
     pv = P.replace(V_A=100e-6)
-    ml = modal_line(pv, circuit=Circuit(line_length=3.0))
+    ml = modal_line(pv, circuit=Circuit(line_length=3.0, source_volume=0.1e-3))
     z0 = equilibrium_state_circuit(pv, line=ml)
-    f = PlainCircuitRHS(pv, ml)
+    Al, Bl, Cl, Dl = ml.uniform().matrices()
+    f = PlainCircuitRHS(PlainRHS(pv.replace(V_A=pv.V_A + pv.E * float(ml.residual_compliance))), Al, Bl, Cl, Dl)
     rng = np.random.default_rng(3)
     for q in (0.0, 0.5 * pv.rated_flow, pv.rated_flow):
         z = z0 * (1.0 + 0.2 * rng.standard_normal(len(z0)))
+        z[[4, 6]] = rng.uniform(-0.5, 0.5, 2)
         f.q0, f.dq, f.t0 = q, 0.0, 0.0
         a = rhs_circuit(z, pv, line=ml, flow=q)
         b = np.asarray(f(0.0, z))
-        assert np.all(np.abs(a - b) <= 1e-12 * np.abs(a) + 1e-300)
+        scale = np.abs(a)
+        scale[7:] = np.abs(Al) @ np.abs(z[7:]) + np.abs(Bl) @ [q, abs(z[0])]
+        assert np.all(np.abs(a - b) <= 1e-12 * scale)
 
 
 def test_reference_of_a_vanishing_line_is_the_valve_with_the_line_volume():
@@ -189,21 +195,19 @@ def test_critical_mode_of_the_valve_in_the_paper_volume_line():
 
 @pytest.mark.parametrize("va, length, T", [(20e-6, L_EQ, 0.05), (20e-6, 0.3, 0.02)],
                          ids=["unstable-7.46m", "stable-0.3m"])
-def test_reference_follows_the_critical_mode(va, length, T):
-    """The plain reference (scipy LSODA at rtol 1e-9), started at the coupled equilibrium plus
-    1 kPa along the critical mode, grows/decays at Re(lambda) (within 1 %) and oscillates at
-    Im(lambda) (within 0.1 %): the nonlinear coupling is the linear one near the equilibrium."""
+def test_reference_follows_the_critical_mode(compiled, va, length, T):
+    """The plain-Python route (``simulate(method="LSODA", circuit=)``: solve_ivp on ``PlainCircuitRHS``, at
+    rtol = atol = 1e-9), started at the coupled equilibrium of the NumPy reference plus 1 kPa along the
+    critical mode, grows/decays at Re(lambda) (within 1 %) and oscillates at Im(lambda) (within
+    0.1 %): the nonlinear coupling is the linear one near the equilibrium."""
     pv = P.replace(V_A=va)
     c = Circuit(line_length=length)
+    q = pv.rated_flow
     lam, v = critical_mode(pv, c)
-    ml = modal_line(pv, circuit=c)
-    z0 = equilibrium_state_circuit(pv, line=ml)
-    f = PlainCircuitRHS(pv, ml)
-    f.q0 = pv.rated_flow
-    sol = solve_ivp(f, (0.0, T), z0 + 1e3 * np.real(v), method="LSODA", rtol=1e-9,
-                    atol=1e-9 * np.maximum(np.abs(z0), 1.0), dense_output=True)
-    t = np.linspace(0.0, T, 8001)
-    fit = fit_damped(t, sol.sol(t)[0] - z0[0], [complex(0.5 * lam.real, 1.01 * lam.imag)])[0]
+    z0 = equilibrium_state_circuit(pv, line=modal_line(pv, circuit=c, flow=q), flow=q)
+    r = simulate(pv, circuit=c, method="LSODA", rtol=1e-9, atol=1e-9, profile=FlowProfile((0.0, T), (q, q)),
+                 z0=z0 + 1e3 * np.real(v), dt_out=T / 8000, window=T / 2)
+    fit = fit_damped(r.t, r.p_s - z0[0], [complex(0.5 * lam.real, 1.01 * lam.imag)])[0]
     assert fit.real == pytest.approx(lam.real, rel=0.01)
     assert fit.imag == pytest.approx(lam.imag, rel=1e-3)
 
