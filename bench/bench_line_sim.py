@@ -37,12 +37,18 @@ LENGTH, BORE = 7.5, 16e-3
 TARGET_MS, TARGET_RATIO = 20.0, 20.0
 
 
-def median_time(fun, repeats):
-    times, out = [], None
+CPU = {}
+
+
+def median_time(fun, repeats, key=None):
+    """Median wall time of ``repeats`` runs [s] and the last result; the median CPU time in ``CPU[key]``."""
+    times, cpus, out = [], [], None
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = fun()
         times.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    CPU[key] = statistics.median(cpus)
     return statistics.median(times), out
 
 
@@ -65,20 +71,20 @@ def main(argv=None):
     print(f"reference: RODAS4 rtol=atol=1e-11 ({ref.solver['n_steps']} steps); scipy Radau at 1e-9 on the "
           f"plain-Python reference right-hand side agrees to {d_radau:.3g} Pa ({d_radau / final:.1e} of the final p_s)")
 
-    t_tk, r_tk = median_time(lambda: simulate_step(p, circuit=c), args.repeats)
+    t_tk, r_tk = median_time(lambda: simulate_step(p, circuit=c), args.repeats, "tk")
     e_tk = float(np.max(np.abs(r_tk.p_s - ref.p_s)))
-    print(f"toolkit  RODAS4 with the line (rtol=atol={DEFAULT_RTOL:g}): median {t_tk * 1e3:8.2f} ms, "
+    print(f"toolkit  RODAS4 with the line (rtol=atol={DEFAULT_RTOL:g}): median {t_tk * 1e3:8.2f} ms ({CPU['tk'] * 1e3:.2f} CPU ms), "
           f"max |p_s error| {e_tk:.3g} Pa ({e_tk / final:.1e}), {r_tk.solver['n_steps']} steps")
-    t_ls, r_ls = median_time(lambda: simulate_step(p, circuit=c, method="LSODA"), max(3, args.repeats // 2))
+    t_ls, r_ls = median_time(lambda: simulate_step(p, circuit=c, method="LSODA"), max(3, args.repeats // 2), "ls")
     e_ls = float(np.max(np.abs(r_ls.p_s - ref.p_s)))
     assert r_ls.solver["line_order"] == r_tk.solver["line_order"] == ml.order
     print(f"baseline solve_ivp LSODA on the plain-Python reference RHS (same order, tolerances): "
-          f"median {t_ls * 1e3:8.1f} ms, max |p_s error| {e_ls:.3g} Pa ({e_ls / final:.1e}), "
+          f"median {t_ls * 1e3:8.1f} ms ({CPU['ls'] * 1e3:.1f} CPU ms), max |p_s error| {e_ls:.3g} Pa ({e_ls / final:.1e}), "
           f"{r_ls.solver['n_steps']} steps, {r_ls.solver['n_fev']} RHS calls")
     ratio = t_ls / t_tk
-    print(f"  ratio LSODA / toolkit = {ratio:.1f}x")
-    t_iso, r_iso = median_time(lambda: simulate_step(p), args.repeats)
-    print(f"isolated valve (lumped V_A, no line), toolkit: median {t_iso * 1e3:.2f} ms, {r_iso.solver['n_steps']} "
+    print(f"  ratio LSODA / toolkit = {ratio:.1f}x (CPU times: {CPU['ls'] / CPU['tk']:.1f}x)")
+    t_iso, r_iso = median_time(lambda: simulate_step(p), args.repeats, "iso")
+    print(f"isolated valve (lumped V_A, no line), toolkit: median {t_iso * 1e3:.2f} ms ({CPU['iso'] * 1e3:.2f} CPU ms), {r_iso.solver['n_steps']} "
           f"steps; the line costs {t_tk / t_iso:.1f}x")
     print(f"targets: toolkit < {TARGET_MS:g} ms: {'met' if t_tk * 1e3 < TARGET_MS else 'NOT met'}; "
           f"ratio >= {TARGET_RATIO:g}x: {'met' if ratio >= TARGET_RATIO else 'NOT met'}")
