@@ -73,19 +73,21 @@ def main(argv=None):
 
     t_tk, r_tk = median_time(lambda: simulate_step(p, circuit=c), args.repeats, "tk")
     e_tk = float(np.max(np.abs(r_tk.p_s - ref.p_s)))
-    print(f"toolkit  RODAS4 with the line (rtol=atol={DEFAULT_RTOL:g}): median {t_tk * 1e3:8.2f} ms ({CPU['tk'] * 1e3:.2f} CPU ms), "
+    print(f"toolkit  RODAS4 with the line (rtol=atol={DEFAULT_RTOL:g}): median {t_tk * 1e3:8.2f} ms "
+          f"({CPU['tk'] * 1e3:.2f} CPU ms), "
           f"max |p_s error| {e_tk:.3g} Pa ({e_tk / final:.1e}), {r_tk.solver['n_steps']} steps")
     t_ls, r_ls = median_time(lambda: simulate_step(p, circuit=c, method="LSODA"), max(3, args.repeats // 2), "ls")
     e_ls = float(np.max(np.abs(r_ls.p_s - ref.p_s)))
     assert r_ls.solver["line_order"] == r_tk.solver["line_order"] == ml.order
     print(f"baseline solve_ivp LSODA on the plain-Python reference RHS (same order, tolerances): "
-          f"median {t_ls * 1e3:8.1f} ms ({CPU['ls'] * 1e3:.1f} CPU ms), max |p_s error| {e_ls:.3g} Pa ({e_ls / final:.1e}), "
+          f"median {t_ls * 1e3:8.1f} ms ({CPU['ls'] * 1e3:.1f} CPU ms), "
+          f"max |p_s error| {e_ls:.3g} Pa ({e_ls / final:.1e}), "
           f"{r_ls.solver['n_steps']} steps, {r_ls.solver['n_fev']} RHS calls")
     ratio = t_ls / t_tk
     print(f"  ratio LSODA / toolkit = {ratio:.1f}x (CPU times: {CPU['ls'] / CPU['tk']:.1f}x)")
     t_iso, r_iso = median_time(lambda: simulate_step(p), args.repeats, "iso")
-    print(f"isolated valve (lumped V_A, no line), toolkit: median {t_iso * 1e3:.2f} ms ({CPU['iso'] * 1e3:.2f} CPU ms), {r_iso.solver['n_steps']} "
-          f"steps; the line costs {t_tk / t_iso:.1f}x")
+    print(f"isolated valve (lumped V_A, no line), toolkit: median {t_iso * 1e3:.2f} ms "
+          f"({CPU['iso'] * 1e3:.2f} CPU ms), {r_iso.solver['n_steps']} steps; the line costs {t_tk / t_iso:.1f}x")
     print(f"targets: toolkit < {TARGET_MS:g} ms: {'met' if t_tk * 1e3 < TARGET_MS else 'NOT met'}; "
           f"ratio >= {TARGET_RATIO:g}x: {'met' if ratio >= TARGET_RATIO else 'NOT met'}")
     return 0

@@ -29,8 +29,11 @@ peak-to-peak pressure ripple is that of the periodic signal rebuilt from the har
 (magnitudes and phases) over one period.
 
 The time-domain check (:func:`simulate_ripple`) drives the nonlinear simulator (the isolated
-valve, or with ``circuit=`` the valve fed through the simulator's modal line) with the same ripple flow (a :class:`~reliefvalve_lti.simulation.FlowProfile` sampled
-finely) and reads the harmonics of the simulated ``p_s`` by FFT over whole ripple periods.
+valve, or with ``circuit=`` the valve fed through the simulator's modal line) with the same
+ripple flow (a :class:`~reliefvalve_lti.simulation.FlowProfile` sampled finely) and reads the
+harmonics of the simulated ``p_s`` by FFT over whole ripple periods.  With a line, the lightly
+damped line modes excited by the start need a longer ``settle`` (0.25 s for 7.5 m of 16 mm bore
+at Table 3: the harmonics then agree with :func:`pressure_ripple` within about 1 %, tested).
 """
 from __future__ import annotations
 
