@@ -183,3 +183,34 @@ def test_final_line_when_not_a_terminal_and_help_says_so(tmp_path, capsys):
     assert main(["figures", "--help"]) == 0
     text = " ".join(capsys.readouterr().out.split())
     assert "no progress bar on stderr" in text and "the final line saying what was written where is still printed" in text
+
+
+def _untimed_report(folder):
+    """REPORT.md without its wall-clock timings (the run's duration, the solver's wall time)."""
+    text = (folder / "REPORT.md").read_text()
+    text = re.sub(r"\) in \d+ s\. Every number", ") in <time> s. Every number", text)
+    return re.sub(r"(\d+ steps), \d+(\.\d+)? ms\)", r"\1, <time> ms)", text)
+
+
+@pytest.mark.slow
+def test_parallel_run_gives_the_serial_report_and_figures(tmp_path):
+    """Sections built in worker processes (--jobs 2) give REPORT.md and the figures of the serial
+    run (--jobs 1) exactly: the same numbers, the same pixels, the same files in the same order."""
+    names = ["core", "conclusions"]
+    serial = generate(tmp_path / "serial", quiet=True, only=names, jobs=1)
+    parallel = generate(tmp_path / "parallel", quiet=True, only=names, jobs=2)
+    assert parallel.written == serial.written == ["static_pq_characteristic.png", "REPORT.md"]
+    report = _untimed_report(tmp_path / "parallel")
+    assert report == _untimed_report(tmp_path / "serial")
+    assert "| Table 4 p_s | 23 MPa |" in report and "Conclusion (4)" in report
+    a = mpimg.imread(tmp_path / "serial" / "static_pq_characteristic.png")
+    b = mpimg.imread(tmp_path / "parallel" / "static_pq_characteristic.png")
+    assert a.shape == b.shape and (a == b).all()
+    assert [s.key for s in parallel.cache["sections"]] == names
+
+
+def test_jobs_must_be_a_positive_number(tmp_path, capsys):
+    rc = main(["figures", "--out", str(tmp_path / "x"), "--jobs", "0"])
+    out, err = capsys.readouterr()
+    assert rc == 2 and out == "" and err.count("\n") == 1 and "--jobs" in err
+    assert not (tmp_path / "x").exists()

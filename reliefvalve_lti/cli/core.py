@@ -65,6 +65,9 @@ def register(sub, common):
                    help="regenerate only these report sections (repeatable; default: all)")
     p.add_argument("--readme", metavar="README.md", default=None,
                    help="also rewrite the generated summary block of this README")
+    p.add_argument("--jobs", metavar="N", type=int, default=None,
+                   help="build up to N report sections at once, in worker processes (default: all cores; "
+                        "1: one after the other in this process); the report is the same")
     p.set_defaults(func=cmd_figures)
 
 
@@ -236,6 +239,7 @@ def cmd_static(args):
 def cmd_figures(args):
     from ..reproduction import generate
     params, flow = resolve(args)
-    ctx = generate(args.out, params=params, flow=flow, quiet=args.quiet, only=args.only, readme=args.readme)
+    ctx = generate(args.out, params=params, flow=flow, quiet=args.quiet, only=args.only, readme=args.readme,
+                   jobs=args.jobs)
     print(ctx.summary())
     return 0

@@ -18,7 +18,9 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
-from ..errors import OutputError
+import numpy as np
+
+from ..errors import OutputError, ReliefValveError
 from ..parameters import ValveParameters, resolve_params
 from ..steady_state import resolve_flow
 from ..units import to_lpm
@@ -153,6 +155,148 @@ def _load(name) -> Callable:
     return importlib.import_module(f"{__name__}.{name}").build
 
 
+def default_jobs() -> int:
+    """Worker processes used by default: every core this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _check_jobs(jobs):
+    if jobs is None:
+        return default_jobs()
+    if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs < 1:
+        raise ReliefValveError(f"--jobs: {jobs!r} is not a positive whole number of processes")
+    return int(jobs)
+
+
+def section_needs(name: str) -> dict[str, str]:
+    """What section ``name`` reads from ``ctx.cache`` that another section computes:
+    ``{cache key: section that computes it}`` (the module's ``NEEDS``, default none)."""
+    return dict(getattr(importlib.import_module(f"{__name__}.{name}"), "NEEDS", {}))
+
+
+def build_sections(ctx: Context, names: list[str], jobs: int | None = None) -> list[Section]:
+    """Build the sections ``names`` (in :data:`SECTIONS` order) and return them in that order.
+
+    With ``jobs`` > 1 (default: all cores) independent sections are built at once in
+    ``jobs`` worker processes: each builds one section with its own :class:`Context`
+    on the same folder, saves that section's figures, and hands back the section,
+    the files it wrote and the cache entries a later section needs (its ``NEEDS``).
+    A section that needs another's results is started when that one has finished,
+    so every section computes from the same inputs as when built one after the other
+    (``jobs=1``, in this process, sharing one cache) and the report is identical.
+    """
+    jobs = _check_jobs(jobs)
+    if jobs == 1 or len(names) == 1:
+        return _build_serial(ctx, names)
+    return _build_parallel(ctx, names, min(jobs, len(names)))
+
+
+def _build_serial(ctx, names):
+    sections = []
+    bar = ctx.progress(names, desc="report sections")
+    for name in bar:
+        if hasattr(bar, "set_postfix_str"):
+            bar.set_postfix_str(name)
+        sections.append(_load(name)(ctx))
+    return sections
+
+
+LONGEST_FIRST = ["design", "frequency", "calibration", "simulation", "circuit", "core", "conclusions"]
+"""Order in which the sections are handed to the workers (longest first, measured on 2 cores),
+so that the short ones fill the gaps at the end; it changes no result."""
+
+
+_IN_TASK = False
+"""In a worker: whether it is building a section (an interruption then unwinds it)."""
+
+
+def _section_task(payload):
+    """Worker side: build one section with its own context; return what the parent needs."""
+    global _IN_TASK
+    name, outdir, params, flow, given, wanted = payload
+    _IN_TASK = True
+    try:
+        ctx = Context(outdir, params, flow, quiet=True)
+        ctx.cache.update(given)
+        section = _load(name)(ctx)
+    finally:
+        _IN_TASK = False
+    return section, list(ctx.written), {k: ctx.cache[k] for k in wanted if k in ctx.cache}
+
+
+def _worker_init():
+    """In each worker: SIGTERM and SIGINT unwind a running section like Ctrl-C (``atomic_path``
+    then removes its temporary file); an idle worker just ends."""
+    import signal
+
+    def handler(signum, frame):
+        if _IN_TASK:
+            raise KeyboardInterrupt
+        os._exit(128 + signum)
+    signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, handler)
+
+
+def _build_parallel(ctx, names, jobs):
+    import concurrent.futures as cf
+    import multiprocessing
+    needs = {n: {k: src for k, src in section_needs(n).items() if src in names} for n in names}
+    wanted = {n: sorted({k for m in names for k, src in needs[m].items() if src == n}) for n in names}
+    order = sorted(names, key=lambda n: LONGEST_FIRST.index(n) if n in LONGEST_FIRST else -1)
+    done: dict[str, tuple] = {}
+    running: dict = {}
+    bar = ctx.progress(desc="report sections", total=len(names))
+    pool = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
+                                  initializer=_worker_init)
+    try:
+        while len(done) < len(names):
+            for n in [n for n in order if n not in done and n not in running.values()]:
+                if all(src in done for src in needs[n].values()):
+                    given = {k: ctx.cache[k] for k in needs[n] if k in ctx.cache}
+                    payload = (n, ctx.outdir, ctx.params, ctx.flow, given, wanted[n])
+                    running[pool.submit(_section_task, payload)] = n
+            if hasattr(bar, "set_postfix_str"):
+                bar.set_postfix_str(", ".join(sorted(running.values(), key=SECTIONS.index)))
+            finished, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)
+            for fut in finished:
+                n = running.pop(fut)
+                section, written, shared = fut.result()
+                ctx.cache.update(shared)
+                done[n] = (section, written)
+                bar.update(1)
+    except BaseException:
+        _stop_workers(pool, ctx.outdir)
+        raise
+    finally:
+        bar.close()
+        pool.shutdown(wait=True, cancel_futures=True)
+    for n in names:  # the files in the order a serial run writes them
+        ctx.written.extend(done[n][1])
+    return [done[n][0] for n in names]
+
+
+def _stop_workers(pool, outdir, grace=2.0):
+    """Cancel the sections not started and interrupt the running ones: each unwinds (removing its
+    temporary file) within ``grace`` [s] or is killed; then no worker runs and the temporaries
+    of killed ones are removed, so the folder holds complete files only."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        if p.is_alive():
+            p.terminate()
+    deadline = time.monotonic() + grace
+    for p in procs:
+        p.join(timeout=max(0.0, deadline - time.monotonic()))
+    for p in procs:
+        if p.is_alive():  # inside compiled code or waiting for its threads: stop it now
+            p.kill()
+            p.join()
+    _remove_stale_temporaries(outdir)
+
+
 def render_report(ctx: Context, sections: list[Section], elapsed: float) -> str:
     """REPORT.md from the sections: a summary table of verdicts, then each section."""
     from .. import __version__
@@ -178,7 +322,7 @@ def render_report(ctx: Context, sections: list[Section], elapsed: float) -> str:
 
 
 def generate(outdir="figures", params: ValveParameters | None = None, flow: float | None = None,
-             quiet: bool = False, only: list[str] | None = None, readme=None) -> Context:
+             quiet: bool = False, only: list[str] | None = None, readme=None, jobs: int | None = None) -> Context:
     """Regenerate every figure and ``REPORT.md`` in ``outdir``.
 
     Parameters
@@ -198,6 +342,9 @@ def generate(outdir="figures", params: ValveParameters | None = None, flow: floa
         Build only these sections (REPORT.md then holds only them).
     readme : path, optional
         A README whose generated block (see :mod:`.readme`) is rewritten with the summary.
+    jobs : int, optional
+        Worker processes building sections at once (default: all cores; 1 builds them one
+        after the other in this process).  The report is the same whatever the number.
 
     Returns
     -------
@@ -208,6 +355,7 @@ def generate(outdir="figures", params: ValveParameters | None = None, flow: floa
     from ..steady_state import operating_point
     params = resolve_params(params)
     flow = resolve_flow(params, flow)
+    jobs = _check_jobs(jobs)
     operating_point(params, flow=flow).require_main_open("the reproduction report")   # before anything is written
     check_outdir(outdir)
     _remove_stale_temporaries(outdir)
@@ -217,12 +365,7 @@ def generate(outdir="figures", params: ValveParameters | None = None, flow: floa
     if unknown:
         raise OutputError(f"--only: unknown section(s) {sorted(unknown)}; known: {', '.join(SECTIONS)}")
     t0 = time.perf_counter()
-    sections = []
-    bar = ctx.progress(names, desc="report sections")
-    for name in bar:
-        if hasattr(bar, "set_postfix_str"):
-            bar.set_postfix_str(name)
-        sections.append(_load(name)(ctx))
+    sections = build_sections(ctx, names, jobs=jobs)
     ctx.cache["sections"] = sections
     ctx.write_text("REPORT.md", render_report(ctx, sections, time.perf_counter() - t0))
     if readme is not None:

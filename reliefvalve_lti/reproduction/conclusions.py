@@ -23,6 +23,9 @@ from ..linear_model import poles
 from ..normalisation import dr2_ranges, normalisation_roots
 from ..simulation import simulate_step
 
+NEEDS = {"locus_dr2": "frequency"}
+"""Results of other sections this one uses (``ctx.cache`` key: section): the d_r2 locus."""
+
 LARGE_DR2 = 1.6e-3
 """The paper's largest orifice (Fig. 18) [m]."""
 
