@@ -240,6 +240,23 @@ def _worker_init():
     signal.signal(signal.SIGINT, handler)
 
 
+def _worker_context(names):
+    """``fork`` where the platform has it (Linux), after importing here the section modules (and
+    with them the toolkit's modules they use), so that the workers start with them instead of
+    importing them each (whole report on 2 cores, measured on a loaded machine: 46 s of CPU time
+    against 54 s with ``spawn``); ``spawn`` elsewhere, and also when this process has
+    already started numba's parallel threads (a session that simulated before), which a forked
+    child must not inherit."""
+    import multiprocessing
+    numba_parallel = sys.modules.get("numba.np.ufunc.parallel")
+    if (sys.platform != "linux" or "fork" not in multiprocessing.get_all_start_methods()
+            or getattr(numba_parallel, "_is_initialized", False)):
+        return multiprocessing.get_context("spawn")
+    for name in names:
+        importlib.import_module(f"{__name__}.{name}")
+    return multiprocessing.get_context("fork")
+
+
 def _build_parallel(ctx, names, jobs):
     import concurrent.futures as cf
     import multiprocessing
@@ -249,7 +266,7 @@ def _build_parallel(ctx, names, jobs):
     done: dict[str, tuple] = {}
     running: dict = {}
     bar = ctx.progress(desc="report sections", total=len(names))
-    pool = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
+    pool = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=_worker_context(names),
                                   initializer=_worker_init)
     try:
         while len(done) < len(names):
