@@ -106,3 +106,27 @@ def test_one_module_parser_gives_the_same_subcommand_help():
         part = cli._parser_for([command, "--help"])
         assert part._subparsers._group_actions[0].choices[command].format_help() == \
             full._subparsers._group_actions[0].choices[command].format_help()
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["--version"]])
+def test_help_imports_neither_numpy_nor_the_simulator(argv):
+    """``reliefvalve --help`` builds the whole parser from CLI modules whose top-level imports are
+    light: no numpy, no simulation package (the solver defaults shown in the help come from
+    ``reliefvalve_lti.solver_defaults``), no parameter module."""
+    code = ("import contextlib, io, sys\nfrom reliefvalve_lti.cli import main\n"
+            f"with contextlib.redirect_stdout(io.StringIO()) as out:\n    rc = main({argv!r})\n"
+            "assert rc == 0, rc\n"
+            "import json; print(json.dumps([m for m in ('numpy', 'reliefvalve_lti.simulation', "
+            "'reliefvalve_lti.parameters', 'reliefvalve_lti.study') if m in sys.modules]))")
+    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""), MPLBACKEND="Agg")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout.strip().splitlines()[-1]) == []
+
+
+def test_solver_defaults_are_the_simulators():
+    """The light module's defaults are the very objects the simulator uses and documents."""
+    from reliefvalve_lti import simulation, solver_defaults
+    for name in solver_defaults.__all__:
+        assert getattr(simulation, name) is getattr(solver_defaults, name), name
+    assert simulation.DEFAULT_RTOL == 1e-6 and simulation.DEFAULT_DT_FIXED == 1e-6   # the paper's step, Sec. 5.1

@@ -9,13 +9,11 @@ import os
 import sys
 from typing import Iterable
 
-import numpy as np
-
 from ..errors import ReliefValveError, ParameterError, OutputError
-from ..parameters import ValveParameters, load_parameter_file, resolve_name
-from ..steady_state import check_plausible
 from ..units import to_si
-from ..export import atomic_write_text, write_csv as _write_csv
+
+# numpy, the parameter set and the writers are imported inside the functions that use them:
+# building the parser (``reliefvalve --help``) imports none of them.
 
 __all__ = ["common_parser", "resolve", "resolve_circuit", "emit_json", "emit_table", "write_csv", "parse_flow",
            "CLIError", "atomic_write_text", "parse_range", "describe_circuit", "CIRCUIT_OPTIONS", "CIRCUIT_COMMANDS"]
@@ -77,7 +75,13 @@ def parse_flow(text, name="--flow") -> float:
     return q
 
 
-def parse_range(option: str, text: str, unit: str, default_unit: str | None = None) -> np.ndarray:
+def atomic_write_text(path, text):
+    """Write ``text`` to ``path`` atomically (:func:`reliefvalve_lti.export.atomic_write_text`)."""
+    from ..export import atomic_write_text as write
+    return write(path, text)
+
+
+def parse_range(option: str, text: str, unit: str, default_unit: str | None = None) -> "np.ndarray":
     """Parse ``A:B:N`` (units on A and/or B, e.g. ``0.3mm:2mm:100``, ``10:120L/min:50``) into
     N values in SI ``unit``.  A unit written only on B applies to A too; with no unit,
     ``default_unit`` (or SI).  Raises :class:`CLIError` naming ``option``."""
@@ -103,10 +107,12 @@ def parse_range(option: str, text: str, unit: str, default_unit: str | None = No
     lo, hi = to_si(option, a, unit), to_si(option, b, unit)
     if not (math.isfinite(lo) and math.isfinite(hi)) or lo == hi:
         raise CLIError(f"{option}: {text!r} must give two different finite ends")
+    import numpy as np
     return np.linspace(lo, hi, count)
 
 
 def _parse_sets(items: Iterable[str]) -> dict:
+    from ..parameters import resolve_name
     out = {}
     for item in items:
         if "=" not in item:
@@ -156,6 +162,7 @@ def resolve_circuit(args, *, line_axes=()):
         values["line_length"] = 1.0                        # placeholder: the axis gives every point its length
     circuit = circuit_from_mapping(values, source="the command line" if given else args.params)
     if not getattr(args, "allow_implausible", False):
+        import numpy as np
         from ..study import check_axis_values
         for name in ("line_length", "line_diameter"):
             if name not in line_axes or name not in given:
@@ -185,6 +192,8 @@ def resolve(args, *, check: bool = True, line_axes=()) -> tuple[ValveParameters,
     subcommands that run no analysis).  ``args.circuit`` is the circuit of the line options
     (None: the isolated valve).
     """
+    from ..parameters import ValveParameters, load_parameter_file, resolve_name
+    from ..steady_state import check_plausible
     args.circuit = resolve_circuit(args, line_axes=line_axes)
     values = {}
     if getattr(args, "params", None):
@@ -204,6 +213,7 @@ def resolve(args, *, check: bool = True, line_axes=()) -> tuple[ValveParameters,
 
 
 def _jsonable(obj):
+    import numpy as np
     if isinstance(obj, dict):
         return {str(k): _jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
@@ -246,4 +256,5 @@ def emit_table(rows, headers=None, stream=None, title=None):
 
 def write_csv(path, header, columns):
     """Write columns (equal-length sequences) under ``header`` as CSV, atomically."""
+    from ..export import write_csv as _write_csv
     _write_csv(path, dict(zip(header, columns)))

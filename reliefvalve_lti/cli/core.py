@@ -6,8 +6,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from .common import resolve, emit_json, emit_table, write_csv, parse_range, CLIError
 from ..units import format_quantity, to_lpm, to_mm, to_mpa
 
@@ -152,6 +150,7 @@ def _circuit_title(circuit) -> str:
 
 def _cmd_poles_circuit(args, params, flow):
     """``poles`` of the valve in its circuit: the coupled valve + modal line poles, the critical mode."""
+    import numpy as np
     from ..circuit_stability import circuit_stability
     r = circuit_stability(params, circuit=args.circuit, flow=flow, model=args.model)
     pl = np.asarray(r.poles)
@@ -177,6 +176,7 @@ def _cmd_poles_circuit(args, params, flow):
 
 
 def cmd_poles(args):
+    import numpy as np
     from ..linear_model import poles
     from ..modes import modes
     params, flow = resolve(args)
@@ -204,6 +204,7 @@ def cmd_poles(args):
 
 
 def cmd_static(args):
+    import numpy as np
     from ..steady_state import static_characteristic, check_plausible, static_flows, small_opening_mask
     from ..steady_state import SMALL_OPENING_LIMIT
     params, _ = resolve(args)

@@ -15,12 +15,7 @@ import math
 import re
 import sys
 
-import numpy as np
-
 from .common import resolve, emit_json, emit_table, CLIError, parse_range, describe_circuit
-from ..parameters import parameter_info, resolve_name
-from ..steady_state import default_flow_range
-from ..study import AXIS_FLOW, CIRCUIT_AXES, axis_unit, check_axis_values, is_circuit_axis
 from ..units import to_si, to_lpm, to_mm, to_mpa
 
 _NUM = re.compile(r"^\s*[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?\s*$")
@@ -29,6 +24,9 @@ _NUM = re.compile(r"^\s*[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?\s*$")
 # -- option parsing --------------------------------------------------------------------------
 def parse_axis(option: str, text: str, allow_implausible: bool = False):
     """``NAME=A:B:N[:log]`` -> ``(name, SI values)``; errors name the option."""
+    import numpy as np
+    from ..parameters import resolve_name
+    from ..study import AXIS_FLOW, axis_unit, check_axis_values, is_circuit_axis
     if text is None or "=" not in text:
         raise CLIError(f"{option}: {text!r} is not NAME=A:B:N (e.g. d_r2=0.3mm:2mm:100 or flow=10:120L/min:100)")
     name, rng = (s.strip() for s in text.split("=", 1))
@@ -48,6 +46,8 @@ def parse_axis(option: str, text: str, allow_implausible: bool = False):
 
 def parse_pair(option: str, text: str, name: str):
     """``A:B`` with optional units (a unit on B applies to A) -> ``(low, high)`` SI."""
+    import numpy as np
+    from ..study import axis_unit, check_axis_values
     parts = [s.strip() for s in str(text).split(":")]
     if len(parts) != 2 or not all(parts):
         raise CLIError(f"{option}: {text!r} is not A:B (e.g. 10:120L/min)")
@@ -64,6 +64,8 @@ def parse_pair(option: str, text: str, name: str):
 
 def parse_list(option: str, text: str, name: str, allow_implausible: bool = False):
     """``a,b,c`` or ``A:B:N[:log]`` of values of ``name`` -> SI array."""
+    import numpy as np
+    from ..study import axis_unit, check_axis_values
     if ":" in text:
         return parse_axis(option, f"{name}={text}", allow_implausible)[1]
     items = [s.strip() for s in text.split(",") if s.strip()]
@@ -110,6 +112,8 @@ def _executor_kwargs(args):
 
 
 def _flows(args, params, flow, explicit_flow):
+    import numpy as np
+    from ..steady_state import default_flow_range
     n = _positive_int("--flows", args.flows, 1, 10_000)
     if args.flow_range:
         lo, hi = parse_pair("--flow-range", args.flow_range, "flow")
@@ -224,6 +228,7 @@ def _fmt(v, scale=1.0, digits=4):
 
 def _line_axes(*texts):
     """The circuit axes (``line_length``, ``line_diameter``) named by ``NAME=A:B:N`` option values."""
+    from ..study import is_circuit_axis
     names = [str(t).split("=", 1)[0].strip() for t in texts if t is not None]
     return tuple(n for n in names if is_circuit_axis(n))
 
@@ -234,6 +239,8 @@ def _refuse_nonlinear_in_circuit(args):
 
 
 def cmd_sweep(args):
+    from ..parameters import parameter_info
+    from ..study import CIRCUIT_AXES, is_circuit_axis
     from ..sweep import parameter_sweep
     line_axes = _line_axes(args.param)
     params, flow = resolve(args, line_axes=line_axes)
@@ -276,6 +283,7 @@ def cmd_sweep(args):
 
 
 def cmd_map(args):
+    import numpy as np
     from ..stability_map import linear_stability_map
     line_axes = _line_axes(args.x, args.y)
     params, flow = resolve(args, line_axes=line_axes)
@@ -359,6 +367,7 @@ def cmd_uncertainty(args):
 
 
 def cmd_recommend(args):
+    from ..steady_state import default_flow_range
     from ..recommend import recommend
     params, _flow = resolve(args)
     if args.min_damping is None and args.max_ripple is None:

@@ -3,8 +3,6 @@ from __future__ import annotations
 
 import re
 
-import numpy as np
-
 from ..units import to_lpm, to_mm, to_display
 from .common import resolve, emit_json, emit_table, CLIError, parse_range, describe_circuit
 
@@ -77,12 +75,14 @@ def cmd_loops(args):
 
 
 def _fmt(vals, f="{:.4g}"):
+    import numpy as np
     vals = [v for v in vals if np.isfinite(v)]
     return ", ".join(f.format(v) for v in vals) if vals else "-"
 
 
 def _num(v, spec=".4g", missing="not defined"):
     """A number for human output; a non-finite value becomes ``missing`` (never 'nan')."""
+    import numpy as np
     v = float(v)
     return format(v, spec) if np.isfinite(v) else missing
 
@@ -177,6 +177,7 @@ def cmd_margins(args):
 
 def _verdict_line(ca, stable):
     """``STABLE (coupled model: least damping ratio ... at ... rad/s = ... Hz)`` for one valve."""
+    import numpy as np
     modes = [md for md in ca.modes if np.isfinite(md.zeta)]
     where = ""
     if modes:
@@ -187,6 +188,7 @@ def _verdict_line(ca, stable):
 
 
 def cmd_condition(args):
+    import numpy as np
     from ..normalisation import classify, dr2_ranges
     try:
         tol = float(args.tolerance)
@@ -228,6 +230,7 @@ def cmd_condition(args):
 
 def _condition_cells(ratio, d_r2, sign, tol):
     """The "exact roots support" and "d_r2 range" cells of one Condition, in words where it holds nowhere."""
+    import numpy as np
     from ..normalisation import DR2_BRACKET
     if not (np.isfinite(ratio) and ratio > 0):
         return [f"nowhere (within {100 * tol:g} %)", "none"]

@@ -61,7 +61,7 @@ def register(sub, common):
 
 def _solver_parser():
     import argparse
-    from ..simulation import METHODS, DEFAULT_RTOL, DEFAULT_ATOL
+    from ..solver_defaults import METHODS, DEFAULT_RTOL, DEFAULT_ATOL   # not the simulator: --help stays light
     sp = argparse.ArgumentParser(add_help=False)
     g = sp.add_argument_group("simulation options")
     g.add_argument("--model", choices=["original", "contrast"], default="original",

@@ -64,6 +64,7 @@ from ..errors import SimulationError
 from ..linear_model import STATE_NAMES
 from ..nonlinear_model import PlainRHS, DP_REG
 from ..parameters import ValveParameters, ParameterBatch
+from ..solver_defaults import METHODS, DEFAULT_RTOL, DEFAULT_ATOL, DEFAULT_DT_FIXED
 from ..steady_state import flow_force_coefficients
 from .profile import FlowProfile
 
@@ -71,17 +72,8 @@ __all__ = ["METHODS", "DEFAULT_RTOL", "DEFAULT_ATOL", "DEFAULT_DT_FIXED", "STATE
            "CompilationWarning", "COMPILE_SECONDS", "kernels_cached", "as_batch", "state_scales", "describe_params", "check_solver_args", "warm_up", "run_compiled",
            "run_compiled_metrics", "run_fixed", "run_scipy", "raise_failure", "solver_info"]
 
-METHODS = ("rodas4", "LSODA", "Radau", "BDF", "fixed-rk")
-"""Integration methods (see the module docstring)."""
-
-DEFAULT_RTOL = 1e-6
-"""Default relative tolerance of the adaptive methods."""
-
-DEFAULT_ATOL = 1e-6
-"""Default absolute tolerance, relative to :data:`STATE_SCALE`."""
-
-DEFAULT_DT_FIXED = 1e-6
-"""Step of ``method="fixed-rk"``, the paper's 1e-6 s (Sec. 5.1) [s]."""
+# METHODS, DEFAULT_RTOL, DEFAULT_ATOL, DEFAULT_DT_FIXED: defined in ``reliefvalve_lti.solver_defaults``
+# (a module that imports nothing, so that ``reliefvalve --help`` shows them without loading the simulator)
 
 STATE_SCALE = {"p": 1e7, "y": 1e-3, "v": 1.0}
 """Scales of pressures [Pa], openings [m] and velocities [m/s] for ``atol`` and the solver."""
