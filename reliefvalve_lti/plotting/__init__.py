@@ -6,7 +6,7 @@ draws the result objects it is given and reads their units and labels from them.
 pyplot is imported only when something is drawn.
 """
 
-__all__ = ["new_axes", "close_figure"]
+__all__ = ["new_axes", "close_figure", "save_figure", "preload"]
 
 
 def new_axes(ax=None, figsize=(6.4, 4.4)):
@@ -33,3 +33,49 @@ def close_figure(fig):
     """
     from ._util import close
     close(fig)
+
+
+def save_figure(fig, path, *, dpi=110, format=None):
+    """Save ``fig`` to ``path`` with one layout pass and one draw; return ``path``.
+
+    The same file as ``fig.savefig(path, dpi=dpi)`` (the same pixels, the same bytes), with
+    less work: with a layout engine (the toolkit's figures use constrained layout),
+    ``savefig`` first draws the whole figure without rendering to run the layout, then
+    draws it again to render it.  Here the layout runs on its own at the saving
+    resolution, the engine is then removed (the positions stay), and ``savefig`` draws
+    once.  The figure keeps its final layout and no engine afterwards.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure.
+    path : str or path-like
+        The file; its format from ``format`` or the extension.
+    dpi : float
+        Resolution [dots per inch].
+    format : str, optional
+        File format (default: from the extension of ``path``).
+    """
+    import os
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    fmt = (format or os.path.splitext(os.fspath(path))[1].lstrip(".") or "png").lower()
+    engine = fig.get_layout_engine()
+    if engine is not None and fig.axes and fmt == "png" and isinstance(fig.canvas, FigureCanvasAgg):
+        # the layout measures text in pixels: run it on the renderer savefig draws with (same dpi)
+        shown = fig.dpi
+        fig.set_dpi(dpi)
+        try:
+            engine.execute(fig)
+        finally:
+            fig.set_dpi(shown)
+        fig.set_layout_engine(None)      # laid out: savefig then draws once
+        if fig.get_layout_engine() is not None:   # rcParams ask for an engine by default: keep the positions
+            fig.set_layout_engine("none")
+    fig.savefig(path, dpi=dpi, format=format)
+    return path
+
+
+def preload():
+    """Import pyplot and the plotting modules now (e.g. once in a parent process before it forks
+    workers that draw, so that they do not import them each)."""
+    from . import _util, calibration, circuit, design, frequency, static, timeresp  # noqa: F401

@@ -95,10 +95,10 @@ class Context:
     def save_figure(self, fig, name: str, dpi: int = 110) -> str:
         """Save a matplotlib figure atomically as ``name`` in the output folder; close it."""
         from ..export import atomic_path
-        from ..plotting import close_figure
+        from ..plotting import close_figure, save_figure
         try:
             with atomic_path(self.path(name)) as tmp:
-                fig.savefig(tmp, dpi=dpi, format=os.path.splitext(name)[1].lstrip(".") or "png")
+                save_figure(fig, tmp, dpi=dpi, format=os.path.splitext(name)[1].lstrip(".") or "png")
         finally:
             close_figure(fig)
         self.written.append(name)
