@@ -23,6 +23,7 @@ BENCHES = [
     ("The valve in its circuit: 100 x 100 map line length x d_r2, one Nyquist verdict", "bench_circuit.py"),
     ("Calibration: a 2-parameter fit of a 0.15 s step", "bench_calibration.py"),
     ("Interactive explorer: update times over 50 slider moves", "bench_explorer.py"),
+    ("The whole report (reliefvalve figures), warm, serial against parallel sections", "bench_figures.py"),
 ]
 BEGIN = "<!-- BEGIN GENERATED: python bench/run_all.py --readme README.md -->"
 END = "<!-- END GENERATED BENCH -->"

@@ -7,6 +7,13 @@ returns markdown plus a list of :class:`Verdict` rows (paper value, toolkit valu
 reproduced / differs and the computed reason).  Nothing in the report is typed by
 hand.  Files are written atomically (temporary file, then rename); files in the
 output folder that the toolkit did not write are left alone.
+
+Adding a section: write the module with its ``build(ctx)`` and add its name to
+:data:`SECTIONS` (the order of the report).  Sections are built at once in worker
+processes (:func:`build_sections`, ``--jobs``), so a section gets another's results from
+``ctx.cache`` only when it declares them in a module-level ``NEEDS = {cache key: section}``
+(it is then started after that section); results it computes itself it keeps in
+``ctx.cache`` as before.  A section missing from :data:`LONGEST_FIRST` is started first.
 """
 from __future__ import annotations
 
@@ -206,7 +213,14 @@ def _build_serial(ctx, names):
 
 LONGEST_FIRST = ["design", "frequency", "calibration", "simulation", "circuit", "core", "conclusions"]
 """Order in which the sections are handed to the workers (longest first, measured on 2 cores),
-so that the short ones fill the gaps at the end; it changes no result."""
+so that the short ones fill the gaps at the end; it changes no result.  A section not listed
+here is handed out first (a new section is assumed long)."""
+
+
+PRELOAD = ("control",)
+"""Libraries the section modules import only when they run (python-control: the frequency, simulation,
+circuit and conclusions sections), imported in the parent before it forks the workers so that
+they do not each import them (a new section's lazily imported libraries can be added here)."""
 
 
 _IN_TASK = False
@@ -254,6 +268,10 @@ def _worker_context(names):
         return multiprocessing.get_context("spawn")
     for name in names:
         importlib.import_module(f"{__name__}.{name}")
+    from ..plotting import preload
+    preload()                                  # pyplot: every section draws
+    for name in PRELOAD:
+        importlib.import_module(name)
     return multiprocessing.get_context("fork")
 
 
@@ -361,7 +379,9 @@ def generate(outdir="figures", params: ValveParameters | None = None, flow: floa
         A README whose generated block (see :mod:`.readme`) is rewritten with the summary.
     jobs : int, optional
         Worker processes building sections at once (default: all cores; 1 builds them one
-        after the other in this process).  The report is the same whatever the number.
+        after the other in this process).  The report is the same whatever the number; with
+        workers, ``ctx.cache`` of the result holds ``"sections"`` and the results sections
+        share (their ``NEEDS``), with ``jobs=1`` everything the sections cached.
 
     Returns
     -------

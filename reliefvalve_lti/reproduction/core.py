@@ -82,10 +82,11 @@ def build(ctx) -> Section:
     # Table 2 ------------------------------------------------------------------------------
     c = coefficients(p, op=op)
     ctx.cache["coefficients"] = c
+    table2 = symbolic.table2_markdown(c.to_dict())      # shown in the report and in the README block
     body += ["", "### Table 2, reconstructed", "",
              "Table 2 is missing from the text; each symbol below is defined by matching the loop transfer "
              "functions solved from Eqs. (19)-(27) to the factored Eqs. (28)-(34) and (40)-(41) (a symbolic "
-             "identity tested in the suite).", "", symbolic.table2_markdown(c.to_dict())]
+             "identity tested in the suite).", "", table2]
     verdicts.append(Verdict("Table 2 (missing)", "not printed", "reconstructed: omega_1..omega_10, zeta_1, zeta_2",
                             "reproduced", "Eqs. (28), (31), (32), (34) hold identically with the reconstruction"))
     # linear models and poles --------------------------------------------------------------------
@@ -123,7 +124,7 @@ def build(ctx) -> Section:
         f"(least damping ratio {_min_damping(pl['original']):.3f}), contrast "
         f"{'stable' if stable['contrast'] else 'UNSTABLE'} (least damping ratio {_min_damping(pl['contrast']):.3f}); "
         f"symbolic and numeric-Jacobian routes agree to {max(agree):.0e}.",
-        "", f"Reconstructed Table 2 (values at {'Table 3' if ctx.is_table3 else 'these parameters'}, {to_lpm(ctx.flow):.4g} L/min):", "", symbolic.table2_markdown(c.to_dict()),
+        "", f"Reconstructed Table 2 (values at {'Table 3' if ctx.is_table3 else 'these parameters'}, {to_lpm(ctx.flow):.4g} L/min):", "", table2,
     ]
     return Section("core", "Steady state, linearisation and linear models", "\n".join(body),
                    figures=list(ctx.written), verdicts=verdicts, readme="\n".join(readme))
