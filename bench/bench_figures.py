@@ -9,7 +9,8 @@ the machine's load average before and after.
 
 Baseline: the serial path of the same checkout (``--jobs 1``), or with ``--baseline DIR``
 another checkout (e.g. the starting commit, ``git -C /work/main archive <commit> | tar -x -C DIR``)
-run with ``DIR`` first on ``PYTHONPATH``.  Every run's REPORT.md is checked to equal the
+run with ``DIR`` first on ``PYTHONPATH``; then this checkout's serial path is timed too (unless
+``--jobs 1``), so that the cuts of the work and the parallel sections show apart.  Every run's REPORT.md is checked to equal the
 first one's apart from its wall-clock timings, and its figures to have the same pixels.
 
 Target (2 cores, warm): under 10 s.
@@ -97,6 +98,8 @@ def main(argv=None):
     if args.baseline:
         variants = [("baseline: " + os.path.abspath(args.baseline), cmd, _env(args.baseline)),
                     ("this checkout" + (f", --jobs {args.jobs}" if args.jobs else ", all cores"), cmd + jobs, _env(here))]
+        if args.jobs != 1:   # also this checkout one section after the other: what the cuts alone give
+            variants.insert(1, ("this checkout, --jobs 1 (serial)", cmd + ["--jobs", "1"], _env(here)))
     else:
         variants = [("baseline: --jobs 1 (serial)", cmd + ["--jobs", "1"], _env(here)),
                     ("this checkout" + (f", --jobs {args.jobs}" if args.jobs else ", all cores"), cmd + jobs, _env(here))]
@@ -113,7 +116,8 @@ def main(argv=None):
         for r in range(args.repeats):
             for i, (label, argv_, env) in enumerate(variants):
                 out = os.path.join(tmp, f"run{r}_{i}")
-                times[label].append(_run(argv_ + ["--out", out], env, here))
+                load = os.getloadavg()[0]
+                times[label].append(_run(argv_ + ["--out", out], env, here) + (load,))
                 if first is None:
                     first = out
                 else:
@@ -124,14 +128,16 @@ def main(argv=None):
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     print(f"load average after:  {_load()}")
-    print(f"\n| variant | wall median [s] | CPU median [s] | runs (wall) |\n|---|---|---|---|")
+    print(f"\n| variant | wall median [s] | CPU median [s] | runs: wall [s] (1-min load average at its start) |"
+          f"\n|---|---|---|---|")
     med = {}
     for label, t in times.items():
-        med[label] = statistics.median(w for w, _ in t)
-        print(f"| {label} | {med[label]:.2f} | {statistics.median(c for _, c in t):.2f} | "
-              f"{', '.join(f'{w:.1f}' for w, _ in t)} |")
-    base, new = (med[label] for label, *_ in variants)
-    print(f"\nratio baseline / this checkout (wall): {base / new:.2f}; target {TARGET:g} s on 2 cores: "
+        med[label] = statistics.median(w for w, _, _ in t)
+        print(f"| {label} | {med[label]:.2f} | {statistics.median(c for _, c, _ in t):.2f} | "
+              f"{', '.join(f'{w:.1f} ({ld:.1f})' for w, _, ld in t)} |")
+    base, new = med[variants[0][0]], med[variants[-1][0]]
+    extra = "".join(f"; baseline / {label}: {base / med[label]:.2f}" for label, *_ in variants[1:-1])
+    print(f"\nratio baseline / this checkout (wall): {base / new:.2f}{extra}; target {TARGET:g} s on 2 cores: "
           f"{'met' if new < TARGET else 'not met'} ({new:.2f} s); every run's REPORT.md and figures identical.")
     return 0
 
