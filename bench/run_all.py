@@ -30,6 +30,7 @@ BENCHES = [
     ("Calibration: a 2-parameter fit of a 0.15 s step", "bench_calibration.py"),
     ("Interactive explorer: update times over 50 slider moves", "bench_explorer.py"),
     ("Nonlinear simulation with a 7.5 m inlet line: one step, toolkit vs plain solve_ivp", "bench_line_sim.py"),
+    ("The whole report (reliefvalve figures), warm, serial against parallel sections", "bench_figures.py"),
 ]
 BEGIN = "<!-- BEGIN GENERATED: python bench/run_all.py --readme README.md -->"
 END = "<!-- END GENERATED BENCH -->"

@@ -6,8 +6,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from .common import resolve, emit_json, emit_table, write_csv, parse_range, CLIError
 from ..units import format_quantity, to_lpm, to_mm, to_mpa
 
@@ -65,6 +63,9 @@ def register(sub, common):
                    help="regenerate only these report sections (repeatable; default: all)")
     p.add_argument("--readme", metavar="README.md", default=None,
                    help="also rewrite the generated summary block of this README")
+    p.add_argument("--jobs", metavar="N", type=int, default=None,
+                   help="build up to N report sections at once, in worker processes (default: all cores; "
+                        "1: one after the other in this process); the report is the same")
     p.set_defaults(func=cmd_figures)
 
 
@@ -152,6 +153,7 @@ def _circuit_title(circuit) -> str:
 
 def _cmd_poles_circuit(args, params, flow):
     """``poles`` of the valve in its circuit: the coupled valve + modal line poles, the critical mode."""
+    import numpy as np
     from ..circuit_stability import circuit_stability
     r = circuit_stability(params, circuit=args.circuit, flow=flow, model=args.model)
     pl = np.asarray(r.poles)
@@ -177,6 +179,7 @@ def _cmd_poles_circuit(args, params, flow):
 
 
 def cmd_poles(args):
+    import numpy as np
     from ..linear_model import poles
     from ..modes import modes
     params, flow = resolve(args)
@@ -204,6 +207,7 @@ def cmd_poles(args):
 
 
 def cmd_static(args):
+    import numpy as np
     from ..steady_state import static_characteristic, check_plausible, static_flows, small_opening_mask
     from ..steady_state import SMALL_OPENING_LIMIT
     params, _ = resolve(args)
@@ -239,6 +243,7 @@ def cmd_static(args):
 def cmd_figures(args):
     from ..reproduction import generate
     params, flow = resolve(args)
-    ctx = generate(args.out, params=params, flow=flow, quiet=args.quiet, only=args.only, readme=args.readme)
+    ctx = generate(args.out, params=params, flow=flow, quiet=args.quiet, only=args.only, readme=args.readme,
+                   jobs=args.jobs)
     print(ctx.summary())
     return 0
