@@ -179,7 +179,10 @@ def to_si(name: str, value, unit: str) -> float:
 
 
 def format_quantity(value: float, unit: str, display_unit: str | None = None, digits: int = 6) -> str:
-    """Format an SI value, optionally converted to ``display_unit``, e.g. ``'0.8 mm'``."""
+    """Format an SI value, optionally converted to ``display_unit``, e.g. ``'0.8 mm'``; ``None``
+    (a parameter that is not set, such as a stroke stop) reads ``'none'``."""
+    if value is None:
+        return "none"
     if display_unit is None or display_unit == unit:
         mag, u = value, unit
     else:

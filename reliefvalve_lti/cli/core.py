@@ -96,7 +96,8 @@ def cmd_params(args):
     for name, v in d.items():
         info = parameter_info(name)
         if v is None:                       # a stroke stop that is not set
-            rows.append([name, "none", info["unit"].replace("**", "^"), "none", info["description"]])
+            rows.append([name, "none", info["unit"].replace("**", "^"), format_quantity(v, info["unit"]),
+                         info["description"]])
             continue
         tu = info["table_unit"] or ""
         shown = format_quantity(v, info["unit"], tu or None, digits=6).replace("**", "^")
