@@ -183,9 +183,13 @@ def check_axis_values(name: str, values, *, option: str, allow_implausible: bool
         return
     info = dict(CIRCUIT_AXES[name], kind="positive") if is_circuit_axis(name) else parameter_info(name)
     lo, hi = info["plausible"]
+    if info["kind"] == "restitution":
+        if np.any(values < 0) or np.any(values >= 1):
+            raise ParameterError(f"{option}: {name} must lie in [0, 1)")
+        return
     if np.any(values <= 0):
         raise ParameterError(f"{option}: {name} must be positive, got {float(values.min()):g} {info['unit']}")
-    if not allow_implausible and info["kind"] == "positive" and (np.any(values < lo) or np.any(values > hi)):
+    if not allow_implausible and info["kind"] in ("positive", "stroke") and (np.any(values < lo) or np.any(values > hi)):
         bad = float(values[(values < lo) | (values > hi)][0])
         tu = info["table_unit"]
         hint = f"; a value without a unit is SI ({info['unit']}): did you mean {tu}?" if tu and tu != info["unit"] else ""

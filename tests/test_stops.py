@@ -222,3 +222,13 @@ def test_batch_metrics_csv_and_json_carry_the_impacts(tmp_path):
     for k in ("y_max", "restitution", "dominant_frequency", "main_seat_impacts", "chatter"):
         assert any(h.split(" ")[0] == k for h in header), k
     assert res.to_dict()["metrics"]["pilot_stop_impacts"] == [0.0, 16.0]
+
+
+def test_study_axes_over_the_new_fields():
+    """An axis over restitution may start at 0 (the paper's law); a stop axis is checked like a length."""
+    from reliefvalve_lti.study import check_axis_values
+    check_axis_values("restitution", np.array([0.0, 0.5, 0.9]), option="--param")
+    with pytest.raises(ParameterError, match=r"restitution must lie in \[0, 1\)"):
+        check_axis_values("restitution", np.array([0.0, 1.0]), option="--param")
+    with pytest.raises(ParameterError, match="y_max = 2 m is implausible"):
+        check_axis_values("y_max", np.array([2.0]), option="--param")
