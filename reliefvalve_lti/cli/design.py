@@ -561,6 +561,8 @@ def cmd_hysteresis(args):
         head, shown = "flow [L/min]", [f"{to_lpm(v):.4g}" for v in res.values]
     else:
         from ..units import format_quantity
+        from ..study import CIRCUIT_AXES, is_circuit_axis
+        from ..parameters import parameter_info
         info = dict(CIRCUIT_AXES[name]) if is_circuit_axis(name) else parameter_info(name)
         du = info["table_unit"] or info["unit"]
         head, shown = f"{name} [{du}]", [format_quantity(v, info["unit"], du, digits=5).split(" ")[0]
