@@ -566,12 +566,15 @@ SIM_DURATION_STEP = 0.05
 length (one batch call each) while each design's duration depends on that design only."""
 
 
-def simulation_end_time(params=None, *, flow=None):
+def simulation_end_time(params=None, *, flow=None, circuit=None):
     """End time of the nonlinear step scenario of each design [s].
 
     ``t_step + max(SIM_MIN_DURATION, SIM_SETTLE_FACTOR * bound + window)``, the duration
     rounded up to a multiple of :data:`SIM_DURATION_STEP`; ``bound`` is the charging-time
-    bound of chamber A at ``flow``.  Vectorised.
+    bound of chamber A at ``flow``.  With a circuit the pump charges the line and the
+    source volume too: the bound is scaled by ``V_eq / V_A``, ``V_eq = V_A + V_line E / E_eff
+    + V_source`` (the volume of fluid at modulus ``E`` with the compliance of chamber A, line
+    and source together; quasi-static, the line's waves aside).  Vectorised.
 
     Parameters
     ----------
@@ -579,6 +582,9 @@ def simulation_end_time(params=None, *, flow=None):
         Default Table 3.
     flow : float or array_like, optional
         Final flow of the step [m^3/s]; default the operating flow.
+    circuit : Circuit, optional
+        The valve's circuit (:class:`reliefvalve_lti.circuit.Circuit`, array fields broadcast
+        against ``params`` and ``flow``); None: the isolated valve.
 
     Returns
     -------
@@ -593,6 +599,11 @@ def simulation_end_time(params=None, *, flow=None):
     from .simulation import charging_time_bound, WINDOW
     p = resolve_params(params)
     bound = np.asarray(charging_time_bound(p, flow=resolve_flow(p, flow)), dtype=float)
+    if circuit is not None:
+        V_A = np.asarray(p.V_A, dtype=float)
+        V_eq = (V_A + circuit.line_volume * np.asarray(p.E) / circuit.effective_bulk_modulus(p)
+                + np.asarray(circuit.source_volume, dtype=float))
+        bound = bound * V_eq / V_A
     need = SIM_SETTLE_FACTOR * bound + WINDOW
     dur = np.maximum(SIM_MIN_DURATION, np.ceil(need / SIM_DURATION_STEP - 1e-9) * SIM_DURATION_STEP)
     out = SIM_T_STEP + dur
@@ -600,7 +611,7 @@ def simulation_end_time(params=None, *, flow=None):
 
 
 def nonlinear_metrics(params=None, *, flow=None, model: str = "original", t_end: float | None = None,
-                      **sim_options) -> dict:
+                      circuit=None, **sim_options) -> dict:
     """Step-response metrics of many designs from the nonlinear batch simulator.
 
     Each design is simulated for the paper's scenario (Sec. 5.4): the flow steps from
@@ -621,12 +632,17 @@ def nonlinear_metrics(params=None, *, flow=None, model: str = "original", t_end:
     model : {"original", "contrast"}
     t_end : float, optional
         End time of every run [s].
+    circuit : Circuit, optional
+        Simulate each design in its circuit (:class:`reliefvalve_lti.circuit.Circuit`; the flow
+        is then the pump's, ``V_A`` the valve's own chamber, see ``simulate_batch``); its array
+        fields (e.g. ``line_length``) broadcast against ``params`` and ``flow``, and the default
+        end time counts the line's volume (:func:`simulation_end_time`).  None: the isolated valve.
     **sim_options
-        Passed to ``simulate_batch`` (``rtol``, ``atol``, ``dt_out``, ...).
+        Passed to ``simulate_batch`` (``rtol``, ``atol``, ``dt_out``, ``line_order``, ...).
 
     Returns
     -------
-    dict of ndarray, broadcast shape of ``params`` and ``flow``
+    dict of ndarray, broadcast shape of ``params``, ``flow`` (and ``circuit``)
         ``reach_time``, ``settling_time`` [s], ``ripple`` [Pa], ``oscillation_frequency``
         [rad/s] (NaN unless the oscillation is sustained), ``final_p_s`` [Pa] and
         ``sim_ok`` (1 where the run completed; failed runs hold NaN metrics).
@@ -640,6 +656,9 @@ def nonlinear_metrics(params=None, *, flow=None, model: str = "original", t_end:
     p = resolve_params(params)
     q = np.asarray(resolve_flow(p, flow), dtype=float)
     shape = _batch_shape(p, q)
+    if circuit is not None:
+        shape = np.broadcast_shapes(shape, circuit.shape)
+        circuit = _flat_circuit(circuit, shape, slice(None))
     qf = np.broadcast_to(q, shape).ravel()
     if isinstance(p, ParameterBatch):
         arrays = {n: np.broadcast_to(a, shape).ravel() for n, a in p.to_dict().items()}
@@ -649,7 +668,7 @@ def nonlinear_metrics(params=None, *, flow=None, model: str = "original", t_end:
     out = {k: np.full(qf.size, np.nan) for k in names}
     out["sim_ok"] = np.zeros(qf.size)
     allp = ParameterBatch(arrays)
-    tes = (np.broadcast_to(simulation_end_time(allp, flow=qf), qf.shape) if t_end is None
+    tes = (np.broadcast_to(simulation_end_time(allp, flow=qf, circuit=circuit), qf.shape) if t_end is None
            else np.full(qf.size, float(t_end)))
     groups = {}
     for i, key in enumerate(zip(qf.tolist(), np.round(tes, 9).tolist())):
@@ -657,6 +676,8 @@ def nonlinear_metrics(params=None, *, flow=None, model: str = "original", t_end:
     for (qv, te), idx in groups.items():
         idx = np.asarray(idx)
         sub = ParameterBatch({n: a[idx] for n, a in arrays.items()})
+        if circuit is not None:
+            sim_options["circuit"] = _flat_circuit(circuit, qf.shape, idx)
         with _SIM_LOCK:
             res = simulate_batch(sub, model=model, scenario="step", flow=float(qv), t_step=SIM_T_STEP, t_end=te,
                                  on_failure="nan", **sim_options)

@@ -249,6 +249,9 @@ class NonlinearStabilityMap:
         [s].
     ok : ndarray of bool
         Where the run completed (NaN metrics elsewhere).
+    circuit : Circuit or None
+        The base circuit of a map of the valve in its circuit (its fields not on an axis);
+        None for the isolated valve.
     """
 
     x_name: str
@@ -263,6 +266,7 @@ class NonlinearStabilityMap:
     model: str = "original"
     flow: float = RATED_FLOW
     params: ValveParameters = field(default_factory=ValveParameters, repr=False)
+    circuit: Any = field(default=None, repr=False)
 
     @property
     def x_unit(self) -> str:
@@ -289,14 +293,17 @@ class NonlinearStabilityMap:
         return plot_nonlinear_map(self, ax=ax, **kw)
 
     def to_dict(self) -> dict:
-        return {"x_name": self.x_name, "x_values": self.x_values.tolist(), "y_name": self.y_name,
-                "y_values": self.y_values.tolist(), "model": self.model, "flow": self.flow,
-                "ripple": self.ripple.tolist(), "sustained": self.sustained.tolist(),
-                "oscillation_frequency": self.oscillation_frequency.tolist(),
-                "reach_time": self.reach_time.tolist(), "settling_time": self.settling_time.tolist(),
-                "ok": self.ok.tolist(),
-                "units": {"x": self.x_unit, "y": self.y_unit, "ripple": "Pa",
-                          "oscillation_frequency": "rad/s", "reach_time": "s", "settling_time": "s"}}
+        d = {"x_name": self.x_name, "x_values": self.x_values.tolist(), "y_name": self.y_name,
+             "y_values": self.y_values.tolist(), "model": self.model, "flow": self.flow,
+             "ripple": self.ripple.tolist(), "sustained": self.sustained.tolist(),
+             "oscillation_frequency": self.oscillation_frequency.tolist(),
+             "reach_time": self.reach_time.tolist(), "settling_time": self.settling_time.tolist(),
+             "ok": self.ok.tolist(),
+             "units": {"x": self.x_unit, "y": self.y_unit, "ripple": "Pa",
+                       "oscillation_frequency": "rad/s", "reach_time": "s", "settling_time": "s"}}
+        if self.circuit is not None:
+            d["circuit"] = self.circuit.to_dict()
+        return d
 
     def to_csv(self, path=None) -> str:
         """Long-format CSV (one row per point, SI)."""
@@ -308,8 +315,8 @@ class NonlinearStabilityMap:
 
 
 def nonlinear_stability_map(params=None, *, x=("d_r2", None), y=(AXIS_FLOW, None), model: str = "original",
-                            flow=None, t_end: float | None = None, sim_options: dict | None = None, executor=None,
-                            client=None, results_file=None, progress: bool | None = None,
+                            flow=None, t_end: float | None = None, sim_options: dict | None = None, circuit=None,
+                            executor=None, client=None, results_file=None, progress: bool | None = None,
                             chunk_size: int = NONLINEAR_CHUNK) -> NonlinearStabilityMap:
     """Nonlinear stability map: the sustained ripple of the step response over two parameters.
 
@@ -331,7 +338,14 @@ def nonlinear_stability_map(params=None, *, x=("d_r2", None), y=(AXIS_FLOW, None
     t_end : float, optional
         End time of every run [s] (default per design, :func:`reliefvalve_lti.batch.simulation_end_time`).
     sim_options : dict, optional
-        Passed to the simulator.
+        Passed to the simulator (with a circuit also ``line_order``, ``line_band``, ``line_tol``).
+    circuit : Circuit, optional
+        Simulate every point with the valve fed through its circuit
+        (:class:`reliefvalve_lti.circuit.Circuit`; the flow is the pump's, ``V_A`` the valve's
+        own chamber, see :func:`reliefvalve_lti.simulation.simulate_batch`); an axis may then
+        also be ``"line_length"`` or ``"line_diameter"`` [m], which replace the circuit's value.
+        The default end time counts the line's volume
+        (:func:`reliefvalve_lti.batch.simulation_end_time`).  None (default): the isolated valve.
     executor, client, results_file, progress, chunk_size
         As :func:`linear_stability_map`.
 
@@ -343,10 +357,14 @@ def nonlinear_stability_map(params=None, *, x=("d_r2", None), y=(AXIS_FLOW, None
     check_model(model)
     base = resolve_params(params)
     flow = resolve_flow(base, flow)
-    xa, ya = _axes(x, y, model, params)
+    xa, ya = _axes(x, y, model, params, circuit)
     fields, flows, shape = grid_points(base, [ya, xa], flow=flow)
     options = {"t_end": t_end, "sim_options": dict(sim_options or {})}
-    study = study_description("nonlinear_stability_map", base, [ya, xa], flow=flow, model=model)
+    extra = None
+    if circuit is not None:
+        extra = {"circuit": circuit.to_dict()}
+        options.update(extra)
+    study = study_description("nonlinear_stability_map", base, [ya, xa], flow=flow, model=model, extra=extra)
     res = run_points(base, fields=fields, flows=flows, task="nonlinear", model=model, options=options,
                      executor=executor, client=client, results_file=results_file, study=study, progress=progress,
                      desc="nonlinear stability map", chunk_size=chunk_size)
@@ -354,4 +372,4 @@ def nonlinear_stability_map(params=None, *, x=("d_r2", None), y=(AXIS_FLOW, None
     return NonlinearStabilityMap(x_name=xa[0], x_values=xa[1], y_name=ya[0], y_values=ya[1], ripple=r["ripple"],
                                  oscillation_frequency=r["oscillation_frequency"], reach_time=r["reach_time"],
                                  settling_time=r["settling_time"], ok=r["sim_ok"].astype(bool), model=model,
-                                 flow=float(flow), params=base)
+                                 flow=float(flow), params=base, circuit=circuit)

@@ -32,7 +32,7 @@ from .steady_state import default_flows, resolve_flow
 from .units import to_si
 
 __all__ = ["AXIS_FLOW", "FLOW_UNIT", "CIRCUIT_AXES", "is_circuit_axis", "check_circuit_axes", "D_R2_RANGE", "LINEAR_CHUNK", "DESIGN_CHUNK", "NONLINEAR_CHUNK",
-           "TASKS", "axis_unit", "axis_values", "axis_spec", "check_axis_values", "default_axis",
+           "TASKS", "CIRCUIT_TASKS", "axis_unit", "axis_values", "axis_spec", "check_axis_values", "default_axis",
            "grid_points", "study_description", "run_points"]
 
 AXIS_FLOW = "flow"
@@ -70,6 +70,11 @@ TASKS = ("linear", "design", "nonlinear")
 ``design`` = :func:`~reliefvalve_lti.batch.evaluate_design` (and, with option ``nonlinear``,
 :func:`~reliefvalve_lti.batch.nonlinear_metrics`); ``nonlinear`` =
 :func:`~reliefvalve_lti.batch.nonlinear_metrics` alone."""
+
+CIRCUIT_TASKS = ("linear", "nonlinear")
+"""The tasks of :data:`TASKS` available for the valve in its circuit (option ``circuit``):
+the coupled valve + line poles, and the simulation of the valve fed through its line
+(``design`` evaluates the isolated valve's loop margins and immunities)."""
 
 
 # -- axes ---------------------------------------------------------------------------------------
@@ -272,9 +277,14 @@ def _run_chunk(payload):
     p = ParameterBatch.from_base(base, **fields) if fields else base
     sim_options = dict(options.get("sim_options") or {})
     if circuit is not None:
-        if task != "linear":
-            raise ParameterError(f"task: {task!r} is not available for the valve in its circuit (only 'linear')")
-        res = batch.evaluate_linear(p, flow=flows, model=model, circuit=circuit)
+        if task not in CIRCUIT_TASKS:
+            raise ParameterError(f"task: {task!r} is not available for the valve in its circuit "
+                                 f"(only {', '.join(map(repr, CIRCUIT_TASKS))})")
+        if task == "linear":
+            res = batch.evaluate_linear(p, flow=flows, model=model, circuit=circuit)
+        else:
+            res = batch.nonlinear_metrics(p, flow=flows, model=model, t_end=options.get("t_end"), circuit=circuit,
+                                          **sim_options)
     elif task == "linear":
         res = batch.evaluate_linear(p, flow=flows, model=model)
     elif task == "design":
@@ -306,7 +316,8 @@ def run_points(base, *, fields: dict, flows, task: str = "linear", model: str = 
         ``nonlinear`` (bool, with ``task="design"``), ``t_end`` [s] (with ``task="nonlinear"``)
         and ``sim_options`` (passed to the simulator); ``circuit``: the study's circuit as
         ``Circuit.to_dict()`` (None or absent: the isolated valve).  With a circuit, only
-        ``task="linear"`` is available; ``fields`` may then hold the circuit axes
+        the tasks of :data:`CIRCUIT_TASKS` are available (the coupled valve + line poles, or
+        the simulation of the valve in its circuit); ``fields`` may then hold the circuit axes
         (:data:`CIRCUIT_AXES`), which replace the circuit's values point by point, and the
         tasks run with one BLAS thread each (the stacked eigenvalue problems of the coupled
         model are many times slower with a threaded BLAS; see
@@ -331,8 +342,9 @@ def run_points(base, *, fields: dict, flows, task: str = "linear", model: str = 
     if options.get("circuit") is None:
         options.pop("circuit", None)                          # the isolated valve: options as before
         check_circuit_axes(list(fields), None, option="fields")
-    elif task != "linear":
-        raise ParameterError(f"task: {task!r} is not available for the valve in its circuit (only 'linear')")
+    elif task not in CIRCUIT_TASKS:
+        raise ParameterError(f"task: {task!r} is not available for the valve in its circuit "
+                             f"(only {', '.join(map(repr, CIRCUIT_TASKS))})")
     options["sim_options"] = dict(options.get("sim_options") or {})
     if chunk_size is None:
         nonlinear = task == "nonlinear" or (task == "design" and options.get("nonlinear"))

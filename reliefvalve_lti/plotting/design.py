@@ -90,8 +90,19 @@ def _map_axes(ax, m):
 def _map_case(m) -> str:
     """The case line of a map: variant, flow (unless an axis is the flow), what else differs from Table 3."""
     axes_names = (m.x_name, m.y_name)
-    return case_title(getattr(m, "params", None), model=m.model,
-                      flow=None if "flow" in axes_names else getattr(m, "flow", None), exclude=axes_names)
+    title = case_title(getattr(m, "params", None), model=m.model,
+                       flow=None if "flow" in axes_names else getattr(m, "flow", None), exclude=axes_names)
+    circuit = getattr(m, "circuit", None)
+    if circuit is not None:
+        title += f", behind a {_line_words(circuit, axes_names)}"
+    return title
+
+
+def _line_words(circuit, axes_names) -> str:
+    """The map's inlet line in words (m, mm); a length or bore on an axis reads "varied"."""
+    length = "varied length" if "line_length" in axes_names else f"{float(circuit.line_length):.4g} m"
+    bore = "varied bore" if "line_diameter" in axes_names else f"{to_mm(float(circuit.line_diameter)):.3g} mm bore"
+    return f"line of {length} x {bore}"
 
 
 def _seated(ax, m, xv, yv, xlog, ylog):
