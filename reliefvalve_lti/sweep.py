@@ -154,8 +154,10 @@ def parameter_sweep(params=None, *, name: str = "d_r2", values=None, flows=None,
         Sweep the valve in its circuit (:class:`reliefvalve_lti.circuit.Circuit`; ``V_A`` is the
         valve's own inlet chamber): the metrics are then the stability metrics of the coupled valve
         + line poles only (``max_real_part``, ``min_damping``, ``least_damped_frequency``; the
-        paper's loop margins, bandwidths and immunities are those of the isolated valve and the
-        simulator has no line, so ``nonlinear=True`` is refused).  None (default): the isolated
+        paper's loop margins, bandwidths and immunities are those of the isolated valve), and with
+        ``nonlinear=True`` the step-response metrics of the valve simulated in its circuit
+        (:func:`reliefvalve_lti.batch.nonlinear_metrics` with ``circuit=``; with ``results_file``
+        the simulated points go to ``results_file + ".nonlinear"``).  None (default): the isolated
         valve, results unchanged.
     executor, client, results_file, progress, chunk_size
         See :func:`reliefvalve_lti.study.run_points`.
@@ -180,9 +182,6 @@ def parameter_sweep(params=None, *, name: str = "d_r2", values=None, flows=None,
     if name == AXIS_FLOW:
         raise ParameterError("name: sweep a parameter; flows are given with flows=")
     check_circuit_axes([name], circuit, option="name")
-    if circuit is not None and nonlinear:
-        raise ParameterError("nonlinear: the simulator models the isolated valve; a sweep with a circuit is "
-                             "linear only")
     if model == "contrast" and name in ("d_r2", "l_r2"):
         raise ReliefValveError(f"model: the contrast valve has no orifice R2, so sweeping {name} needs "
                                f"model='original'")
@@ -204,6 +203,13 @@ def parameter_sweep(params=None, *, name: str = "d_r2", values=None, flows=None,
                      options=options, executor=executor,
                      client=client, results_file=results_file, study=study, progress=progress,
                      desc=f"sweep {name}", chunk_size=chunk_size)
+    if circuit is not None and nonlinear:                     # the simulator, the valve fed through its line
+        nl_options = dict(options, sim_options=dict(sim_options or {}))
+        nl_study = dict(study, kind="parameter_sweep_nonlinear")
+        res.update(run_points(base, fields=fields, flows=F.ravel().copy(), task="nonlinear", model=model,
+                              options=nl_options, executor=executor, client=client,
+                              results_file=None if results_file is None else f"{results_file}.nonlinear",
+                              study=nl_study, progress=progress, desc=f"sweep {name} (simulated)"))
     shape = F.shape
     main_open = res.pop("main_open").reshape(shape).astype(bool)
     metrics = {k: v.reshape(shape) for k, v in res.items()}

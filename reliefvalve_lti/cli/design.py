@@ -228,16 +228,10 @@ def _line_axes(*texts):
     return tuple(n for n in names if is_circuit_axis(n))
 
 
-def _refuse_nonlinear_in_circuit(args):
-    if args.circuit is not None and getattr(args, "nonlinear", False):
-        raise CLIError("--nonlinear: the simulator models the isolated valve; with a line the study is linear only")
-
-
 def cmd_sweep(args):
     from ..sweep import parameter_sweep
     line_axes = _line_axes(args.param)
     params, flow = resolve(args, line_axes=line_axes)
-    _refuse_nonlinear_in_circuit(args)
     name, values = parse_axis("--param", args.param, args.allow_implausible)
     if name == "flow":
         raise CLIError("--param: sweep a parameter; flows are set with --flow-range and --flows")
@@ -279,7 +273,6 @@ def cmd_map(args):
     from ..stability_map import linear_stability_map
     line_axes = _line_axes(args.x, args.y)
     params, flow = resolve(args, line_axes=line_axes)
-    _refuse_nonlinear_in_circuit(args)
     x = parse_axis("--x", args.x, args.allow_implausible)
     y = parse_axis("--y", args.y, args.allow_implausible)
     if x[0] == y[0]:
@@ -292,8 +285,8 @@ def cmd_map(args):
         if args.nonlinear:
             from ..stability_map import nonlinear_stability_map
             nl_file = None if args.results is None else args.results + ".nonlinear"
-            nl = nonlinear_stability_map(params, x=x, y=y, model=args.model, flow=flow, results_file=nl_file,
-                                         progress=progress, **kw)
+            nl = nonlinear_stability_map(params, x=x, y=y, model=args.model, flow=flow, circuit=args.circuit,
+                                         results_file=nl_file, progress=progress, **kw)
     if args.csv:
         lm.to_csv(args.csv)
         if nl is not None:

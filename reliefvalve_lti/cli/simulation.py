@@ -7,6 +7,11 @@ metrics table (one display unit per quantity: ms, MPa, %, Hz), or with ``--json`
 metrics, solver statistics and traces (SI); ``--csv FILE`` also writes the traces and
 ``--png FILE`` draws the response (``SimulationResult.plot``).  The first run after
 installation compiles the simulator: a one-line warning on stderr says so first.
+
+With a line (``--line-length`` ...) the valve is fed through it: ``--flow`` is the pump's
+flow, ``V_A`` the valve's own inlet chamber; the table adds the final pump pressure
+``p_pump`` beside ``final_p_s``, the CSV and JSON traces carry ``p_pump`` and the plot draws
+both pressures.  A line needs ``--method rodas4``.
 """
 from __future__ import annotations
 
@@ -50,7 +55,7 @@ def register(sub, common):
                                     "in the last 20 ms while p_s oscillates).")
     s.add_argument("--t-step", metavar="T", default="50 ms", help="time of the step (default 50 ms)")
     s.add_argument("--t-end", metavar="T", default="150 ms", help="end of the run (default 150 ms)")
-    s.set_defaults(func=cmd_step)
+    s.set_defaults(func=cmd_step, circuit_ok=True)
     r = ssub.add_parser("ramp", parents=[common, solver],
                         help="flow ramp --flow-initial -> --flow over --t-ramp (Fig. 15)",
                         description="Flow ramp from --flow-initial (default 0) to --flow over --t-ramp, held for "
@@ -58,7 +63,7 @@ def register(sub, common):
                                     "final flow.")
     r.add_argument("--t-ramp", metavar="T", default="1 s", help="duration of the ramp (default 1 s)")
     r.add_argument("--t-hold", metavar="T", default="50 ms", help="hold at the final flow (default 50 ms)")
-    r.set_defaults(func=cmd_ramp)
+    r.set_defaults(func=cmd_ramp, circuit_ok=True)
 
 
 def _solver_parser():
@@ -122,14 +127,28 @@ def _flow_initial(args):
     return parse_flow(args.flow_initial, "--flow-initial")
 
 
+def _circuit_kwargs(args):
+    """``circuit=`` for the simulator (empty without a line); a line needs the compiled solver."""
+    if args.circuit is None:
+        return {}
+    if args.method != "rodas4":
+        raise CLIError(f"--method: {args.method} simulates the isolated valve; a line needs --method rodas4")
+    return {"circuit": args.circuit}
+
+
+def _where(args):
+    return "" if args.circuit is None else f" behind a {args.circuit.describe()}"
+
+
 def cmd_step(args):
     from ..simulation import simulate_step
     _png_path(args)
     params, flow = resolve(args)
     res = simulate_step(params, model=args.model, flow=flow, t_step=_time(args.t_step, "--t-step"),
-                        t_end=_time(args.t_end, "--t-end"), flow_initial=_flow_initial(args), **_solver_kwargs(args))
+                        t_end=_time(args.t_end, "--t-end"), flow_initial=_flow_initial(args), **_solver_kwargs(args),
+                        **_circuit_kwargs(args))
     return _emit(args, res, f"Step {to_lpm(_flow_initial(args)):.4g} -> {to_lpm(flow):.4g} L/min at "
-                            f"{to_ms(res.t_step):.4g} ms, {args.model} valve")
+                            f"{to_ms(res.t_step):.4g} ms, {args.model} valve{_where(args)}")
 
 
 def cmd_ramp(args):
@@ -138,9 +157,10 @@ def cmd_ramp(args):
     params, flow = resolve(args)
     res = simulate_ramp(params, model=args.model, flow=flow, t_ramp=_time(args.t_ramp, "--t-ramp") or _bad_zero("--t-ramp"),
                         t_hold=_time(args.t_hold, "--t-hold"), flow_initial=_flow_initial(args),
-                        **_solver_kwargs(args))
+                        **_solver_kwargs(args), **_circuit_kwargs(args))
     return _emit(args, res, f"Ramp {to_lpm(_flow_initial(args)):.4g} -> {to_lpm(flow):.4g} L/min over "
-                            f"{to_ms(res.profile.times[2] - res.profile.times[1]):.4g} ms, {args.model} valve")
+                            f"{to_ms(res.profile.times[2] - res.profile.times[1]):.4g} ms, {args.model} valve"
+                            f"{_where(args)}")
 
 
 _DISPLAY = {"Pa": (to_mpa, "MPa"), "s": (to_ms, "ms"), "-": (lambda v: 100.0 * v, "%"),
@@ -171,6 +191,8 @@ def _emit(args, res, title):
             rows.append([k, "yes" if v else "no", ""])
             continue
         rows.append([k, f"{conv(v):.4g}", u] if math.isfinite(v) else [k, _MISSING.get(k, "not defined"), ""])
+        if k == "final_p_s" and res.circuit is not None:          # the pump's side of the line, same window
+            rows.append(["final_p_pump", f"{to_mpa(_final_pump(res)):.4g}", "MPa"])
     emit_table(rows, ["metric", "value", "unit"], title=title)
     s = res.solver
     tol = f"dt = {to_ms(s['dt']):g} ms" if "dt" in s else f"rtol = {s['rtol']:g}, atol = {s['atol']:g}"
@@ -179,6 +201,13 @@ def _emit(args, res, title):
     if args.png:
         print(f"wrote {args.png}")
     return 0
+
+
+def _final_pump(res):
+    """Mean pump pressure over the metrics window (the last 20 ms, as ``final_p_s``) [Pa]."""
+    from ..simulation import WINDOW
+    tail = res.t >= res.t[-1] - WINDOW
+    return float(res.p_pump[tail].mean())
 
 
 def _draw(res, path):

@@ -58,8 +58,9 @@ def plot_time_response(result, ax=None, quantities=("p_s", "x", "y"), label=None
         One axes per quantity (a single Axes draws only the first quantity); default
         a new figure with one panel per quantity, sharing the time axis.
     quantities : sequence of str
-        From ``p_s, p_b, p_c, x, y, v_x, v_y, flow``; plotted in the result's display
-        units (MPa, mm, m/s, L/min).
+        From ``p_s, p_b, p_c, x, y, v_x, v_y, flow`` (and ``p_pump``); plotted in the result's
+        display units (MPa, mm, m/s, L/min).  For a run with a circuit the ``p_s`` panel also
+        draws the pump pressure ``p_pump`` (dashed, returned under ``"p_pump"``).
     label : str, optional
         Legend label of the traces.
     t_range : (float, float), optional
@@ -89,6 +90,12 @@ def plot_time_response(result, ax=None, quantities=("p_s", "x", "y"), label=None
     axs[-1].set_xlabel(t_label)
     if t_range is not None:
         axs[-1].set_xlim(t_range[0] * 1e3, t_range[1] * 1e3)
+    if "p_s" in quantities and getattr(result, "circuit", None) is not None and "p_pump" not in quantities:
+        a = axs[quantities.index("p_s")]                  # the valve in its circuit: both ends of the line
+        data, _ = _display(result, "p_pump")
+        (lines["p_pump"],) = a.plot(t_ms, data, color="0.45", lw=0.9, ls="--", label="pump pressure $p_1$")
+        lines["p_s"].set_label(label or "valve inlet $p_s$")
+        a.legend(fontsize=8, loc="lower right")
     if "p_s" in quantities:
         a = axs[quantities.index("p_s")]
         m = result.metrics
