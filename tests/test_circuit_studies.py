@@ -87,15 +87,13 @@ def test_circuit_axes_need_a_circuit_and_have_units():
 
 def test_sweep_over_line_length_with_flows():
     """Sweep of the line length over two flows: the worst case over the flows of each length is
-    the smaller of the two per-design damping ratios; the simulator is refused."""
+    the smaller of the two per-design damping ratios."""
     flows = np.array([60 / 60e3, 90 / 60e3])
     s = parameter_sweep(P, name="line_length", values=LENGTHS[:3], flows=flows, circuit=C, executor="serial")
     assert set(s.metrics) == {"max_real_part", "min_damping", "least_damped_frequency"} and s.unit == "m"
     for j, L in enumerate(LENGTHS[:3]):
         zs = [_direct(P, C.replace(line_length=L), flow=q)[0] for q in flows]
         assert s.worst("min_damping")[j] == pytest.approx(min(zs), abs=1e-9)
-    with pytest.raises(ParameterError, match="nonlinear"):
-        parameter_sweep(P, name="d_r2", values=[0.8e-3], flows=flows, circuit=C, nonlinear=True)
 
 
 def test_locus_over_line_length_finds_the_boundary():
@@ -187,9 +185,11 @@ def test_cli_line_options_on_the_analysis_subcommands(capsys, tmp_path):
     (["poles", "--line-length", "2 L"], "--line-length"),
     (["poles", "--line-length", "2m", "--line-diameter", "16"], "did you mean mm"),
     (["poles", "--line-diameter", "16mm"], "needs a line length"),
-    (["map", "--x", "line_length=0.3:5:4", "--y", "d_r2=0.5mm:1mm:2", "--nonlinear", "--quiet"], "--nonlinear"),
+    (["simulate", "step", "--line-length", "2m", "--method", "LSODA"], "--method"),
+    (["simulate", "ramp", "--line-length=-2m"], "--line-length"),
+    (["simulate", "step", "--line-length", "2m", "--line-diameter", "16"], "did you mean mm"),
     (["recommend", "--min-damping", "0", "--line-lengths", "1m,2m"], "--line-lengths"),
-    (["simulate", "step", "--line-length", "2m"], "isolated valve"),
+    (["uncertainty", "--line-length", "2m"], "isolated valve"),
     (["static", "--source-volume", "1L"], "isolated valve"),
     (["coefficients", "--line-model", "lossless"], "isolated valve"),
 ])
