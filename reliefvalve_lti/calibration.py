@@ -55,10 +55,11 @@ the data do not see).
 
 The circuit
 -----------
-``circuit=None`` fits the isolated valve.  The simulation of a candidate parameter set
-goes through one internal evaluator (``_Evaluator``); a valve in its circuit will plug in
-there (simulate the circuit instead of the valve, same residuals and statistics) once the
-circuit model exists.  Until then a circuit raises :class:`~reliefvalve_lti.errors.ParameterError`.
+``circuit=None`` fits the isolated valve.  With a :class:`~reliefvalve_lti.circuit.Circuit`
+every candidate is simulated with the valve fed through its line (the simulator's
+``circuit=``: the scenario's flow is the pump's, ``V_A`` the valve's own chamber, compiled
+RODAS4 only); residuals and statistics are the same.  The simulation of a candidate goes
+through one internal evaluator (``_Evaluator``), the one place where the system is chosen.
 """
 from __future__ import annotations
 
@@ -70,6 +71,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from .circuit import Circuit
 from .errors import ParameterError, SimulationError
 from .parameters import ValveParameters, ParameterBatch, parameter_info, resolve_name, resolve_params
 from .steady_state import resolve_flow
@@ -408,10 +410,11 @@ class _Evaluator:
     valve (``simulate`` one by one, ``simulate_batch`` for :data:`BATCH_MIN` runs or more);
     a valve in its circuit goes here (same two methods, the circuit's simulation)."""
 
-    def __init__(self, base, free, solver):
+    def __init__(self, base, free, solver, circuit=None):
         self.base, self.free = base, free
         self.solver = dict(solver or {})
         self.n_sim = 0
+        self.line = {} if circuit is None else {"circuit": circuit}     # the simulator's circuit= (None: none)
 
     def params_at(self, theta, base=None) -> ValveParameters:
         return base_replace(self.base if base is None else base, dict(zip(self.free, np.exp(np.asarray(theta, float)))))
@@ -433,7 +436,7 @@ class _Evaluator:
             keep = "p_s" if tuple(channels) == ("p_s",) else "all"
             kw = {k: v for k, v in spec.items() if k != "flow"}
             res = simulate_batch(self.batch_at(thetas), model=model, scenario=kind, keep=keep, on_failure="nan",
-                                 flow=spec["flow"], dt_out=dt_out, **self._tol(), **kw)
+                                 flow=spec["flow"], dt_out=dt_out, **self._tol(), **self.line, **kw)
             for i in np.nonzero(res.ok)[0]:
                 if keep == "p_s":
                     out[i] = np.interp(t, res.t, res.p_s[i])
@@ -443,7 +446,8 @@ class _Evaluator:
             return out
         for i, th in enumerate(thetas):
             try:
-                r = simulate(self.params_at(th), model=model, profile=profile, dt_out=dt_out, **self.solver)
+                r = simulate(self.params_at(th), model=model, profile=profile, dt_out=dt_out, **self.solver,
+                             **self.line)
             except SimulationError:
                 if strict:
                     raise
@@ -457,12 +461,12 @@ class _Evaluator:
         kw = {k: v for k, v in spec.items() if k != "flow"}
         if len(thetas) >= BATCH_MIN:
             return simulate_batch(self.batch_at(thetas, base), model=model, scenario=kind, keep="none",
-                                  on_failure="nan", flow=spec["flow"], **self._tol(), **kw).metrics
+                                  on_failure="nan", flow=spec["flow"], **self._tol(), **self.line, **kw).metrics
         rows = {name: np.full(len(thetas), np.nan) for name in METRICS}
         run = simulate_step if kind == "step" else simulate_ramp
         for i, th in enumerate(thetas):
             try:
-                r = run(self.params_at(th, base), model=model, flow=spec["flow"], **self._tol(), **kw)
+                r = run(self.params_at(th, base), model=model, flow=spec["flow"], **self._tol(), **self.line, **kw)
             except SimulationError:
                 if strict:
                     raise
@@ -470,6 +474,16 @@ class _Evaluator:
             for name in METRICS:
                 rows[name][i] = r.metrics[name]
         return rows
+
+
+def _check_circuit(circuit):
+    """None or one :class:`~reliefvalve_lti.circuit.Circuit` (a batch of circuits is not a fit)."""
+    if circuit is None:
+        return
+    if not isinstance(circuit, Circuit):
+        raise ParameterError(f"circuit: expected a Circuit or None, got {type(circuit).__name__}")
+    if circuit.shape:
+        raise ParameterError(f"circuit: expected one circuit, got a batch of shape {circuit.shape}")
 
 
 def base_replace(base, values) -> ValveParameters:
@@ -669,8 +683,10 @@ def calibrate(params=None, trace=None, *, free=("V_A", "E"), bounds=None, scenar
     weights : dict, optional
         ``{channel: w}`` multiplying the noise-normalised residuals; channels not named are
         dropped.  Default: every measured channel, weight 1.
-    circuit : optional
-        The circuit in front of the valve; reserved (see the module docstring).  Must be None.
+    circuit : Circuit, optional
+        Fit the valve in its circuit (:class:`reliefvalve_lti.circuit.Circuit`, one circuit): every
+        candidate is simulated fed through the line (see the module docstring).  None (default):
+        the isolated valve.
     model : {"original", "contrast"}
         The valve.
     starts : int, optional
@@ -691,7 +707,7 @@ def calibrate(params=None, trace=None, *, free=("V_A", "E"), bounds=None, scenar
     Raises
     ------
     ParameterError
-        Bad free names, bounds, weights or scenario; a circuit.
+        Bad free names, bounds, weights or scenario; a circuit that is not one Circuit.
     SimulationError
         The starting set cannot be simulated (or bad ``solver`` options).
 
@@ -718,9 +734,7 @@ def calibrate(params=None, trace=None, *, free=("V_A", "E"), bounds=None, scenar
     [0.3, 1.2]
     """
     start_time = time.perf_counter()
-    if circuit is not None:
-        raise ParameterError("circuit: calibrating a valve in its circuit is not available yet; "
-                             "pass circuit=None to fit the isolated valve")
+    _check_circuit(circuit)
     if not isinstance(trace, Trace):
         raise ParameterError(f"trace: expected a Trace (see read_trace), got {type(trace).__name__}")
     if model not in ("original", "contrast"):
@@ -738,7 +752,7 @@ def calibrate(params=None, trace=None, *, free=("V_A", "E"), bounds=None, scenar
     dt_trace = float(np.min(np.diff(trace.t)))
     span = profile.t_end - float(profile.times[0])
     dt_out = span / max(4, math.ceil(span / min(DEFAULT_DT_OUT, dt_trace)))
-    ev = _Evaluator(base, free, solver)
+    ev = _Evaluator(base, free, solver, circuit)
     sigma = {c: noise_level(trace[c]) for c in channels}
     wts = {c: (1.0 if weights is None else float(weights[c])) for c in channels}
     meas = np.concatenate([trace[c] for c in channels])
@@ -844,9 +858,7 @@ def fit_metrics(params=None, targets: Sequence[MetricTarget] = (), *, free=("V_A
     (True, 0.52)
     """
     start_time = time.perf_counter()
-    if circuit is not None:
-        raise ParameterError("circuit: calibrating a valve in its circuit is not available yet; "
-                             "pass circuit=None to fit the isolated valve")
+    _check_circuit(circuit)
     base = resolve_params(params)
     free, b = _check_free(base, free, bounds)
     targets = tuple(targets)
@@ -867,7 +879,7 @@ def fit_metrics(params=None, targets: Sequence[MetricTarget] = (), *, free=("V_A
         case_base[k] = (m, base_replace(base, c) if c else base)
     kind, spec = _scenario_spec(scenario if scenario is not None else "step", None, base)
     solver = dict(solver or {})
-    ev = _Evaluator(base, free, solver)
+    ev = _Evaluator(base, free, solver, circuit)
     names = list(cases)
     tv = np.array([t.value for t in targets])
     ts = np.array([t.sigma for t in targets])

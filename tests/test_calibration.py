@@ -169,7 +169,7 @@ def test_result_file_reads_back_and_plots(two_parameter_fit, tmp_path):
     ({"bounds": {"V_A": (1e-3, 2e-3)}}, "starting value V_A = 0.0015 lies outside"),   # Table 3 is 1.5 L: inside
     ({"bounds": {"d_r2": (1e-4, 1e-3)}}, "'d_r2' is not a free parameter"),
     ({"bounds": {"E": (2e9, 1e9)}}, "must satisfy 0 < low < high"),
-    ({"circuit": object()}, "circuit: calibrating a valve in its circuit is not available yet"),
+    ({"circuit": object()}, "circuit: expected a Circuit or None, got object"),
     ({"weights": {"q": 1}}, "'q' is not a channel"),
     ({"weights": {"y": 1}}, "the trace has no channel 'y'"),
     ({"weights": {"p_s": 0}}, "every channel has weight 0"),
@@ -328,3 +328,22 @@ def test_limit_cycle_is_fitted_by_its_metrics():
     res = fit_metrics(None, targets, free=("V_A", "E"), bounds={"V_A": (5e-6, 3e-3), "E": (0.2e9, 3e9)})
     assert res.reproduced
     assert abs(res.values["V_A"] / 0.03e-3 - 1) < 0.01 and abs(res.values["E"] / 1.2e9 - 1) < 0.01
+
+
+@pytest.mark.slow
+def test_fit_of_the_valve_in_its_circuit():
+    """A synthetic trace of the valve fed through a 2 m line (V_A 300 mL, 0.5 % noise): the fit
+    with circuit= gives V_A back inside its 95 % interval; the isolated valve fitted to the same
+    trace does not explain it (the line's volume and waves are missing)."""
+    from reliefvalve_lti.circuit import Circuit
+    line = Circuit(line_length=2.0)
+    true = ValveParameters().replace(V_A=0.3e-3)
+    tr = Trace.from_simulation(simulate_step(true, t_end=0.1, circuit=line), ("p_s",), every=10, noise=0.005, seed=3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", CalibrationWarning)
+        res = calibrate(ValveParameters(), tr, free=("V_A",), scenario=STEP, circuit=line, starts=4)
+        alone = calibrate(ValveParameters(), tr, free=("V_A",), scenario=STEP, starts=4)
+    est = res.estimates["V_A"]
+    assert est.contains(0.3e-3) and est.rel_width < 0.05, est
+    assert abs(res.residuals["p_s"]["rms"] / res.residuals["p_s"]["noise"] - 1.0) < 0.1     # at the noise level
+    assert alone.residuals["p_s"]["rms"] > 3 * res.residuals["p_s"]["rms"]
