@@ -151,3 +151,21 @@ def test_library_raises_typed_errors_with_the_same_messages(capsys):
         ValveParameters().replace(d_r2="0.8 kg")
     main(["poles", "--set", "d_r2=0.8 kg"])
     assert str(exc.value) in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("extra, needle", [
+    (["--line-length=-2m"], "--line-length: '-2m' must be positive"),
+    (["--line-length", "2 L"], "--line-length: unit 'L'"),
+    (["--line-length", "2m", "--line-diameter", "16"], "did you mean mm"),
+    (["--line-diameter", "16mm"], "needs a line length"),
+    (["--line-length", "2m", "--method", "Radau"], "--method: Radau simulates the isolated valve"),
+    (["--line-length", "2m", "--line-model", "lossy"], "--line-model: invalid choice"),
+])
+@pytest.mark.parametrize("scenario", ["step", "ramp"])
+def test_bad_line_options_of_simulate(scenario, extra, needle, capsys, tmp_path):
+    """The line options of simulate step|ramp: exit 2, one line naming the option, no CSV or PNG written."""
+    csv, png = tmp_path / "t.csv", tmp_path / "t.png"
+    rc = main(["simulate", scenario, "--csv", str(csv), "--png", str(png)] + extra)
+    out, err = capsys.readouterr()
+    assert rc == 2 and out == "" and err.count("\n") == 1 and needle in err, err
+    assert not csv.exists() and not png.exists()
