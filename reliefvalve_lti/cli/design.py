@@ -131,7 +131,8 @@ def _study_options(p, nonlinear=True, flows=True):
                    help="original (with R2) or contrast (no R2) valve (default: original)")
     if nonlinear:
         g.add_argument("--nonlinear", action="store_true",
-                       help="also run the nonlinear batch simulator (step 0 -> Q): ripple, reach and settling time")
+                       help="also run the nonlinear batch simulator (step 0 -> Q): ripple, reach and settling time "
+                            "(with a line option: the valve fed through its line)")
     g.add_argument("--csv", metavar="FILE", default=None, help="also write the results as CSV (SI units)")
     g.add_argument("--results", metavar="FILE", default=None,
                    help="write finished chunks to FILE as they complete; re-running the same study resumes from it")
