@@ -36,6 +36,7 @@ def _same(a, b):
     return (math.isnan(a) and math.isnan(b)) or a == pytest.approx(b, rel=1e-12, abs=1e-12)
 
 
+@pytest.mark.slow
 def test_nonlinear_map_with_line_axis_equals_point_by_point_simulations():
     """A 2 x 3 map (d_r2 x line_length) of the valve in its circuit: each point is
     simulate_step(..., circuit=) of that design and line (step 0 -> 90 L/min at 50 ms)."""
@@ -151,7 +152,6 @@ def test_cli_simulate_ramp_with_a_line(capsys):
     assert d["traces"]["p_pump"][-1] == pytest.approx(r.p_pump[-1], rel=1e-9)
 
 
-@pytest.mark.slow
 def test_cli_map_nonlinear_with_a_line_matches_the_library(capsys, tmp_path):
     """map --nonlinear --line-length: the ripple map's CSV is nonlinear_stability_map(..., circuit=)."""
     f = tmp_path / "m.csv"
