@@ -135,7 +135,8 @@ def _study_options(p, nonlinear=True, flows=True):
                    help="original (with R2) or contrast (no R2) valve (default: original)")
     if nonlinear:
         g.add_argument("--nonlinear", action="store_true",
-                       help="also run the nonlinear batch simulator (step 0 -> Q): ripple, reach and settling time")
+                       help="also run the nonlinear batch simulator (step 0 -> Q): ripple, reach and settling time "
+                            "(with a line option: the valve fed through its line)")
     g.add_argument("--csv", metavar="FILE", default=None, help="also write the results as CSV (SI units)")
     g.add_argument("--results", metavar="FILE", default=None,
                    help="write finished chunks to FILE as they complete; re-running the same study resumes from it")
@@ -266,18 +267,12 @@ def _line_axes(*texts):
     return tuple(n for n in names if is_circuit_axis(n))
 
 
-def _refuse_nonlinear_in_circuit(args):
-    if args.circuit is not None and getattr(args, "nonlinear", False):
-        raise CLIError("--nonlinear: the simulator models the isolated valve; with a line the study is linear only")
-
-
 def cmd_sweep(args):
     from ..parameters import parameter_info
     from ..study import CIRCUIT_AXES, is_circuit_axis
     from ..sweep import parameter_sweep
     line_axes = _line_axes(args.param)
     params, flow = resolve(args, line_axes=line_axes)
-    _refuse_nonlinear_in_circuit(args)
     name, values = parse_axis("--param", args.param, args.allow_implausible)
     if name == "flow":
         raise CLIError("--param: sweep a parameter; flows are set with --flow-range and --flows")
@@ -320,7 +315,6 @@ def cmd_map(args):
     from ..stability_map import linear_stability_map
     line_axes = _line_axes(args.x, args.y)
     params, flow = resolve(args, line_axes=line_axes)
-    _refuse_nonlinear_in_circuit(args)
     x = parse_axis("--x", args.x, args.allow_implausible)
     y = parse_axis("--y", args.y, args.allow_implausible)
     if x[0] == y[0]:
@@ -333,8 +327,8 @@ def cmd_map(args):
         if args.nonlinear:
             from ..stability_map import nonlinear_stability_map
             nl_file = None if args.results is None else args.results + ".nonlinear"
-            nl = nonlinear_stability_map(params, x=x, y=y, model=args.model, flow=flow, results_file=nl_file,
-                                         progress=progress, **kw)
+            nl = nonlinear_stability_map(params, x=x, y=y, model=args.model, flow=flow, circuit=args.circuit,
+                                         results_file=nl_file, progress=progress, **kw)
     if args.csv:
         lm.to_csv(args.csv)
         if nl is not None:
