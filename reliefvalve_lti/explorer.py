@@ -32,8 +32,9 @@ With a line the linear views are those of the valve coupled with the modal line 
 own inlet chamber): the poles, with the modes whose participation lies mostly in the line's
 states named line modes (as :func:`reliefvalve_lti.circuit_stability.circuit_stability` decides
 its critical mode), the Bode plot of ``p_s/Q`` from the pump flow through the line, and the
-verdict; the main and pilot loops stay the valve's.  The step view stays the isolated valve's
-nonlinear step (the nonlinear simulator has no line) and says so.  The app draws whatever
+verdict; the main and pilot loops stay the valve's.  The step view is the nonlinear step of the
+valve behind the same line (the line's modal states in the simulator, ``simulate_step(...,
+circuit=)``, a pump-flow step) and says so in its note.  The app draws whatever
 :data:`SLIDERS` holds.
 
 Throttling
@@ -46,7 +47,6 @@ wait for the slower one.
 from __future__ import annotations
 
 import concurrent.futures
-import dataclasses
 import functools
 import os
 import tempfile
@@ -81,7 +81,7 @@ except ImportError:   # a package without that module: modes are described by ki
 __all__ = ["SliderSpec", "SLIDERS", "apply_values", "initial_values", "Mode", "Verdict", "LinearViews",
            "StepView", "linear_views", "step_view", "verdict", "Explorer", "LatestOnly", "explorer_app",
            "serve", "missing_dependencies", "load_params", "EXPLORE_EXTRA", "DEFAULT_OMEGA",
-           "STEP_WITHOUT_LINE", "NO_LINE_DIAMETER"]
+           "step_note", "NO_LINE_DIAMETER"]
 
 DEFAULT_OMEGA = np.logspace(0.0, 6.0, 400)
 """Frequencies of the Bode views [rad/s] (1 to 1e6 rad/s, every corner of the loops at Table 3
@@ -153,9 +153,13 @@ within the 200 ms the views aim at.  A value outside (typed, or from a file) is 
 NO_LINE_DIAMETER = 16e-3
 """Bore shown by the diameter slider when there is no line [m] (the :class:`Circuit` default)."""
 
-STEP_WITHOUT_LINE = ("the step response is the valve alone: the nonlinear simulator has no inlet line, "
-                     "so the line set on the sliders is not in it")
-"""What the step view says when a line is set."""
+def step_note(circuit) -> str:
+    """What the step view says before its metrics: ``""`` without a line, else which line the pump
+    feeds the valve through (``circuit`` a :class:`~reliefvalve_lti.circuit.Circuit` or None)."""
+    if circuit is None:
+        return ""
+    return (f"the pump-flow step through the {circuit.line_length:.4g} m x {to_mm(circuit.line_diameter):.3g} mm "
+            f"inlet line (p_s at the valve)")
 
 
 def _circuit_si(circuit):
@@ -642,7 +646,7 @@ class StepView:
     flow : float
         [m^3/s].
     note : str
-        Said before the metrics (e.g. :data:`STEP_WITHOUT_LINE` when a line is set); ``""`` by default.
+        Said before the metrics (:func:`step_note`: the line when there is one); ``""`` by default.
     """
 
     t: np.ndarray
@@ -679,7 +683,7 @@ class StepView:
                 f"{to_mpa(m['ripple']):.3g} MPa")
 
 
-def step_view(params=None, *, flow=None, model: str = "original") -> StepView:
+def step_view(params=None, *, flow=None, model: str = "original", circuit=None) -> StepView:
     """Simulate the step ``0 -> flow`` (Sec. 5.4) and keep ``p_s(t)`` and the metrics.
 
     Parameters
@@ -689,6 +693,9 @@ def step_view(params=None, *, flow=None, model: str = "original") -> StepView:
     flow : float, optional
         Flow after the step [m^3/s]; default the operating flow.
     model : {"original", "contrast"}
+    circuit : Circuit, optional
+        Inlet line the pump feeds the valve through (the step is then the pump flow's); default
+        None, the isolated valve.
 
     Returns
     -------
@@ -696,8 +703,8 @@ def step_view(params=None, *, flow=None, model: str = "original") -> StepView:
     """
     p = resolve_params(params)
     q = resolve_flow(p, flow)
-    r = simulate_step(p, model=model, flow=q)
-    return StepView(r.t, r.p_s, dict(r.metrics), float(r.t_step), model, float(q))
+    r = simulate_step(p, model=model, flow=q, circuit=circuit)
+    return StepView(r.t, r.p_s, dict(r.metrics), float(r.t_step), model, float(q), step_note(circuit))
 
 
 # -- the callback logic ---------------------------------------------------------------------------
@@ -777,12 +784,11 @@ class Explorer:
             return f"no linear model here: {exc}"
 
     def step(self, values: dict):
-        """Data of the step view (:class:`StepView`, the isolated valve's step also when a line is
-        set, with :data:`STEP_WITHOUT_LINE` as its note then), or the error message (str)."""
+        """Data of the step view (:class:`StepView`, behind the line when one is set), or the error
+        message (str)."""
         try:
             p, q, m, c = self.resolve(values)
-            view = step_view(p, flow=q, model=m)
-            return view if c is None else dataclasses.replace(view, note=STEP_WITHOUT_LINE)
+            return step_view(p, flow=q, model=m, circuit=c)
         except ReliefValveError as exc:
             return f"no step response here: {exc}"
 

@@ -408,15 +408,18 @@ def test_no_line_leaves_every_number_unchanged():
     assert s.note == "" and s.text == step_view().text      # metrics as printed (to 1e-3 MPa)
 
 
-def test_step_view_with_a_line_is_the_valve_alone_and_says_so():
+def test_step_view_with_a_line_is_the_valve_behind_the_line_and_says_so():
+    """With a line on the sliders the step view is the pump-flow step through that line
+    (``simulate_step(..., circuit=)``), and its note names the line."""
+    from reliefvalve_lti.simulation import simulate_step
     ex = Explorer()
     s = ex.step(dict(ex.values, line_length=5.0))
-    r = ex.step(dict(ex.values))                      # the same sliders without a line
-    np.testing.assert_array_equal(s.p_s, r.p_s)
-    assert r.note == ""
-    assert s.note == ex_mod.STEP_WITHOUT_LINE
-    assert s.text == ex_mod.STEP_WITHOUT_LINE + ". " + r.text
-    assert "no inlet line" in s.text
+    c = Circuit(line_length=5.0, line_diameter=ex_mod.NO_LINE_DIAMETER)
+    r = simulate_step(ValveParameters(), flow=s.flow, circuit=c)
+    np.testing.assert_allclose(s.p_s, r.p_s, rtol=1e-9, atol=1e-3)     # the bore through mm and back
+    assert s.note == ex_mod.step_note(c) and "5 m x 16 mm inlet line" in s.text
+    alone = ex.step(dict(ex.values))
+    assert alone.note == "" and not np.array_equal(alone.p_s[-2000:], s.p_s[-2000:])
 
 
 @needs_panel
@@ -430,4 +433,4 @@ def test_app_mode_table_with_a_line_lists_the_first_modes_and_the_least_damped()
     assert m["modes"].text.count("<tr>") == 1 + 10 + 1 + 1        # header, 10 first, least damped, summary
     assert f"{len(v.modes) - 11} more modes" in m["modes"].text
     draw_step(Explorer().step(dict(Explorer().values, line_length=7.46)), m)
-    assert "the valve alone" in m["step_plot"].title.text and "no inlet line" in m["step_text"].text
+    assert "behind the inlet line" in m["step_plot"].title.text and "7.46 m x 16 mm inlet line" in m["step_text"].text

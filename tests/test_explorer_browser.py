@@ -11,7 +11,7 @@ import pytest
 import _browser
 from reliefvalve_lti import ValveParameters
 from reliefvalve_lti.circuit import Circuit
-from reliefvalve_lti.explorer import STEP_WITHOUT_LINE, linear_views, step_view
+from reliefvalve_lti.explorer import linear_views, step_view
 from reliefvalve_lti.units import from_mm, to_mpa
 
 pytest.importorskip("panel", reason="the explorer needs the 'explore' extra: pip install 'reliefvalve_lti[explore]'")
@@ -84,7 +84,7 @@ def test_dragging_d_r2_updates_the_views(tmp_path):
             assert with_line.verdict.text != lin.verdict.text
             shown = _browser.wait_until(
                 lambda: _browser.model_text(driver, "verdict") == html.escape(with_line.verdict.text, quote=False)
-                and STEP_WITHOUT_LINE in (_browser.model_text(driver, "step_text") or ""), 60)
+                and "inlet line (p_s at the valve)" in (_browser.model_text(driver, "step_text") or ""), 60)
             assert shown, (length, _browser.model_text(driver, "verdict"), with_line.verdict.text)
             driver.save_screenshot(os.fspath(tmp_path / "explorer_line.png"))
         assert proc.poll() is None          # the server served the whole session

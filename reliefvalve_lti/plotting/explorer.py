@@ -141,7 +141,7 @@ def draw_step(view, m):
         return
     t, p = view.trace()
     m["step"].data = dict(t=t, p_s=to_mpa(p))
-    alone = ", the valve alone: no inlet line in the nonlinear model" if getattr(view, "note", "") else ""
+    alone = ", behind the inlet line" if getattr(view, "note", "") else ""
     m["step_plot"].title.text = (f"nonlinear step response of p_s (flow step from rest at t = {view.t_step:g} s"
                                  f"{alone})")
     m["step_text"].text = html.escape(view.text, quote=False)
