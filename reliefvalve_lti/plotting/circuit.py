@@ -1,5 +1,5 @@
 """Plots of the valve in its circuit: the minor-loop Nyquist plot, pressure-ripple spectra, the
-line-length x d_r2 stability map.
+line-length x d_r2 stability map, step responses with the line.
 
 The functions read plain attributes of the result objects they draw (no analysis module is
 imported); frequencies in rad/s, pressures converted for display by :mod:`reliefvalve_lti.units`.
@@ -11,7 +11,7 @@ import numpy as np
 from ..units import to_mm, to_mpa
 from ._util import axes
 
-__all__ = ["plot_minor_loop", "plot_ripple", "plot_circuit_map", "plot_damping_vs_length"]
+__all__ = ["plot_minor_loop", "plot_ripple", "plot_circuit_map", "plot_damping_vs_length", "plot_circuit_steps"]
 
 
 def plot_minor_loop(result, ax=None, *, zoom: float = 3.0, **kwargs):
@@ -137,3 +137,47 @@ def plot_damping_vs_length(line_length, least_damping, ax=None, *, label=None, *
     if label:
         ax.legend(fontsize=8)
     return ax
+
+
+def plot_circuit_steps(results, labels, *, reference=None, reference_label=None, zoom: float = 0.01,
+                       title=None, figsize=(12.0, 7.0)):
+    """Step responses of the valve in its circuit: ``p_s`` (top) and the pump pressure ``p_pump``
+    (bottom) over the whole run (left) and over its last ``zoom`` seconds (right).
+
+    Parameters
+    ----------
+    results : sequence of SimulationResult
+        Runs with a circuit (their ``p_pump`` is the line's pump-end pressure).
+    labels : sequence of str
+    reference : SimulationResult, optional
+        Another run drawn dotted on the full ``p_s`` panel (e.g. the isolated valve).
+    reference_label : str, optional
+    zoom : float
+        Length of the zoomed window at the end of the runs [s].
+    title : str, optional
+        Title of the left column.
+    figsize : (float, float)
+        Figure size [in].
+
+    Returns
+    -------
+    dict
+        ``{"axes": 2x2 ndarray of Axes, "full": {quantity: [Line2D]}, "zoom": {...}, "reference": Line2D or None}``.
+    """
+    import matplotlib.pyplot as plt
+    from .timeresp import plot_responses
+    fig, ax = plt.subplots(2, 2, figsize=figsize, layout="constrained", sharex="col")
+    full = plot_responses(results, labels, ax=[ax[0, 0], ax[1, 0]], quantities=("p_s", "p_pump"), lw=0.8)
+    t_end = float(results[0].t[-1])
+    window = (t_end - zoom, t_end)
+    zoomed = plot_responses(results, labels, ax=[ax[0, 1], ax[1, 1]], quantities=("p_s", "p_pump"), t_range=window,
+                            lw=1.0)
+    ref = None
+    if reference is not None:
+        ref = plot_responses([reference], [reference_label or "reference"], ax=[ax[0, 0]], quantities=("p_s",),
+                             color="0.2", ls=":", lw=1.4)["p_s"][0]
+    if title:
+        ax[0, 0].set_title(title, fontsize=10)
+    ax[0, 1].set_title(f"the last {zoom * 1e3:.3g} ms", fontsize=10)
+    ax[0, 1].get_legend().remove()
+    return {"axes": ax, "full": full, "zoom": zoomed, "reference": ref}

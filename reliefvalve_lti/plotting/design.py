@@ -27,6 +27,9 @@ _DISPLAY = {"m": "mm", "m**3": "mL", "m**3/s": "L/min", "Pa": "MPa", "s": "ms", 
             "kg": "g", "N/m": "N/mm"}
 _PRETTY = {"mm**2": "mm$^2$", "m**3/s": "m$^3$/s"}
 
+_NAMES = {"flow": "flow $Q_p - Q_L$", "line_length": "line length", "line_diameter": "line diameter"}
+"""Axis labels of the swept quantities that are not valve parameters (the flow, the circuit's fields)."""
+
 
 def display(name: str, values, unit: str | None = None):
     """``(values in display units, axis label)`` for a parameter or ``flow``.
@@ -40,7 +43,7 @@ def display(name: str, values, unit: str | None = None):
         factor = reg.Quantity(1.0, reg.parse_units(unit)).to(du).magnitude
     except Exception:
         factor, du = 1.0, unit
-    label = "flow $Q_p - Q_L$" if name == "flow" else f"${_tex(name)}$"
+    label = _NAMES.get(name) or f"${_tex(name)}$"
     du_txt = _PRETTY.get(du, du)
     return np.asarray(values, dtype=float) * factor, (f"{label} [{du_txt}]" if du not in ("dimensionless", "1", "")
                                                        else f"{label} [-]")

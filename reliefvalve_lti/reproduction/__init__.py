@@ -25,7 +25,7 @@ from ..units import to_lpm
 
 __all__ = ["Context", "Section", "Verdict", "generate", "SECTIONS", "render_report", "check_outdir"]
 
-SECTIONS = ["core", "frequency", "simulation", "design", "circuit", "calibration", "conclusions"]
+SECTIONS = ["core", "frequency", "simulation", "design", "circuit", "circuit_dynamics", "calibration", "conclusions"]
 """Report sections in order; each is a module ``reliefvalve_lti.reproduction.<name>``."""
 
 
