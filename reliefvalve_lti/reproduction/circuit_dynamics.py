@@ -23,7 +23,7 @@ from .circuit import BORE, CHAMBER, MAP_DR2
 from .simulation import STEP_CASES
 from .. import simulation as sim
 from ..circuit import Circuit
-from ..hysteresis import hysteresis_sweep
+from ..hysteresis import DEFAULT_DISTURBANCE, hysteresis_sweep
 from ..linear_model import poles
 from ..lti import damping_ratio
 from ..paper_values import FLUCTUATION_AMPLITUDES, RESPONSE_TIMES
@@ -218,6 +218,9 @@ def build(ctx) -> Section:
              f"the isolated valve (lumped {p0.V_A * 1e3:.4g} L, no line) is the run of the nonlinear simulation "
              f"section ({pname}). Valves: the contrast valve (no R2) and the original valve with d_r2 = 1.6 and "
              "0.8 mm, the cases of Figs. 17, 18 and 21.", ""]
+    if not ctx.is_table3:
+        body += ["The comparison with the paper's response times and fluctuation amplitudes does not apply: the "
+                 f"parameters differ from Table 3 ({', '.join(sorted(p0.differences()))}).", ""]
     # -- table 1: against the paper -----------------------------------------------------------------------
     body += [f"| valve | reach time, line | reach time, lumped {p0.V_A * 1e3:.4g} L | paper (Sec. 5.4) | "
              f"p-p p_s, line (last {impacts_window * 1e3:.0f} ms) | p-p at the pump, line | p-p p_s, lumped | "
@@ -280,7 +283,7 @@ def build(ctx) -> Section:
         body += ["No sustained fluctuation for " + ", ".join(
             f"{_LABEL[k]} (peak-to-peak {_mpa(amp[k])}, {rows[k]['growth']:.3g} x that of {GROWTH_LAG * 1e3:.0f} ms "
             "earlier)" for k in still) + ".", ""]
-    if "contrast" in amp and "d_r2=0.8mm" in amp and amp["d_r2=0.8mm"] > 0:
+    if sustained.get("contrast") and sustained.get("d_r2=0.8mm"):
         ratio = amp["contrast"] / amp["d_r2=0.8mm"]
         body += [f"R2 and the fluctuation: contrast over d_r2 = 0.8 mm, {ratio:.3g} (p_s) and "
                  f"{rows['contrast']['ripple_pump'] / rows['d_r2=0.8mm']['ripple_pump']:.3g} (pump end): R2 "
@@ -326,18 +329,15 @@ def build(ctx) -> Section:
                    f"original = {amp['contrast'] / amp['d_r2=0.8mm']:.3g} here and {paper_ratio:.3g} in the paper")
             verdicts.append(Verdict(f"fluctuation amplitude with the {L:.3g} m line, {akey} valve (Sec. 5.3)",
                                     _mpa(paper), _mpa(ours), "reproduced" if ok else "differs", "" if ok else why))
-    else:
-        body += ["The comparison with the paper's response times and fluctuation amplitudes does not apply: the "
-                 f"parameters differ from Table 3 ({', '.join(sorted(p0.differences()))}).", ""]
     # -- the bifurcation diagram ----------------------------------------------------------------------------
-    hyst = _bifurcation(ctx, p, flow, c, body)
+    hyst = _bifurcation(ctx, p, flow, c, body, rows, sustained)
     ctx.cache["circuit_dynamics"] = {"steps": runs, "lumped": lumped, "hysteresis": hyst}
-    readme = _readme(rows, keys, reach, reach_l, amp, sustained, L, hyst, pname, p0)
+    readme = _readme(rows, keys, reach, reach_l, amp, sustained, L, hyst, pname, p0, ctx.is_table3)
     figures = [fname_traces] + ([] if hyst is None else ["circuit_dynamics_bifurcation.png"])
     return Section("circuit_dynamics", TITLE, "\n".join(body), figures=figures, verdicts=verdicts, readme=readme)
 
 
-def _bifurcation(ctx, p, flow, c, body):
+def _bifurcation(ctx, p, flow, c, body, rows, sustained):
     """The line-length sweep: its figure and generated sentences appended to ``body``; the result (or None)."""
     z0, w0 = (float(v) for v in _least(poles(p, flow=flow, circuit=c)))
     # at the equal-volume line: how fast the critical mode grows, and which d_r2 would be stable
@@ -345,9 +345,19 @@ def _bifurcation(ctx, p, flow, c, body):
     body += ["### Onset of the oscillation and its hysteresis", ""]
     growth = ""
     if z0 < 0:
-        growth = (f"At the {float(c.line_length):.3g} m line the critical mode of the original valve grows only slowly "
-                  f"(zeta = {z0:+.4f} at {w0:.4g} rad/s: time constant 1/(-zeta |p|) = {1e3 / (-z0 * w0):.0f} ms), so a "
-                  "sweep through a boundary there would need seconds of dwell per point. ")
+        tau = 1.0 / (-z0 * w0)
+        own = [k for k, w in rows.items() if w["model"] == "original" and w["d_r2"] == p.d_r2 and sustained[k]]
+        grow = ""
+        if own:
+            a, ps = rows[own[0]]["m"]["ripple"], abs(rows[own[0]]["m"]["final_p_s"])
+            grow = (f"; a kick of {DEFAULT_DISTURBANCE:g} x p_s ({DEFAULT_DISTURBANCE * ps:.3g} Pa) needs "
+                    f"ln({_mpa(a)} / {DEFAULT_DISTURBANCE * ps:.3g} Pa) x tau = "
+                    f"{math.log(a / (DEFAULT_DISTURBANCE * ps)) * tau:.2g} s to grow to the limit cycle of the step "
+                    "response")
+        growth = (f"At the {float(c.line_length):.3g} m line the critical mode of the original valve "
+                  f"(d_r2 = {to_mm(p.d_r2):.3g} mm) grows slowly: zeta = {z0:+.4f} at {w0:.4g} rad/s, time constant "
+                  f"tau = 1/(-zeta |p|) = {1e3 * tau:.0f} ms{grow}. A sweep through a boundary there would need that "
+                  "long a dwell at every point. ")
     body += [growth + f"With this line the linear model of the original valve is stable for d_r2 "
              f"{_ranges_mm(MAP_DR2, zd > 0)} (grid {to_mm(MAP_DR2[0]):.2g}-{to_mm(MAP_DR2[-1]):.2g} mm, least damping "
              f"{np.min(zd):+.4f} to {np.max(zd):+.4f}). The sweep below takes the line length instead, where the "
@@ -397,9 +407,10 @@ def _hysteresis_sentence(r, amp):
                            "at line lengths where it did not start",
             "undetermined": "**undetermined**: the branches differ only where the linear model is too close to "
                             "its boundary to tell"}[v]
-    width = "" if not math.isfinite(r.width) else f", width {r.width:.3g} m ({r.width / r.step:.3g} grid steps)"
+    width = "" if not (math.isfinite(r.width) and r.width > 0) else \
+        f", width {r.width:.3g} m ({r.width / r.step:.3g} grid steps)"
     return (f"{head}; onset {r.onset:.3g} m, offset {r.offset:.3g} m{z_off}{width}; {bnd}; largest peak-to-peak "
-            f"{to_mpa(amp):.3g} MPa (the step responses above: the same kind of line-mode limit cycle).")
+            f"{to_mpa(amp):.3g} MPa.")
 
 
 def _chatter_sentence(rows, keys):
@@ -411,15 +422,21 @@ def _chatter_sentence(rows, keys):
         "is set for " + ", ".join(_LABEL[k] for k in ch) + ".")
 
 
-def _readme(rows, keys, reach, reach_l, amp, sustained, L, hyst, pname, p0):
-    lines = [f"- With the {p0.V_A * 1e3:.4g} L as a {L:.3g} m line ({pname}), the step responses reach 98 % in "
-             + " / ".join(f"{reach[k] * 1e3:.1f}" for k in keys) + " ms (" + ", ".join(_LABEL[k] for k in keys)
-             + "; lumped: " + " / ".join(f"{reach_l[k] * 1e3:.1f}" for k in keys) + " ms) and "
-             + ("; ".join(f"{_LABEL[k]} {'oscillates' if sustained[k] else 'settles'} at {_mpa(amp[k])} peak-to-peak"
-                          for k in keys)) + "."]
+def _readme(rows, keys, reach, reach_l, amp, sustained, L, hyst, pname, p0, table3):
+    paper_t = (f"; paper {' / '.join(f'{RESPONSE_TIMES[k] * 1e3:.1f}' for k in keys)} ms" if table3 else "")
+    paper_a = (f"; paper, measured: {to_mpa(FLUCTUATION_AMPLITUDES['contrast']):.2f} MPa without R2, "
+               f"{to_mpa(FLUCTUATION_AMPLITUDES['original']):.2f} MPa with" if table3 else "")
+    n_osc = sum(bool(sustained[k]) for k in keys)
+    lines = [f"- The {p0.V_A * 1e3:.4g} L inlet volume as a {L:.3g} m line ({pname}), step 0 -> rated flow: p_s reaches "
+             f"98 % in " + " / ".join(f"{reach[k] * 1e3:.1f}" for k in keys) + " ms ("
+             + " / ".join(_LABEL[k] for k in keys) + "; lumped " + " / ".join(f"{reach_l[k] * 1e3:.1f}" for k in keys)
+             + f" ms{paper_t}); peak-to-peak of p_s at the end " + " / ".join(_mpa(amp[k]) for k in keys)
+             + f", sustained in {n_osc} of {len(keys)}{paper_a}."]
     if hyst is not None:
-        lines.append(f"- Bifurcation sweep of the line length (original valve): {hyst.verdict}, onset "
-                     f"{hyst.onset:.3g} m, offset {hyst.offset:.3g} m, linear boundary {hyst.linear_boundary:.4g} m.")
+        w = f", width {hyst.width:.3g} m" if math.isfinite(hyst.width) and hyst.width > 0 else ""
+        lines.append(f"- Onset of the oscillation over the line length (original valve, "
+                     f"d_r2 = {to_mm(hyst.params.d_r2):.3g} mm): {hyst.verdict}, onset {hyst.onset:.3g} m, offset "
+                     f"{hyst.offset:.3g} m{w}; linear boundary {hyst.linear_boundary:.4g} m.")
     return "\n".join(lines)
 
 
