@@ -49,3 +49,35 @@ def test_the_valves_differ_from_table3():
     small = ValveParameters.from_toml(os.path.join(ROOT, "examples", "small_valve.toml"))
     assert small.rated_flow == pytest.approx(40 / 60e3, rel=1e-12)
     assert {"d_1", "d_2", "V_A", "rated_flow"} <= set(small.differences())
+
+
+@pytest.mark.slow
+def test_circuit_dynamics_section_for_another_valve(tmp_path):
+    """The section "The valve in its circuit: nonlinear dynamics" alone for the small valve (40 L/min,
+    examples/small_valve.toml): no verdict rows and the paper's columns "do not apply", the step rows
+    are simulate_step(..., circuit=) runs of this valve at its rated flow, both figures are written."""
+    import numpy as np
+    from reliefvalve_lti.circuit import Circuit
+    from reliefvalve_lti.reproduction import Context
+    from reliefvalve_lti.reproduction import circuit_dynamics as cd
+    from reliefvalve_lti.reproduction.circuit import BORE, CHAMBER
+    from reliefvalve_lti.simulation import WINDOW, simulate_step
+    from reliefvalve_lti.units import to_mpa
+    small = ValveParameters.from_toml(os.path.join(ROOT, "examples", "small_valve.toml"))
+    ctx = Context(tmp_path, params=small, quiet=True)
+    sec = cd.build(ctx)
+    assert sec.verdicts == []
+    assert "The comparison with the paper's response times and fluctuation amplitudes does not apply" in sec.body
+    assert "does not apply |" in sec.body and "paper" not in sec.readme
+    c = Circuit.equal_volume(small.V_A, line_diameter=BORE)
+    r = simulate_step(small.replace(V_A=CHAMBER), model="contrast", flow=small.rated_flow, circuit=c, t_end=cd.STEP_END)
+    m = r.metrics
+    pump = float(np.ptp(r.p_pump[r.t >= r.t[-1] - WINDOW]))
+    lumped = simulate_step(small, model="contrast")
+    row = (f"| contrast (no R2), Fig. 17 | {m['reach_time'] * 1e3:.2f} ms | {lumped.metrics['reach_time'] * 1e3:.2f} ms "
+           f"| does not apply | {to_mpa(m['ripple']):#.3g} MPa | {to_mpa(pump):#.3g} MPa |")
+    assert row in sec.body, row
+    for name in ("circuit_dynamics_steps.png", "circuit_dynamics_bifurcation.png"):
+        assert (tmp_path / name).is_file() and name in sec.figures
+    h = ctx.cache["circuit_dynamics"]["hysteresis"]
+    assert h.params == small.replace(V_A=CHAMBER) and f"**{h.verdict}**" in sec.body

@@ -26,6 +26,7 @@ EXPECTED = {
     "calibration": ["calibration_paper_numbers.png"],
     "conclusions": [],
     "circuit": ["circuit_nyquist.png", "circuit_stability_map.png", "circuit_ripple.png"],
+    "circuit_dynamics": ["circuit_dynamics_steps.png", "circuit_dynamics_bifurcation.png"],
 }
 
 
@@ -82,6 +83,64 @@ def test_readme_digest_counts_and_headline_rows(report_run):
             first = " ".join(s.readme.strip()[2:].split("\n- ", 1)[0].split())
             assert f"**{s.title}**" in block and first in block
     assert block.rstrip().endswith("[`figures/REPORT.md`](figures/REPORT.md).")
+
+
+def test_circuit_dynamics_numbers_are_library_calls(report_run):
+    """The section "The valve in its circuit: nonlinear dynamics": its step responses with the 1.5 L
+    line are simulate_step(..., circuit=) runs (Figs. 17 and 21 redone here, bit for bit), its table
+    rows and verdict rows carry their metrics, and its bifurcation sweep is the line-length grid of
+    sweep_values with the coupled linear model's least damping ratios (linear_model.poles)."""
+    import numpy as np
+    from reliefvalve_lti import ValveParameters
+    from reliefvalve_lti.circuit import Circuit
+    from reliefvalve_lti.linear_model import poles
+    from reliefvalve_lti.lti import damping_ratio
+    from reliefvalve_lti.simulation import WINDOW, simulate_step
+    from reliefvalve_lti.reproduction import circuit_dynamics as cd
+    from reliefvalve_lti.reproduction.circuit import BORE, CHAMBER
+    from reliefvalve_lti.units import to_mpa
+    out, ctx = report_run
+    (sec,) = [s for s in ctx.cache["sections"] if s.key == "circuit_dynamics"]
+    report = (out / "REPORT.md").read_text()
+    assert f"## {cd.TITLE}" in report and sec.body.strip() in report
+    p0 = ValveParameters()
+    p, c = p0.replace(V_A=CHAMBER), Circuit.equal_volume(p0.V_A, line_diameter=BORE)
+    verdicts = {v.item: v for v in sec.verdicts}
+    for key, fig, model, d_r2, paper_t in (("contrast", "Fig. 17", "contrast", None, 9.9e-3),
+                                           ("d_r2=0.8mm", "Fig. 21", "original", 0.8e-3, 31.6e-3)):
+        pv = p if d_r2 is None else p.replace(d_r2=d_r2)
+        r = simulate_step(pv, model=model, circuit=c, t_end=cd.STEP_END)
+        cached = ctx.cache["circuit_dynamics"]["steps"][key]
+        assert cached.metrics == pytest.approx(r.metrics, rel=0, abs=0, nan_ok=True)
+        lumped = simulate_step(p0 if d_r2 is None else p0.replace(d_r2=d_r2), model=model)
+        pump = float(np.ptp(r.p_pump[r.t >= r.t[-1] - WINDOW]))
+        m = r.metrics
+        row = (f"| {cd._LABEL[key]}, {fig} | {m['reach_time'] * 1e3:.2f} ms | {lumped.metrics['reach_time'] * 1e3:.2f} ms "
+               f"| {paper_t * 1e3:.2f} ms | {to_mpa(m['ripple']):#.3g} MPa | {to_mpa(pump):#.3g} MPa |")
+        assert row in sec.body, row
+        v = verdicts[f"response time with the {float(c.line_length):.3g} m line, {cd._LABEL[key]} ({fig})"]
+        assert v.toolkit == f"{m['reach_time'] * 1e3:.2f} ms"
+        assert v.verdict == ("reproduced" if abs(m["reach_time"] - paper_t) <= cd.TIME_TOL else "differs")
+        valve = "contrast" if model == "contrast" else "original"
+        paper_a = {"contrast": 1.64e6, "original": 0.39e6}[valve]          # Sec. 5.3, measured
+        v = verdicts[f"fluctuation amplitude with the {float(c.line_length):.3g} m line, {valve} valve (Sec. 5.3)"]
+        assert v.toolkit == f"{to_mpa(m['ripple']):#.3g} MPa"
+        assert v.verdict == ("reproduced" if abs(m["ripple"] - paper_a) <= cd.AMPLITUDE_TOL else "differs")
+        assert f"{m['pilot_seat_impacts']:.0f} pilot seat impacts" in v.reason
+    # the bifurcation sweep: its grid, its linear damping, its verdict in the text
+    h = ctx.cache["circuit_dynamics"]["hysteresis"]
+    values = cd.sweep_values(p, flow=ctx.flow)[0]
+    assert np.array_equal(h.values, values)
+    pl = poles(p, flow=ctx.flow, circuit=Circuit(line_length=values, line_diameter=BORE))
+    zeta = np.where(np.isnan(pl), np.inf, damping_ratio(pl)).min(axis=-1)      # NaN: padding of shorter lines
+    assert h.min_damping == pytest.approx(zeta, abs=1e-12)
+    pb = poles(p, flow=ctx.flow, circuit=Circuit(line_length=h.linear_boundary + np.array([-1e-4, 1e-4]),
+                                                 line_diameter=BORE))
+    zb = np.where(np.isnan(pb), np.inf, damping_ratio(pb)).min(axis=-1)
+    assert zb[0] > 0 > zb[1]                                # zeta_min changes sign at the boundary
+    assert h.verdict == "subcritical" and h.offset < h.linear_boundary < h.onset   # measured by this section
+    assert f"**{h.verdict}**" in sec.body and f"onset {h.onset:.3g} m, offset {h.offset:.3g} m" in sec.body
+    assert f"lies at {h.linear_boundary:.4g} m" in sec.body
 
 
 def _untimed(text):
