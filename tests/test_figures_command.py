@@ -85,6 +85,14 @@ def test_readme_digest_counts_and_headline_rows(report_run):
     assert block.rstrip().endswith("[`figures/REPORT.md`](figures/REPORT.md).")
 
 
+def test_reproducing_doc_lists_every_section():
+    """docs/reproducing.md names every report section (the names `--only` takes), in the report's order."""
+    with open(os.path.join(ROOT, "docs", "reproducing.md"), encoding="utf-8") as fh:
+        text = fh.read()
+    where = [text.find(f"`{name}` (") for name in SECTIONS]
+    assert min(where) >= 0 and where == sorted(where), dict(zip(SECTIONS, where))
+
+
 def test_circuit_dynamics_numbers_are_library_calls(report_run):
     """The section "The valve in its circuit: nonlinear dynamics": its step responses with the 1.5 L
     line are simulate_step(..., circuit=) runs (Figs. 17 and 21 redone here, bit for bit), its table
@@ -115,10 +123,10 @@ def test_circuit_dynamics_numbers_are_library_calls(report_run):
         lumped = simulate_step(p0 if d_r2 is None else p0.replace(d_r2=d_r2), model=model)
         pump = float(np.ptp(r.p_pump[r.t >= r.t[-1] - WINDOW]))
         m = r.metrics
-        row = (f"| {cd._LABEL[key]}, {fig} | {m['reach_time'] * 1e3:.2f} ms | {lumped.metrics['reach_time'] * 1e3:.2f} ms "
+        row = (f"| {cd.LABELS[key]}, {fig} | {m['reach_time'] * 1e3:.2f} ms | {lumped.metrics['reach_time'] * 1e3:.2f} ms "
                f"| {paper_t * 1e3:.2f} ms | {to_mpa(m['ripple']):#.3g} MPa | {to_mpa(pump):#.3g} MPa |")
         assert row in sec.body, row
-        v = verdicts[f"response time with the {float(c.line_length):.3g} m line, {cd._LABEL[key]} ({fig})"]
+        v = verdicts[f"response time with the {float(c.line_length):.3g} m line, {cd.LABELS[key]} ({fig})"]
         assert v.toolkit == f"{m['reach_time'] * 1e3:.2f} ms"
         assert v.verdict == ("reproduced" if abs(m["reach_time"] - paper_t) <= cd.TIME_TOL else "differs")
         valve = "contrast" if model == "contrast" else "original"

@@ -69,7 +69,8 @@ CASES = [c for c in STEP_CASES if c[4] is not None]
 """The step cases the paper gives a response time for: (figure file of the isolated-valve run, paper
 figure, model, d_r2 [m] or None, key in RESPONSE_TIMES): contrast, d_r2 = 1.6 mm, d_r2 = 0.8 mm."""
 
-_LABEL = {"contrast": "contrast (no R2)", "d_r2=1.6mm": "d_r2 = 1.6 mm", "d_r2=0.8mm": "d_r2 = 0.8 mm"}
+LABELS = {"contrast": "contrast (no R2)", "d_r2=1.6mm": "d_r2 = 1.6 mm", "d_r2=0.8mm": "d_r2 = 0.8 mm"}
+"""How the report names the cases of :data:`CASES` (by their key in RESPONSE_TIMES)."""
 
 
 def _params(p, model, d_r2):
@@ -231,7 +232,7 @@ def build(ctx) -> Section:
         w = rows[key]
         pt = w["paper_t"]
         pa = paper_amp.get(key)
-        body.append(f"| {_LABEL[key]}, {figlabel} | {_ms(w['m']['reach_time'])} | {_ms(w['lumped']['reach_time'])} | "
+        body.append(f"| {LABELS[key]}, {figlabel} | {_ms(w['m']['reach_time'])} | {_ms(w['lumped']['reach_time'])} | "
                     f"{_ms(pt) if ctx.is_table3 else 'does not apply'} | {_mpa(w['m']['ripple'])} | "
                     f"{_mpa(w['ripple_pump'])} | {_mpa(w['lumped']['ripple'])} | "
                     f"{(_mpa(pa) if pa is not None else '-') if ctx.is_table3 else 'does not apply'} |")
@@ -242,7 +243,7 @@ def build(ctx) -> Section:
     for fname, figlabel, model, d, key in CASES:
         w, m = rows[key], rows[key]["m"]
         zc, wc = lin_case[key]
-        body.append(f"| {_LABEL[key]} | {w['growth']:.3g} | {_hz(m['dominant_frequency'])} | zeta = {zc:+.4f} at "
+        body.append(f"| {LABELS[key]} | {w['growth']:.3g} | {_hz(m['dominant_frequency'])} | zeta = {zc:+.4f} at "
                     f"{wc:.4g} rad/s ({wc / (2 * math.pi):.0f} Hz) | {m['main_seat_impacts']:.0f} / "
                     f"{m['pilot_seat_impacts']:.0f} / {m['main_stop_impacts']:.0f} / {m['pilot_stop_impacts']:.0f} | "
                     f"{'yes' if m['chatter'] else 'no'} | {to_mpa(m['final_p_s']):.4g} MPa |")
@@ -260,13 +261,13 @@ def build(ctx) -> Section:
     body += [f"Rise: with the line p_s climbs in steps, one at each arrival of the pressure wave at the valve "
              f"(the first at L/c = {t_wave * 1e3:.3g} ms after the step, then every 2L/c = {2 * t_wave * 1e3:.3g} ms; "
              f"the water-hammer pressure of the step, rho c Q / A, is {to_mpa(z_wh):.3g} MPa). The reach time is "
-             + " / ".join(f"{reach[k] * 1e3:.2f} ms" for k in keys) + " (" + " / ".join(_LABEL[k] for k in keys)
+             + " / ".join(f"{reach[k] * 1e3:.2f} ms" for k in keys) + " (" + " / ".join(LABELS[k] for k in keys)
              + f"; {_span([reach[k] / t_wave for k in keys])} L/c), against " + " / ".join(f"{reach_l[k] * 1e3:.2f} ms" for k in keys)
              + f" with the lumped {p0.V_A * 1e3:.4g} L. The three valves differ by {spread * 1e3:.3g} ms: the line "
              "sets the rise, not R2.", ""]
     if osc:
         f_dom = {k: rows[k]["m"]["dominant_frequency"] for k in osc}
-        body += [f"Fluctuation: {' / '.join(_LABEL[k] for k in osc)} "
+        body += [f"Fluctuation: {' / '.join(LABELS[k] for k in osc)} "
                  f"{'oscillate' if len(osc) > 1 else 'oscillates'} in a sustained limit cycle (peak-to-peak of p_s "
                  + " / ".join(f"{to_mpa(amp[k]):#.3g}" for k in osc) + " MPa; at the pump "
                  + " / ".join(f"{to_mpa(rows[k]['ripple_pump']):#.3g}" for k in osc)
@@ -281,7 +282,7 @@ def build(ctx) -> Section:
     still = [k for k in keys if not sustained[k]]
     if still:
         body += ["No sustained fluctuation for " + ", ".join(
-            f"{_LABEL[k]} (peak-to-peak {_mpa(amp[k])}, {rows[k]['growth']:.3g} x that of {GROWTH_LAG * 1e3:.0f} ms "
+            f"{LABELS[k]} (peak-to-peak {_mpa(amp[k])}, {rows[k]['growth']:.3g} x that of {GROWTH_LAG * 1e3:.0f} ms "
             "earlier)" for k in still) + ".", ""]
     if sustained.get("contrast") and sustained.get("d_r2=0.8mm"):
         ratio = amp["contrast"] / amp["d_r2=0.8mm"]
@@ -294,9 +295,9 @@ def build(ctx) -> Section:
                     f"{FLUCTUATION_AMPLITUDES['contrast'] / FLUCTUATION_AMPLITUDES['original']:.3g}." if ctx.is_table3
                     else "."), ""]
     # -- figure: the traces -------------------------------------------------------------------------------
-    drawn = plot_circuit_steps([runs[k] for k in keys], [f"{_LABEL[k]}, line" for k in keys],
+    drawn = plot_circuit_steps([runs[k] for k in keys], [f"{LABELS[k]}, line" for k in keys],
                                reference=lumped[keys[-1]],
-                               reference_label=f"{_LABEL[keys[-1]]}, lumped {p0.V_A * 1e3:.4g} L (no line)",
+                               reference_label=f"{LABELS[keys[-1]]}, lumped {p0.V_A * 1e3:.4g} L (no line)",
                                title=f"step 0 -> {to_lpm(flow):.4g} L/min at {1e3 * runs[keys[0]].t_step:.0f} ms, "
                                      f"{L:.3g} m x {to_mm(BORE):.3g} mm line, {CHAMBER * 1e6:.3g} mL chamber")
     fname_traces = ctx.save_figure(drawn["axes"][0, 0].figure, "circuit_dynamics_steps.png")
@@ -307,7 +308,7 @@ def build(ctx) -> Section:
             paper, ours = RESPONSE_TIMES[key], reach[key]
             ok = abs(ours - paper) <= TIME_TOL
             verdicts.append(Verdict(
-                f"response time with the {L:.3g} m line, {_LABEL[key]} ({figlabel})", _ms(paper), _ms(ours),
+                f"response time with the {L:.3g} m line, {LABELS[key]} ({figlabel})", _ms(paper), _ms(ours),
                 "reproduced" if ok else "differs",
                 "" if ok else (f"{(ours - paper) * 1e3:+.1f} ms; p_s rises in water-hammer steps "
                                f"({to_mpa(z_wh):.3g} MPa, every 2L/c = {2 * t_wave * 1e3:.3g} ms) and reaches 98 % at "
@@ -325,7 +326,7 @@ def build(ctx) -> Section:
             why = (f"{'a sustained' if sustained[key] else 'no sustained'} limit cycle of the line mode "
                    f"(linear zeta = {zc:+.4f} at {wc / (2 * math.pi):.0f} Hz; simulated {_hz(m['dominant_frequency'])}, "
                    f"{_mpa(rows[key]['ripple_pump'])} at the pump, {m['pilot_seat_impacts']:.0f} pilot seat impacts"
-                   f"{', chatter' if m['chatter'] else ''}); {_LABEL[other]}: {_mpa(amp[other])}, so contrast / "
+                   f"{', chatter' if m['chatter'] else ''}); {LABELS[other]}: {_mpa(amp[other])}, so contrast / "
                    f"original = {amp['contrast'] / amp['d_r2=0.8mm']:.3g} here and {paper_ratio:.3g} in the paper")
             verdicts.append(Verdict(f"fluctuation amplitude with the {L:.3g} m line, {akey} valve (Sec. 5.3)",
                                     _mpa(paper), _mpa(ours), "reproduced" if ok else "differs", "" if ok else why))
@@ -419,7 +420,7 @@ def _chatter_sentence(rows, keys):
         return "No poppet chatters on its seat (fewer than 3 seat impacts in the last window)."
     return ("The pilot poppet hits its seat repeatedly (" + ", ".join(
         f"{rows[k]['m']['pilot_seat_impacts']:.0f}" for k in ch) + " pilot seat impacts over the run): the chatter flag "
-        "is set for " + ", ".join(_LABEL[k] for k in ch) + ".")
+        "is set for " + ", ".join(LABELS[k] for k in ch) + ".")
 
 
 def _readme(rows, keys, reach, reach_l, amp, sustained, L, hyst, pname, p0, table3):
@@ -429,7 +430,7 @@ def _readme(rows, keys, reach, reach_l, amp, sustained, L, hyst, pname, p0, tabl
     n_osc = sum(bool(sustained[k]) for k in keys)
     lines = [f"- The {p0.V_A * 1e3:.4g} L inlet volume as a {L:.3g} m line ({pname}), step 0 -> rated flow: p_s reaches "
              f"98 % in " + " / ".join(f"{reach[k] * 1e3:.1f}" for k in keys) + " ms ("
-             + " / ".join(_LABEL[k] for k in keys) + "; lumped " + " / ".join(f"{reach_l[k] * 1e3:.1f}" for k in keys)
+             + " / ".join(LABELS[k] for k in keys) + "; lumped " + " / ".join(f"{reach_l[k] * 1e3:.1f}" for k in keys)
              + f" ms{paper_t}); peak-to-peak of p_s at the end " + " / ".join(_mpa(amp[k]) for k in keys)
              + f", sustained in {n_osc} of {len(keys)}{paper_a}."]
     if hyst is not None:
