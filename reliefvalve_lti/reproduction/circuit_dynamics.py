@@ -27,7 +27,8 @@ from ..hysteresis import DEFAULT_DISTURBANCE, hysteresis_sweep
 from ..linear_model import poles
 from ..lti import damping_ratio
 from ..paper_values import FLUCTUATION_AMPLITUDES, RESPONSE_TIMES
-from ..parameters import ValveParameters
+from ..parameters import ValveParameters, resolve_params
+from ..steady_state import resolve_flow
 from ..units import to_lpm, to_mm, to_mpa
 
 TITLE = "The valve in its circuit: nonlinear dynamics"
@@ -77,17 +78,17 @@ def _params(p, model, d_r2):
     return p if model == "contrast" or d_r2 is None else p.replace(d_r2=d_r2)
 
 
-def step_runs(params, *, flow, circuit, t_end=STEP_END):
+def step_runs(params=None, *, circuit, flow=None, t_end=STEP_END):
     """The step responses of :data:`CASES` with the inlet line: ``{key: SimulationResult}``.
 
     Parameters
     ----------
-    params : ValveParameters
-        The valve, with its own chamber as ``V_A``.
-    flow : float
-        Pump flow after the step [m^3/s].
+    params : ValveParameters, optional
+        The valve, with its own chamber as ``V_A``; default Table 3.
     circuit : Circuit
         The inlet line.
+    flow : float, optional
+        Pump flow after the step [m^3/s]; default the valve's rated flow.
     t_end : float
         End of the runs [s].
 
@@ -97,6 +98,8 @@ def step_runs(params, *, flow, circuit, t_end=STEP_END):
         One full :class:`~reliefvalve_lti.simulation.SimulationResult` (with ``p_pump``) per case key,
         from two :func:`~reliefvalve_lti.simulation.simulate_batch` calls (one per model).
     """
+    params = resolve_params(params)
+    flow = resolve_flow(params, flow)
     out = {}
     for model in ("contrast", "original"):
         cases = [c for c in CASES if c[2] == model]
@@ -135,7 +138,7 @@ def _ranges_mm(x, mask):
     return ", ".join(out) if out else "nowhere"
 
 
-def sweep_values(params, *, flow, scan=SCAN_LENGTHS, step=SWEEP_STEP, points=SWEEP_POINTS):
+def sweep_values(params=None, *, flow=None, scan=SCAN_LENGTHS, step=SWEEP_STEP, points=SWEEP_POINTS):
     """Line lengths of the bifurcation sweep [m], or None when the linear model does not lose its
     stability over ``scan``.
 
@@ -147,9 +150,10 @@ def sweep_values(params, *, flow, scan=SCAN_LENGTHS, step=SWEEP_STEP, points=SWE
 
     Parameters
     ----------
-    params : ValveParameters
-    flow : float
-        Flow [m^3/s].
+    params : ValveParameters, optional
+        Default Table 3.
+    flow : float, optional
+        Flow [m^3/s]; default the valve's rated flow.
     scan : array_like
         Line lengths searched [m].
     step : float
@@ -162,6 +166,8 @@ def sweep_values(params, *, flow, scan=SCAN_LENGTHS, step=SWEEP_STEP, points=SWE
     (ndarray, ndarray, ndarray) or None
         ``(values, zeta over scan, |p| over scan)``.
     """
+    params = resolve_params(params)
+    flow = resolve_flow(params, flow)
     scan = np.asarray(scan, dtype=float)
     z, w = _least(poles(params, flow=flow, circuit=Circuit(line_length=scan, line_diameter=BORE)))
     best, score = None, 0.0
