@@ -22,6 +22,7 @@ from . import Section, Verdict
 from .circuit import BORE, CHAMBER, MAP_DR2
 from .simulation import STEP_CASES
 from .. import simulation as sim
+from ..simulation.metrics import CHATTER_IMPACTS
 from ..circuit import Circuit
 from ..hysteresis import DEFAULT_DISTURBANCE, hysteresis_sweep
 from ..linear_model import poles
@@ -421,12 +422,13 @@ def _hysteresis_sentence(r, amp):
 
 
 def _chatter_sentence(rows, keys):
+    counts = " / ".join(f"{rows[k]['m']['main_seat_impacts']:.0f} and {rows[k]['m']['pilot_seat_impacts']:.0f}"
+                        for k in keys)
     ch = [k for k in keys if rows[k]["m"]["chatter"]]
-    if not ch:
-        return "No poppet chatters on its seat (fewer than 3 seat impacts in the last window)."
-    return ("The pilot poppet hits its seat repeatedly (" + ", ".join(
-        f"{rows[k]['m']['pilot_seat_impacts']:.0f}" for k in ch) + " pilot seat impacts over the run): the chatter flag "
-        "is set for " + ", ".join(LABELS[k] for k in ch) + ".")
+    flag = (f"the chatter flag ({CHATTER_IMPACTS} or more seat impacts of one poppet in the last "
+            f"{sim.WINDOW * 1e3:.0f} ms while p_s oscillates) is set for "
+            + (" / ".join(LABELS[k] for k in ch) if ch else "none of them"))
+    return f"Main and pilot seat impacts over the run: {counts}; {flag}."
 
 
 def _readme(rows, keys, reach, reach_l, amp, sustained, L, hyst, pname, p0, table3):
