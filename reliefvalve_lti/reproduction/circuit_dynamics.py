@@ -416,7 +416,7 @@ def _hysteresis_sentence(r, amp):
             "undetermined": "**undetermined**: the branches differ only where the linear model is too close to "
                             "its boundary to tell"}[v]
     width = "" if not (math.isfinite(r.width) and r.width > 0) else \
-        f", width {r.width:.3g} m ({r.width / r.step:.3g} grid steps)"
+        f", width {r.width:.3g} m ({r.width / r.step:.3g} grid step{'' if round(r.width / r.step, 6) == 1 else 's'})"
     return (f"{head}; onset {r.onset:.3g} m, offset {r.offset:.3g} m{z_off}{width}; {bnd}; largest peak-to-peak "
             f"{to_mpa(amp):.3g} MPa.")
 
