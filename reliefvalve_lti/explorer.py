@@ -923,7 +923,7 @@ def explorer_app(params=None, *, flow=None, model: str = "original", circuit=Non
 
 
 def serve(params=None, *, flow=None, model: str = "original", port: int | None = None, show: bool = False,
-          on_ready=None):
+          on_ready=None, circuit=None):
     """Serve the explorer at ``http://127.0.0.1:PORT/`` until interrupted.
 
     Parameters
@@ -939,6 +939,8 @@ def serve(params=None, *, flow=None, model: str = "original", port: int | None =
         Open a browser.
     on_ready : callable, optional
         ``on_ready(url)`` once the server listens (the CLI prints the address).
+    circuit : Circuit, optional
+        Initial inlet line, as :func:`explorer_app`; default None, no line.
 
     Returns
     -------
@@ -946,7 +948,8 @@ def serve(params=None, *, flow=None, model: str = "original", port: int | None =
         When the server stops (Ctrl-C raises ``KeyboardInterrupt`` after stopping it).
     """
     p = load_params(params)
-    linear_views(p, flow=flow, model=model)   # bad initial values (e.g. the main stage closed) fail here
+    linear_views(p, flow=flow, model=model, circuit=circuit)   # bad initial values (e.g. the main stage closed) fail here
     _require()
     from .plotting.explorer import serve_app
-    serve_app(lambda: explorer_app(p, flow=flow, model=model), port=port, show=show, on_ready=on_ready)
+    serve_app(lambda: explorer_app(p, flow=flow, model=model, circuit=circuit), port=port, show=show,
+              on_ready=on_ready)

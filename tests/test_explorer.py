@@ -177,6 +177,22 @@ def test_explorer_starts_from_a_parameter_file(tmp_path):
     assert Explorer(p).values == {"d_r2": 0.5, "flow": 90.0, "V_A": 1000.0, "line_length": 0.0, "line_diameter": 16.0, "model": "original"}
 
 
+def test_explore_command_takes_the_line_of_the_command_line_or_the_parameter_file(tmp_path):
+    """`reliefvalve explore` starts from the line of --line-length or of a [circuit] table; the
+    explorer then shows that line on its sliders."""
+    from reliefvalve_lti.cli import build_parser
+    from reliefvalve_lti.cli.common import resolve
+    f = tmp_path / "valve.toml"
+    f.write_text('d_r2 = "0.5 mm"\n[circuit]\nline_length = "3 m"\nline_diameter = "20 mm"\n')
+    for argv, length, bore in ((["explore", "--line-length", "2m"], 2.0, 16e-3),
+                               (["explore", "--params", str(f)], 3.0, 20e-3)):
+        args = build_parser().parse_args(argv)
+        p, q = resolve(args)
+        assert args.circuit.line_length == pytest.approx(length) and args.circuit.line_diameter == pytest.approx(bore)
+        values = Explorer(p, flow=q, circuit=args.circuit).values
+        assert values["line_length"] == pytest.approx(length) and values["line_diameter"] == pytest.approx(1e3 * bore)
+
+
 def test_latest_only_skips_values_replaced_while_busy():
     """While the first computation runs, nine more values arrive: only the last one is computed next."""
     gate = threading.Event()

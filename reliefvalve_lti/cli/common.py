@@ -23,7 +23,7 @@ CIRCUIT_OPTIONS = {"line_length": "--line-length", "line_diameter": "--line-diam
 """Circuit field -> its command-line option (shared by every subcommand)."""
 
 CIRCUIT_COMMANDS = ("poles", "margins", "locus", "map", "sweep", "recommend", "report", "circuit", "hysteresis",
-                    "simulate step", "simulate ramp")
+                    "simulate step", "simulate ramp", "explore")
 """The subcommands that analyse the valve in its circuit (they set ``circuit_ok``); the others
 analyse the isolated valve and refuse a line option."""
 

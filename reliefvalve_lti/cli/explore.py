@@ -14,7 +14,8 @@ def register(sub, common):
                                    "the orifice d_r2, the flow and the volume V_A and a choice of valve, with the pole "
                                    "map and its modes, the Bode plots of the main and pilot loops and of the coupled "
                                    "p_s/Q, the nonlinear step response with its metrics, and a one-line verdict. "
-                                   "--params/--set give the starting valve, --flow the starting flow. Prints the "
+                                   "--params/--set give the starting valve, --flow the starting flow, the line options (or a "
+                                   "[circuit] table in --params) the starting inlet line. Prints the "
                                    "address (with --json: {\"url\": ...}); stops on Ctrl-C. Needs the 'explore' "
                                    "extra: pip install 'reliefvalve_lti[explore]'.")
     p.add_argument("--port", metavar="N", default=None,
@@ -22,7 +23,7 @@ def register(sub, common):
     p.add_argument("--model", choices=["original", "contrast"], default="original",
                    help="valve variant shown first (default: original)")
     p.add_argument("--open", action="store_true", help="also open the page in the default browser")
-    p.set_defaults(func=cmd_explore)
+    p.set_defaults(func=cmd_explore, circuit_ok=True)
 
 
 def _port(text):
@@ -46,7 +47,7 @@ def cmd_explore(args):
         print(json.dumps({"url": url}) if args.json else f"reliefvalve explorer: {url} (Ctrl-C to stop)", flush=True)
 
     try:
-        serve(params, flow=flow, model=args.model, port=port, show=args.open, on_ready=ready)
+        serve(params, flow=flow, model=args.model, port=port, show=args.open, on_ready=ready, circuit=args.circuit)
     except OSError as exc:
         raise CLIError(f"--port: cannot listen on 127.0.0.1:{port}: {exc.strerror or exc}") from None
     except KeyboardInterrupt:
