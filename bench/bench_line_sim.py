@@ -3,25 +3,33 @@
 One 0.15 s step (0 -> rated flow, 90 L/min, at 50 ms; original valve, Table 3) with a rigid
 7.5 m line of 16 mm bore between the pump and the valve (dissipative line model, its modal
 model of the order that meets the default accuracy target, linearised at the final flow).
-Timed in the same run:
+
+Accuracy target of the simulation: the largest |p_s - p_s,ref| over the run within 1e-3 of the
+final p_s (the isolated valve's target, bench/bench_simulation.py), and the same for the pump-end
+pressure p_pump, against a tight reference (compiled RODAS4 at rtol = atol = 1e-11, itself
+compared with scipy Radau on the plain-Python reference right-hand side at 1e-9).  The toolkit
+meets it at its default tolerances (rtol = atol = 1e-6, the line's modal states scaled by their
+effect on the port pressures, ``simulation.inlet_line.port_scales``); the table of errors and
+times over rtol = atol in 1e-6 ... 1e-3 shows why no looser default is used.  Timed in the same run:
 
 * toolkit: ``simulate_step(p, circuit=c)`` (compiled RODAS4 with the line's modal states, default
-  tolerances), median of warm runs;
+  tolerances), median of warm runs, wall and CPU time; the kernel's own time (``solver["wall_time"]``)
+  apart from building the modal line model;
 * baseline: ``scipy.integrate.solve_ivp(method="LSODA")`` on the plain-Python reference
-  right-hand side of the same model: ``simulate_step(p, circuit=c, method="LSODA")``
-  (``simulation.solvers.PlainCircuitRHS``: the valve in plain floats, the same modal line as
-  NumPy matrix-vector products; the same modal order, rtol and absolute tolerance per state,
-  the seat contacts as terminal events; tested equal to the NumPy reference
+  right-hand side of the same model at the same tolerances: ``simulate_step(p, circuit=c,
+  method="LSODA")`` (``simulation.solvers.PlainCircuitRHS``: the valve in plain floats, the same
+  modal line as NumPy matrix-vector products; the same modal order, rtol and absolute tolerance per
+  state, the seat contacts as terminal events; tested equal to the NumPy reference
   ``nonlinear_model.rhs_circuit`` and to the compiled kernel in tests/test_line_dynamics.py);
 * for comparison, the isolated valve (``simulate_step(p)``, the paper's lumped 1.5 L).
 
-Accuracy of each: the largest |p_s - p_s,ref| over the run [Pa] (and relative to the final
-p_s) against a tight reference (compiled RODAS4 at rtol = atol = 1e-11, itself compared with
-scipy Radau on the reference right-hand side at 1e-9).  Targets: toolkit < 20 ms, ratio >= 20x.
+Targets: toolkit < 20 ms at the accuracy target, ratio >= 20x.  The machine is shared (2 cores):
+the load average is printed, and the CPU times are the better measure under load.
 
-    python bench/bench_line_sim.py [--repeats 7]
+    python bench/bench_line_sim.py [--repeats 7] [--no-sweep]
 """
 import argparse
+import os
 import statistics
 import time
 
@@ -35,6 +43,8 @@ from reliefvalve_lti.units import to_lpm
 
 LENGTH, BORE = 7.5, 16e-3
 TARGET_MS, TARGET_RATIO = 20.0, 20.0
+ACCURACY = 1e-3
+SWEEP = (1e-6, 1e-5, 1e-4, 1e-3)
 
 
 CPU = {}
@@ -52,9 +62,20 @@ def median_time(fun, repeats, key=None):
     return statistics.median(times), out
 
 
+def errors(r, ref):
+    """Largest |p_s - ref| and |p_pump - ref| relative to the reference's final values [-]."""
+    return (float(np.max(np.abs(r.p_s - ref.p_s)) / abs(ref.p_s[-1])),
+            float(np.max(np.abs(r.p_pump - ref.p_pump)) / abs(ref.p_pump[-1])))
+
+
+def load():
+    return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--no-sweep", action="store_true", help="skip the table of errors over the tolerances")
     args = ap.parse_args(argv)
     p = ValveParameters()
     q = p.rated_flow
@@ -63,33 +84,50 @@ def main(argv=None):
     print(f"case: step 0 -> {to_lpm(q):.0f} L/min at 50 ms, 0.15 s, original valve, Table 3, {c.describe()}; "
           f"modal line of {ml.order} modes ({2 * ml.order} states, error {float(ml.error):.3f} of A/(rho c) "
           f"up to {ml.band:g} rad/s)")
+    print(f"machine: {os.cpu_count()} cores, {load()}")
     warm_up()
     ref = simulate_step(p, circuit=c, rtol=1e-11, atol=1e-11)
     radau = simulate_step(p, circuit=c, method="Radau", rtol=1e-9, atol=1e-9)
-    final = abs(ref.metrics["final_p_s"])
-    d_radau = float(np.max(np.abs(radau.p_s - ref.p_s)))
+    e_ra = errors(radau, ref)
     print(f"reference: RODAS4 rtol=atol=1e-11 ({ref.solver['n_steps']} steps); scipy Radau at 1e-9 on the "
-          f"plain-Python reference right-hand side agrees to {d_radau:.3g} Pa ({d_radau / final:.1e} of the final p_s)")
+          f"plain-Python reference right-hand side agrees to {e_ra[0]:.1e} (p_s), {e_ra[1]:.1e} (p_pump) "
+          f"of the final values")
+    print(f"accuracy target: max |p_s error| and max |p_pump error| <= {ACCURACY:g} of the final p_s, p_pump")
+    if not args.no_sweep:
+        print("toolkit over the tolerances (rtol = atol):")
+        for tol in SWEEP:
+            t, r = median_time(lambda: simulate_step(p, circuit=c, rtol=tol, atol=tol), max(3, args.repeats // 2),
+                               "sw")
+            e = errors(r, ref)
+            ok = "meets" if max(e) <= ACCURACY else "misses"
+            print(f"  {tol:7.0e}: {r.solver['n_steps']:5d} steps, median {t * 1e3:7.2f} ms "
+                  f"({CPU['sw'] * 1e3:6.2f} CPU ms, kernel {r.solver['wall_time'] * 1e3:6.2f} ms), "
+                  f"p_s error {e[0]:.1e}, p_pump error {e[1]:.1e}: {ok} the target")
 
     t_tk, r_tk = median_time(lambda: simulate_step(p, circuit=c), args.repeats, "tk")
-    e_tk = float(np.max(np.abs(r_tk.p_s - ref.p_s)))
-    print(f"toolkit  RODAS4 with the line (rtol=atol={DEFAULT_RTOL:g}): median {t_tk * 1e3:8.2f} ms "
-          f"({CPU['tk'] * 1e3:.2f} CPU ms), "
-          f"max |p_s error| {e_tk:.3g} Pa ({e_tk / final:.1e}), {r_tk.solver['n_steps']} steps")
+    e_tk = errors(r_tk, ref)
+    acc_ok = max(e_tk) <= ACCURACY
+    k_tk = r_tk.solver["wall_time"]
+    print(f"toolkit  RODAS4 with the line (default rtol=atol={DEFAULT_RTOL:g}): median {t_tk * 1e3:8.2f} ms "
+          f"({CPU['tk'] * 1e3:.2f} CPU ms; kernel {k_tk * 1e3:.2f} ms, {k_tk / r_tk.solver['n_steps'] * 1e6:.2f} "
+          f"us/step), {r_tk.solver['n_steps']} steps; p_s error {e_tk[0]:.1e}, p_pump error {e_tk[1]:.1e} "
+          f"({'within' if acc_ok else 'NOT within'} the {ACCURACY:g} target)")
     t_ls, r_ls = median_time(lambda: simulate_step(p, circuit=c, method="LSODA"), max(3, args.repeats // 2), "ls")
-    e_ls = float(np.max(np.abs(r_ls.p_s - ref.p_s)))
+    e_ls = errors(r_ls, ref)
     assert r_ls.solver["line_order"] == r_tk.solver["line_order"] == ml.order
-    print(f"baseline solve_ivp LSODA on the plain-Python reference RHS (same order, tolerances): "
-          f"median {t_ls * 1e3:8.1f} ms ({CPU['ls'] * 1e3:.1f} CPU ms), "
-          f"max |p_s error| {e_ls:.3g} Pa ({e_ls / final:.1e}), "
+    print(f"baseline solve_ivp LSODA on the plain-Python reference RHS (same order, rtol=atol={DEFAULT_RTOL:g}, "
+          f"same state scales): median {t_ls * 1e3:8.1f} ms ({CPU['ls'] * 1e3:.1f} CPU ms), "
+          f"p_s error {e_ls[0]:.1e}, p_pump error {e_ls[1]:.1e}, "
           f"{r_ls.solver['n_steps']} steps, {r_ls.solver['n_fev']} RHS calls")
     ratio = t_ls / t_tk
     print(f"  ratio LSODA / toolkit = {ratio:.1f}x (CPU times: {CPU['ls'] / CPU['tk']:.1f}x)")
     t_iso, r_iso = median_time(lambda: simulate_step(p), args.repeats, "iso")
     print(f"isolated valve (lumped V_A, no line), toolkit: median {t_iso * 1e3:.2f} ms "
           f"({CPU['iso'] * 1e3:.2f} CPU ms), {r_iso.solver['n_steps']} steps; the line costs {t_tk / t_iso:.1f}x")
-    print(f"targets: toolkit < {TARGET_MS:g} ms: {'met' if t_tk * 1e3 < TARGET_MS else 'NOT met'}; "
-          f"ratio >= {TARGET_RATIO:g}x: {'met' if ratio >= TARGET_RATIO else 'NOT met'}")
+    print(f"{load()}")
+    print(f"targets: toolkit < {TARGET_MS:g} ms at the accuracy target: "
+          f"{'met' if t_tk * 1e3 < TARGET_MS and acc_ok else 'NOT met'} (wall {t_tk * 1e3:.1f} ms, "
+          f"CPU {CPU['tk'] * 1e3:.1f} ms); ratio >= {TARGET_RATIO:g}x: {'met' if ratio >= TARGET_RATIO else 'NOT met'}")
     return 0
 
 

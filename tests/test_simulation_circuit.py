@@ -124,8 +124,10 @@ def test_jacobian_is_the_linear_model(model, c):
 def test_small_perturbation_follows_the_linear_response(c):
     """From the coupled equilibrium plus a 1e-4 perturbation of p_s and of the first line mode, the
     nonlinear simulation over 20 ms equals control.initial_response of the coupled linear model:
-    p_s within 5e-5 and p_1 within 1e-4 of the linear deviation's largest value (measured 2e-6 and
-    1.5e-5 at 7.5 m, 5.5e-6 and 3.4e-6 at 2 m; the nonlinearity of a 1e-4 perturbation)."""
+    p_s within 5e-5 and p_1 within 1e-4 of the linear deviation's largest value (measured at rtol =
+    atol = 1e-10: 2.6e-6 and 3.1e-5 at 7.5 m; p_s: the nonlinearity of a 1e-4 perturbation, 2.0e-6 at
+    1e-11; p_1: the integration error of the line's modes, whose tolerance is set by their effect on
+    the port pressures, 3.2e-4 at 1e-9 and 3.0e-6 at 1e-11)."""
     import control
     p = ValveParameters()
     z_eq, pack = _equilibrium(p, "original", c)
@@ -134,7 +136,7 @@ def test_small_perturbation_follows_the_linear_response(c):
     dz = np.zeros_like(z_eq)
     dz[0] = 1e-4 * z_eq[0]
     dz[7] = 1e-4 * z_eq[0] / 200.0
-    r = simulate(p, circuit=c, profile=FlowProfile((0.0, 0.02), (Q, Q)), z0=z_eq + dz, rtol=1e-9, atol=1e-9,
+    r = simulate(p, circuit=c, profile=FlowProfile((0.0, 0.02), (Q, Q)), z0=z_eq + dz, rtol=1e-10, atol=1e-10,
                  window=0.005)
     sys = state_space(p, flow=Q, circuit=c)
     lin = control.initial_response(sys, T=r.t, X0=dz)

@@ -31,10 +31,9 @@ incremental resistance times the flow: for turbulent flow 1.75 times the Blasius
 pressure) against Blasius' 0.23 MPa, which only ``p_pump`` shows.
 
 Kernel layout: :func:`line_pack` (the arrays of
-:func:`reliefvalve_lti.simulation.kernels.integrate_many`), line state scales ``10 MPa /
-|lambda_k|`` for both states of mode ``k`` (a mode's pressure-equivalent amplitude: its steady
-state under ``p_2 = 10 MPa`` has modulus ``10 MPa / |lambda_k|``), so that ``atol`` of a line
-state means what it means for a pressure.
+:func:`reliefvalve_lti.simulation.kernels.integrate_many`), line state scales from the mode's
+effect on the port pressures (:func:`port_scales`), so that ``atol`` of a line state means what
+it means for a pressure: an error of ``atol * 10 MPa`` in ``p_1`` or ``p_2``.
 """
 from __future__ import annotations
 
@@ -57,7 +56,7 @@ from .result import SimulationResult
 from .solvers import DEFAULT_RTOL, DEFAULT_ATOL, STATE_SCALE, check_solver_args, warm_up, run_compiled, solver_info
 
 __all__ = ["simulate_line", "circuit_rhs", "LinePack", "line_pack", "line_options", "line_equilibrium", "check_circuit",
-           "flat_circuits", "circuit_at", "with_port_compliance",
+           "flat_circuits", "circuit_at", "with_port_compliance", "port_scales",
            "DEFAULT_ORIFICE_VOLUME"]
 
 DEFAULT_ORIFICE_VOLUME = 1e-6
@@ -133,9 +132,13 @@ def check_circuit(circuit, method="rodas4", single=True):
                               "use simulate_batch")
 
 
-def line_pack(params, *, circuit: Circuit, flow, line_order=None, line_band=None, line_tol=None) -> LinePack:
+def line_pack(params, *, circuit: Circuit, flow, line_order=None, line_band=None, line_tol=None,
+              port_volume=None) -> LinePack:
     """Modal line models of the runs (``params`` one set or a flat batch; ``circuit`` one or
-    broadcast against it), linearised at ``flow`` [m^3/s], packed for the kernel."""
+    broadcast against it), linearised at ``flow`` [m^3/s], packed for the kernel.
+
+    ``port_volume``: the volume of the chamber at the line's end [m^3] (default ``params.V_A``,
+    the valve's chamber A), which sets the state scales (:func:`port_scales`)."""
     from ..line import modal_line
     from ..errors import ParameterError
     try:
@@ -145,6 +148,8 @@ def line_pack(params, *, circuit: Circuit, flow, line_order=None, line_band=None
     m = int(np.prod(ml.orders.shape)) if ml.orders.shape else 1
     flat = ml.take(np.arange(m))
     nlmax = 2 * flat.order
+    V = np.asarray(params.V_A if port_volume is None else port_volume, float)
+    C_port = np.broadcast_to(V / np.asarray(params.E, float), ml.orders.shape).reshape(m)
     A = np.zeros((m, nlmax, 2))
     B = np.zeros((m, nlmax, 2))
     C = np.zeros((m, 2, nlmax))
@@ -165,9 +170,28 @@ def line_pack(params, *, circuit: Circuit, flow, line_order=None, line_band=None
         C[idx, :, :k] = Cg
         D[idx] = Dg
         C_res[idx] = mlg.residual_compliance
-        scale[idx, :k] = STATE_SCALE["p"] / np.repeat(np.abs(mlg.poles), 2, axis=-1)
+        scale[idx, :k] = port_scales(mlg, C_port[idx] + mlg.residual_compliance)
     return LinePack(nl=2 * orders.astype(np.int64), A=A, B=B, C=C, D=D, scale=scale, C_res=C_res,
                     orders=orders, modal=flat)
+
+
+def port_scales(ml, C_end) -> np.ndarray:
+    """Scales of the modal states: what makes an error of one state scale ``STATE_SCALE["p"]``
+    (10 MPa) in one of the port pressures, shape ``(..., 2 order)`` [Pa s].
+
+    Mode ``k`` (:meth:`reliefvalve_lti.line.ModalLine.matrices`: ``z' = lambda_k z + B_k q_p + p_2``)
+    contributes ``2 Re(g B_k z)`` to the pump-end pressure ``p_1`` and ``2 Re(g z)`` to the flow
+    ``Q_2`` into the end chamber, whose compliance ``C_end`` [m^3/Pa] (``V_A / E + C_res``) turns
+    it into ``|2 g z| / (C_end |lambda_k|)`` of ``p_2`` at the mode's frequency.  The scale of both
+    states of the mode is ``10 MPa / max(|2 g B_k|, |2 g| / (C_end |lambda_k|))``, so that ``atol``
+    of a line state means what it means for a pressure: the port pressure error it causes.
+    (An earlier choice, ``10 MPa / |lambda_k|``, the mode's response to a 10 MPa ``p_2``, weighted
+    the highest modes of a 37-mode 7.5 m line 57 times more than their effect on ``p_1``: the
+    error control resolved them far beyond their contribution to either port.)"""
+    g = 1.0 / (ml.B_mode * ml.dD1)
+    C_end = np.asarray(C_end, float)[..., None]
+    w = np.maximum(np.abs(2.0 * g * ml.B_mode), np.abs(2.0 * g) / (C_end * np.abs(ml.poles)))
+    return np.repeat(STATE_SCALE["p"] / w, 2, axis=-1)
 
 
 def line_equilibrium(pack: LinePack, q, p2) -> np.ndarray:
@@ -312,7 +336,7 @@ def simulate_line(params=None, *, circuit: Circuit, orifice, profile: FlowProfil
     q_line = float(profile.flows[-1]) if line_flow is None else float(line_flow)
     check_flow(q_line, "line_flow", allow_zero=True)
     pack = line_pack(p, circuit=circuit, flow=q_line, line_order=line_order, line_band=line_band,
-                     line_tol=line_tol)
+                     line_tol=line_tol, port_volume=volume)
     from . import kernels as K
     co = p.C_r1 * math.pi * d_o ** 2 / 4.0 * math.sqrt(2.0 / p.rho)
     c = np.zeros(K.NC)
@@ -409,10 +433,11 @@ def circuit_rhs(params=None, *, z, flow=None, model: str = "original", circuit: 
     sc = np.ones(n)
     f = np.zeros(n)
     Ju = np.zeros((nv, nv))
-    jr, jb, jl = np.zeros(nl), np.zeros(nl), np.zeros((nl, 2))
+    jr, jb, jl, b1, c2 = np.zeros(nl), np.zeros(nl), np.zeros((nl, 2)), np.zeros(nl), np.zeros(nl)
+    K._line_scaled(c, sc, nv, nl, np.ascontiguousarray(pack.A[0]), np.ascontiguousarray(pack.B[0]),
+                   np.ascontiguousarray(pack.C[0]), jl, jb, jr, b1, c2)
     K._fu(c, MODEL_CODES[model], z.copy(), sc, q, bool(seated[0]), bool(seated[1]), f, Ju, np.zeros(n), np.zeros(n),
-          np.zeros((nv, nv)), True, n, nl, np.ascontiguousarray(pack.A[0]), np.ascontiguousarray(pack.B[0]),
-          np.ascontiguousarray(pack.C[0]), np.ascontiguousarray(pack.D[0]), jr, jb, jl)
+          np.zeros((nv, nv)), True, n, nl, np.ascontiguousarray(pack.D[0]), jl, jb, b1, c2)
     J = np.zeros((n, n))
     J[:nv, :nv] = Ju
     J[0, nv:] = jr

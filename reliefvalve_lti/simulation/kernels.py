@@ -322,19 +322,41 @@ def _lu_solve(a, piv, b, n):
 
 
 @njit(cache=True)
-def _fu(c, model, u, sc, q, sy, sx, fu, Ju, zt, ft, Jt, want_jac, n, nl, lA, lB, lC, lD, jr, jb, jl):
+def _line_scaled(c, sc, nv, nl, lA, lB, lC, jl, jb, jr, b1, c2):
+    """The line's constant operator in the solver's scaled states ``u = z / sc``, once per run.
+
+    ``jl`` (nl, 2): the 2 x 2 blocks of ``D^-1 A D`` (row ``i``: its entries in the columns
+    ``2 (i // 2)``, ``2 (i // 2) + 1`` of the line block); ``jb = B_2 sc_0 / sc``, ``b1 = B_1 / sc``
+    (the inputs ``p_s`` and ``q_p``); ``c2 = C_2 sc`` (``Q_2`` from the scaled states [m^3/s]) and
+    ``jr = E/V_A c2 / sc_0`` (the coupling row of chamber A).  The line is linear, so these are
+    its whole Jacobian: no line entry is evaluated per step.  O(nl)."""
+    eva = c[I_EVA]                        # = c[O_EV] of the orifice model: d f_0 / d Q_2
+    for k in range(nl):
+        b0 = nv + 2 * (k // 2)
+        r = 1.0 / sc[nv + k]
+        jl[k, 0] = lA[k, 0] * sc[b0] * r
+        jl[k, 1] = lA[k, 1] * sc[b0 + 1] * r
+        jb[k] = lB[k, 1] * sc[0] * r
+        b1[k] = lB[k, 0] * r
+        c2[k] = lC[1, k] * sc[nv + k]
+        jr[k] = eva * c2[k] / sc[0]
+
+
+@njit(cache=True)
+def _fu(c, model, u, sc, q, sy, sx, fu, Ju, zt, ft, Jt, want_jac, n, nl, lD, jl, jb, b1, c2):
     """Scaled right-hand side: ``u = z / sc``; ``fu = f(sc u) / sc``, ``Ju = D^-1 J D``.
 
     Without a line (``nl = 0``) ``q`` is the flow into chamber A and ``Ju`` the whole scaled
     Jacobian.  With ``nl`` line states (after the ``nv = n - nl`` valve states) ``q`` is the pump
     flow ``q_p``: chamber A receives ``Q_2 = C_2 x_l + D_21 q_p + D_22 p_s`` and the line states
-    obey ``x_l' = A x_l + B_1 q_p + B_2 p_s``; ``Ju`` is then the valve block only, and the
-    scaled coupling row ``jr = J[0, nv:]``, column ``jb = J[nv:, 0]`` and the line's 2 x 2
-    blocks ``jl`` (row ``i``: its entries in columns ``2 (i // 2)`` and ``2 (i // 2) + 1``) are
-    returned apart (the structure the linear algebra of :func:`integrate_rodas` uses)."""
-    for i in range(n):
-        zt[i] = u[i] * sc[i]
+    obey ``x_l' = A x_l + B_1 q_p + B_2 p_s``, evaluated directly in the scaled states with the
+    constants of :func:`_line_scaled` (``jl``, ``jb``, ``b1``, ``c2``); ``Ju`` is then the valve
+    block only (the line's part of the Jacobian is the constant ``jl``, ``jb`` and ``jr`` of
+    :func:`_line_scaled`: the structure the linear algebra of :func:`integrate_rodas` uses).
+    A call costs O(nl) beyond the valve's."""
     if nl == 0:
+        for i in range(n):
+            zt[i] = u[i] * sc[i]
         _model_rhs(c, model, zt, q, sy, sx, ft, Jt, want_jac)
         for i in range(n):
             fu[i] = ft[i] / sc[i]
@@ -344,27 +366,28 @@ def _fu(c, model, u, sc, q, sy, sx, fu, Ju, zt, ft, Jt, want_jac, n, nl, lA, lB,
                     Ju[i, j] = Jt[i, j] * sc[j] / sc[i]
         return
     nv = n - nl
+    for i in range(nv):
+        zt[i] = u[i] * sc[i]
     q2 = lD[1, 0] * q + lD[1, 1] * zt[0]
     for k in range(nl):
-        q2 += lC[1, k] * zt[nv + k]
+        q2 += c2[k] * u[nv + k]
     _model_rhs(c, model, zt, q2, sy, sx, ft, Jt, want_jac)
-    for i in range(nl):
-        b0 = nv + 2 * (i // 2)
-        ft[nv + i] = lA[i, 0] * zt[b0] + lA[i, 1] * zt[b0 + 1] + lB[i, 0] * q + lB[i, 1] * zt[0]
-    for i in range(n):
+    for i in range(nv):
         fu[i] = ft[i] / sc[i]
+    qs = q
+    ps = u[0]
+    for m in range(nl // 2):                  # mode by mode (2 x 2 blocks)
+        i = 2 * m
+        b0 = nv + i
+        u0 = u[b0]
+        u1 = u[b0 + 1]
+        fu[b0] = jl[i, 0] * u0 + jl[i, 1] * u1 + b1[i] * qs + jb[i] * ps
+        fu[b0 + 1] = jl[i + 1, 0] * u0 + jl[i + 1, 1] * u1 + b1[i + 1] * qs + jb[i + 1] * ps
     if want_jac:
-        eva = c[I_EVA]                        # = c[O_EV] of the orifice model: d f_0 / d q
-        Jt[0, 0] += eva * lD[1, 1]
+        Jt[0, 0] += c[I_EVA] * lD[1, 1]       # c[I_EVA] = c[O_EV] of the orifice model: d f_0 / d Q_2
         for i in range(nv):
             for j in range(nv):
                 Ju[i, j] = Jt[i, j] * sc[j] / sc[i]
-        for k in range(nl):
-            b0 = nv + 2 * (k // 2)
-            jr[k] = eva * lC[1, k] * sc[nv + k] / sc[0]
-            jb[k] = lB[k, 1] * sc[0] / sc[nv + k]
-            jl[k, 0] = lA[k, 0] * sc[b0] / sc[nv + k]
-            jl[k, 1] = lA[k, 1] * sc[b0 + 1] / sc[nv + k]
 
 
 @njit(cache=True)
@@ -385,11 +408,11 @@ def _schur_prepare(E, Ju, fac, nv, nl, jr, jb, jl, Linv, g):
         b = -jl[i, 1]
         cc = -jl[i + 1, 0]
         d = fac - jl[i + 1, 1]
-        det = a * d - b * cc
-        Linv[i, 0] = d / det
-        Linv[i, 1] = -b / det
-        Linv[i + 1, 0] = -cc / det
-        Linv[i + 1, 1] = a / det
+        r = 1.0 / (a * d - b * cc)
+        Linv[i, 0] = d * r
+        Linv[i, 1] = -b * r
+        Linv[i + 1, 0] = -cc * r
+        Linv[i + 1, 1] = a * r
     s = 0.0
     for i in range(nl):
         m0 = 2 * (i // 2)
@@ -406,10 +429,14 @@ def _solve(E, piv, b, nv, nl, jr, Linv, g, w):
         _lu_solve(E, piv, b, nv)
         return
     s = 0.0
-    for i in range(nl):
-        m0 = nv + 2 * (i // 2)
-        w[i] = Linv[i, 0] * b[m0] + Linv[i, 1] * b[m0 + 1]
+    for m in range(nl // 2):                  # mode by mode (2 x 2 blocks)
+        i = 2 * m
+        x0 = b[nv + i]
+        x1 = b[nv + i + 1]
+        w[i] = Linv[i, 0] * x0 + Linv[i, 1] * x1
         s += jr[i] * w[i]
+        w[i + 1] = Linv[i + 1, 0] * x0 + Linv[i + 1, 1] * x1
+        s += jr[i + 1] * w[i + 1]
     b[0] += s
     _lu_solve(E, piv, b, nv)
     for i in range(nl):
@@ -517,10 +544,12 @@ def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc
     jr = np.empty(nl)
     jb = np.empty(nl)
     jl = np.empty((nl, 2))
+    b1 = np.empty(nl)
+    c2 = np.empty(nl)
+    _line_scaled(c, sc, nv, nl, lA, lB, lC, jl, jb, jr, b1, c2)     # the line's constant scaled operator
     Linv = np.empty((nl, 2))
     gl = np.empty(nl)
     wl = np.empty(nl)
-    zo = np.empty(n)
     k1 = np.empty(n)
     k2 = np.empty(n)
     k3 = np.empty(n)
@@ -535,7 +564,17 @@ def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc
     cd2 = np.empty(n)
     cd3 = np.empty(n)
     dummy = np.empty((nv, nv))
-    n_cd = n if p1_col >= 0 else n_store          # states interpolated at the output times
+    n_cd = n_store                                # states interpolated at the output times
+    c1 = np.empty(nl)                             # p_1 = D_1 [q_p, p_s] + c1 . u_l (c1 = C_1 sc)
+    if p1_col >= 0:
+        if n_cd < 1:
+            n_cd = 1                              # p_s, for the feedthrough D_12 p_s
+        for k in range(nl):
+            c1[k] = lC[0, k] * sc[nv + k]
+    pu = 0.0                                      # c1 . (u, unew, cd2, cd3) of the step: p_1's interpolant
+    pn = 0.0
+    p2 = 0.0
+    p3 = 0.0
     for s in range(NSTAT):
         stats[s] = 0.0
     ty = False                                # held at the stroke stops (with sy / sx true)
@@ -592,8 +631,8 @@ def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc
                 break
             nsteps += 1
             if not have_jac:
-                _fu(c, model, u, sc, qa + dq * (t - ta), sy, sx, f0, Ju, zt, ft, Jt, True, n, nl, lA, lB, lC, lD,
-                    jr, jb, jl)
+                _fu(c, model, u, sc, qa + dq * (t - ta), sy, sx, f0, Ju, zt, ft, Jt, True, n, nl, lD, jl,
+                    jb, b1, c2)
                 stats[S_FEV] += 1
                 stats[S_JEV] += 1
                 have_jac = True
@@ -614,40 +653,40 @@ def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc
                 # stage 2
                 for i in range(n):
                     ui[i] = u[i] + A21 * k1[i]
-                _fu(c, model, ui, sc, qa + dq * (t + CC2 * h - ta), sy, sx, fi, dummy, zt, ft, Jt, False, n, nl, lA, lB,
-                    lC, lD, jr, jb, jl)
+                _fu(c, model, ui, sc, qa + dq * (t + CC2 * h - ta), sy, sx, fi, dummy, zt, ft, Jt, False, n, nl, lD, jl,
+                    jb, b1, c2)
                 for i in range(n):
                     k2[i] = fi[i] + (C21 / h) * k1[i] + h * D2 * fx[i]
                 _solve(E, piv, k2, nv, nl, jr, Linv, gl, wl)
                 # stage 3
                 for i in range(n):
                     ui[i] = u[i] + A31 * k1[i] + A32 * k2[i]
-                _fu(c, model, ui, sc, qa + dq * (t + CC3 * h - ta), sy, sx, fi, dummy, zt, ft, Jt, False, n, nl, lA, lB,
-                    lC, lD, jr, jb, jl)
+                _fu(c, model, ui, sc, qa + dq * (t + CC3 * h - ta), sy, sx, fi, dummy, zt, ft, Jt, False, n, nl, lD, jl,
+                    jb, b1, c2)
                 for i in range(n):
                     k3[i] = fi[i] + (C31 * k1[i] + C32 * k2[i]) / h + h * D3 * fx[i]
                 _solve(E, piv, k3, nv, nl, jr, Linv, gl, wl)
                 # stage 4
                 for i in range(n):
                     ui[i] = u[i] + A41 * k1[i] + A42 * k2[i] + A43 * k3[i]
-                _fu(c, model, ui, sc, qa + dq * (t + CC4 * h - ta), sy, sx, fi, dummy, zt, ft, Jt, False, n, nl, lA, lB,
-                    lC, lD, jr, jb, jl)
+                _fu(c, model, ui, sc, qa + dq * (t + CC4 * h - ta), sy, sx, fi, dummy, zt, ft, Jt, False, n, nl, lD, jl,
+                    jb, b1, c2)
                 for i in range(n):
                     k4[i] = fi[i] + (C41 * k1[i] + C42 * k2[i] + C43 * k3[i]) / h + h * D4 * fx[i]
                 _solve(E, piv, k4, nv, nl, jr, Linv, gl, wl)
                 # stage 5 (at t + h)
                 for i in range(n):
                     ui[i] = u[i] + A51 * k1[i] + A52 * k2[i] + A53 * k3[i] + A54 * k4[i]
-                _fu(c, model, ui, sc, qa + dq * (t + h - ta), sy, sx, fi, dummy, zt, ft, Jt, False, n, nl, lA, lB,
-                    lC, lD, jr, jb, jl)
+                _fu(c, model, ui, sc, qa + dq * (t + h - ta), sy, sx, fi, dummy, zt, ft, Jt, False, n, nl, lD, jl,
+                    jb, b1, c2)
                 for i in range(n):
                     k5[i] = fi[i] + (C51 * k1[i] + C52 * k2[i] + C53 * k3[i] + C54 * k4[i]) / h
                 _solve(E, piv, k5, nv, nl, jr, Linv, gl, wl)
                 # stage 6: embedded solution ui + k5, then the final correction k6
                 for i in range(n):
                     ui[i] = ui[i] + k5[i]
-                _fu(c, model, ui, sc, qa + dq * (t + h - ta), sy, sx, fi, dummy, zt, ft, Jt, False, n, nl, lA, lB,
-                    lC, lD, jr, jb, jl)
+                _fu(c, model, ui, sc, qa + dq * (t + h - ta), sy, sx, fi, dummy, zt, ft, Jt, False, n, nl, lD, jl,
+                    jb, b1, c2)
                 for i in range(n):
                     k6[i] = fi[i] + (C61 * k1[i] + C62 * k2[i] + C63 * k3[i] + C64 * k4[i] + C65 * k5[i]) / h
                 _solve(E, piv, k6, nv, nl, jr, Linv, gl, wl)
@@ -732,6 +771,17 @@ def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc
                 for i in range(n_cd):         # dense-output coefficients of this step
                     cd2[i] = H21 * k1[i] + H22 * k2[i] + H23 * k3[i] + H24 * k4[i] + H25 * k5[i]
                     cd3[i] = H31 * k1[i] + H32 * k2[i] + H33 * k3[i] + H34 * k4[i] + H35 * k5[i]
+                if p1_col >= 0:               # p_1 is linear in the line states: interpolate c1 . u_l
+                    pu = 0.0
+                    pn = 0.0
+                    p2 = 0.0
+                    p3 = 0.0
+                    for k in range(nl):
+                        i = nv + k
+                        pu += c1[k] * u[i]
+                        pn += c1[k] * unew[i]
+                        p2 += c1[k] * (H21 * k1[i] + H22 * k2[i] + H23 * k3[i] + H24 * k4[i] + H25 * k5[i])
+                        p3 += c1[k] * (H31 * k1[i] + H32 * k2[i] + H33 * k3[i] + H34 * k4[i] + H35 * k5[i])
             while ko < n_out and t_out[ko] <= t_new:
                 th = (t_out[ko] - t) / h
                 if th > 1.0:
@@ -739,9 +789,9 @@ def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc
                 for i in range(n_store):
                     out[ko, i] = sc[i] * ((1.0 - th) * u[i] + th * (unew[i] + (1.0 - th) * (cd2[i] + th * cd3[i])))
                 if p1_col >= 0:
-                    for i in range(n):
-                        zo[i] = sc[i] * ((1.0 - th) * u[i] + th * (unew[i] + (1.0 - th) * (cd2[i] + th * cd3[i])))
-                    out[ko, p1_col] = _p1(nv, nl, lC, lD, _q_at(knots_t, knots_q, seg, t_out[ko]), zo[0], zo)
+                    ps_o = sc[0] * ((1.0 - th) * u[0] + th * (unew[0] + (1.0 - th) * (cd2[0] + th * cd3[0])))
+                    out[ko, p1_col] = (lD[0, 0] * _q_at(knots_t, knots_q, seg, t_out[ko]) + lD[0, 1] * ps_o
+                                       + (1.0 - th) * pu + th * (pn + (1.0 - th) * (p2 + th * p3)))
                 # the interpolant of a free poppet near its seat may dip ~1e-12 m below it: clip
                 if iy < n_store and out[ko, iy] < 0.0:
                     out[ko, iy] = 0.0

@@ -46,8 +46,8 @@ implicit:
 Tolerances: ``rtol`` is relative; ``atol`` is relative to the state scales
 :data:`STATE_SCALE` (10 MPa for pressures, 1 mm for openings, 1 m/s for
 velocities), i.e. the absolute tolerance of a pressure is ``atol * 1e7`` Pa (the modal
-states of an inlet line, :mod:`reliefvalve_lti.simulation.inlet_line`: ``1e7 / |lambda_k|``,
-their pressure-equivalent amplitude).  The
+states of an inlet line, :mod:`reliefvalve_lti.simulation.inlet_line`: scaled by their effect
+on the port pressures, ``inlet_line.port_scales``).  The
 defaults meet an error of 0.1 % of the final ``p_s`` with a wide margin (measured
 in ``tests/test_simulation.py`` against a reference at ``rtol = 1e-11``).
 
