@@ -120,14 +120,29 @@ def main(argv=None):
           f"p_s error {e_ls[0]:.1e}, p_pump error {e_ls[1]:.1e}, "
           f"{r_ls.solver['n_steps']} steps, {r_ls.solver['n_fev']} RHS calls")
     ratio = t_ls / t_tk
-    print(f"  ratio LSODA / toolkit = {ratio:.1f}x (CPU times: {CPU['ls'] / CPU['tk']:.1f}x)")
+    print(f"  ratio LSODA / toolkit at the same tolerances = {ratio:.1f}x (CPU times: {CPU['ls'] / CPU['tk']:.1f}x)")
+    if max(e_ls) > ACCURACY:             # LSODA misses the target there: the loosest tolerance that meets it
+        for tol in (DEFAULT_RTOL / 10, DEFAULT_RTOL / 100):
+            t_la, r_la = median_time(lambda: simulate_step(p, circuit=c, method="LSODA", rtol=tol, atol=tol), 3, "la")
+            e_la = errors(r_la, ref)
+            print(f"baseline LSODA at rtol=atol={tol:g}: median {t_la * 1e3:8.1f} ms ({CPU['la'] * 1e3:.1f} CPU ms), "
+                  f"p_s error {e_la[0]:.1e}, p_pump error {e_la[1]:.1e}, {r_la.solver['n_steps']} steps")
+            if max(e_la) <= ACCURACY:
+                print(f"  ratio LSODA / toolkit, both at the accuracy target = {t_la / t_tk:.1f}x "
+                      f"(CPU times: {CPU['la'] / CPU['tk']:.1f}x)")
+                break
     t_iso, r_iso = median_time(lambda: simulate_step(p), args.repeats, "iso")
     print(f"isolated valve (lumped V_A, no line), toolkit: median {t_iso * 1e3:.2f} ms "
           f"({CPU['iso'] * 1e3:.2f} CPU ms), {r_iso.solver['n_steps']} steps; the line costs {t_tk / t_iso:.1f}x")
     print(f"{load()}")
-    print(f"targets: toolkit < {TARGET_MS:g} ms at the accuracy target: "
-          f"{'met' if t_tk * 1e3 < TARGET_MS and acc_ok else 'NOT met'} (wall {t_tk * 1e3:.1f} ms, "
-          f"CPU {CPU['tk'] * 1e3:.1f} ms); ratio >= {TARGET_RATIO:g}x: {'met' if ratio >= TARGET_RATIO else 'NOT met'}")
+    def verdict(ms):
+        return "met" if ms < TARGET_MS and acc_ok else "NOT met"
+    print(f"toolkit time: kernel {k_tk * 1e3:.1f} ms of {t_tk * 1e3:.1f} ms; the rest is building the modal line "
+          f"model (line.modal_line, its order search) and the result")
+    print(f"targets: toolkit < {TARGET_MS:g} ms at the accuracy target: wall time {verdict(t_tk * 1e3)} "
+          f"({t_tk * 1e3:.1f} ms), CPU time {verdict(CPU['tk'] * 1e3)} ({CPU['tk'] * 1e3:.1f} ms; the wall time "
+          f"includes waiting for a core at this load); ratio >= {TARGET_RATIO:g}x: "
+          f"{'met' if ratio >= TARGET_RATIO else 'NOT met'}")
     return 0
 
 
