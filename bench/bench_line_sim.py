@@ -48,17 +48,21 @@ SWEEP = (1e-6, 1e-5, 1e-4, 1e-3)
 
 
 CPU = {}
+KERNEL = {}
 
 
 def median_time(fun, repeats, key=None):
-    """Median wall time of ``repeats`` runs [s] and the last result; the median CPU time in ``CPU[key]``."""
-    times, cpus, out = [], [], None
+    """Median wall time of ``repeats`` runs [s] and the last result; the median CPU time in ``CPU[key]``, the
+    median time in the compiled kernel (``solver["wall_time"]``) in ``KERNEL[key]``."""
+    times, cpus, kernel, out = [], [], [], None
     for _ in range(repeats):
         t0, c0 = time.perf_counter(), time.process_time()
         out = fun()
         times.append(time.perf_counter() - t0)
         cpus.append(time.process_time() - c0)
+        kernel.append(out.solver["wall_time"])
     CPU[key] = statistics.median(cpus)
+    KERNEL[key] = statistics.median(kernel)
     return statistics.median(times), out
 
 
@@ -101,13 +105,13 @@ def main(argv=None):
             e = errors(r, ref)
             ok = "meets" if max(e) <= ACCURACY else "misses"
             print(f"  {tol:7.0e}: {r.solver['n_steps']:5d} steps, median {t * 1e3:7.2f} ms "
-                  f"({CPU['sw'] * 1e3:6.2f} CPU ms, kernel {r.solver['wall_time'] * 1e3:6.2f} ms), "
+                  f"({CPU['sw'] * 1e3:6.2f} CPU ms, kernel {KERNEL['sw'] * 1e3:6.2f} ms), "
                   f"p_s error {e[0]:.1e}, p_pump error {e[1]:.1e}: {ok} the target")
 
     t_tk, r_tk = median_time(lambda: simulate_step(p, circuit=c), args.repeats, "tk")
     e_tk = errors(r_tk, ref)
     acc_ok = max(e_tk) <= ACCURACY
-    k_tk = r_tk.solver["wall_time"]
+    k_tk = KERNEL["tk"]
     print(f"toolkit  RODAS4 with the line (default rtol=atol={DEFAULT_RTOL:g}): median {t_tk * 1e3:8.2f} ms "
           f"({CPU['tk'] * 1e3:.2f} CPU ms; kernel {k_tk * 1e3:.2f} ms, {k_tk / r_tk.solver['n_steps'] * 1e6:.2f} "
           f"us/step), {r_tk.solver['n_steps']} steps; p_s error {e_tk[0]:.1e}, p_pump error {e_tk[1]:.1e} "
