@@ -146,7 +146,10 @@ def test_cli_simulate_ramp_with_a_line(capsys):
     rc, out, err = _run(capsys, ["simulate", "ramp", "--set", "V_A=100mL", "--line-length", "1m",
                                  "--t-ramp", "50ms", "--t-hold", "30ms", "--json"])
     assert rc == 0, err
-    r = simulate_ramp(P, t_ramp=0.05, t_hold=0.03, circuit=C)
+    from reliefvalve_lti.cli import build_parser
+    from reliefvalve_lti.cli.common import resolve
+    p_cli, _ = resolve(build_parser().parse_args(["simulate", "ramp", "--set", "V_A=100mL", "--line-length", "1m"]))
+    r = simulate_ramp(p_cli, t_ramp=0.05, t_hold=0.03, circuit=C)      # the CLI's V_A (one ulp off 1e-4 m^3)
     d = json.loads(out)
     assert d["metrics"]["final_p_s"] == pytest.approx(r.metrics["final_p_s"], rel=1e-9)
     assert d["traces"]["p_pump"][-1] == pytest.approx(r.p_pump[-1], rel=1e-9)
