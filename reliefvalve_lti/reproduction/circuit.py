@@ -49,15 +49,17 @@ def _least(pl):
     return np.nanmin(np.where(np.isnan(pl), np.inf, damping_ratio(pl)), axis=-1)
 
 
-def _ranges(x, mask):
-    """Contiguous ranges of ``x`` where ``mask`` holds, as text [m]."""
+def ranges_text(x, mask, *, unit: str = "m", scale: float = 1.0) -> str:
+    """Contiguous ranges of ``x`` where ``mask`` holds, as text: ``x * scale`` in ``unit``
+    (``"0.3-1.2 m, 5 m"``; ``"nowhere"`` for none)."""
     out, start = [], None
     for i, m in enumerate(mask):
         if m and start is None:
             start = i
         if start is not None and (not m or i == len(mask) - 1):
             end = i if m else i - 1
-            out.append(f"{x[start]:.3g}-{x[end]:.3g} m" if end > start else f"{x[start]:.3g} m")
+            out.append(f"{x[start] * scale:.3g}-{x[end] * scale:.3g} {unit}" if end > start
+                       else f"{x[start] * scale:.3g} {unit}")
             start = None
     return ", ".join(out) if out else "nowhere"
 
@@ -132,9 +134,9 @@ def build(ctx) -> Section:
     body += [f"Stability map, line length {MAP_LENGTHS[0]:.2g}-{MAP_LENGTHS[-1]:.3g} m x d_r2 "
              f"{to_mm(MAP_DR2[0]):.2g}-{to_mm(MAP_DR2[-1]):.2g} mm at {to_lpm(flow):.4g} L/min (eigenvalue route): "
              f"the original valve is stable at {int(stable_o.sum())} of {stable_o.size} points; the contrast valve "
-             f"is stable for line lengths {_ranges(MAP_LENGTHS, z_c > 0)}; some d_r2 makes the original valve stable "
+             f"is stable for line lengths {ranges_text(MAP_LENGTHS, z_c > 0)}; some d_r2 makes the original valve stable "
              f"where the contrast valve is not at {int(helps.sum())} of {len(MAP_LENGTHS)} line lengths "
-             f"({_ranges(MAP_LENGTHS, helps)}). Least damping ratio over the map: "
+             f"({ranges_text(MAP_LENGTHS, helps)}). Least damping ratio over the map: "
              f"{np.min(z_o):.4f} to {np.max(z_o):.4f}"
              + (f"; where the valve is stable it is {np.min(z_o[stable_o]):.4f} to {np.max(z_o[stable_o]):.4f}"
                 if np.any(stable_o) else "") + ".", "",

@@ -19,7 +19,7 @@ import math
 import numpy as np
 
 from . import Section, Verdict
-from .circuit import BORE, CHAMBER, MAP_DR2
+from .circuit import BORE, CHAMBER, MAP_DR2, ranges_text
 from .simulation import STEP_CASES
 from .. import simulation as sim
 from ..simulation.metrics import CHATTER_IMPACTS
@@ -125,18 +125,6 @@ def _least(pl):
     zi = np.take_along_axis(z, i[..., None], -1)[..., 0]
     wi = np.abs(np.take_along_axis(pl, i[..., None], -1)[..., 0])
     return zi, wi
-
-
-def _ranges_mm(x, mask):
-    out, start = [], None
-    for i, m in enumerate(mask):
-        if m and start is None:
-            start = i
-        if start is not None and (not m or i == len(mask) - 1):
-            end = i if m else i - 1
-            out.append(f"{to_mm(x[start]):.3g}-{to_mm(x[end]):.3g} mm" if end > start else f"{to_mm(x[start]):.3g} mm")
-            start = None
-    return ", ".join(out) if out else "nowhere"
 
 
 def sweep_values(params=None, *, flow=None, scan=SCAN_LENGTHS, step=SWEEP_STEP, points=SWEEP_POINTS):
@@ -279,10 +267,10 @@ def build(ctx) -> Section:
                  + " / ".join(f"{to_mpa(amp[k]):#.3g}" for k in osc) + " MPa; at the pump "
                  + " / ".join(f"{to_mpa(rows[k]['ripple_pump']):#.3g}" for k in osc)
                  + " MPa; dominant frequency " + " / ".join(_hz(f_dom[k]) for k in osc)
-                 + f"), the line mode that the linear model finds unstable ("
+                 + "), the line mode that the linear model finds unstable ("
                  + " / ".join(f"zeta = {lin_case[k][0]:+.4f} at {lin_case[k][1] / (2 * math.pi):.0f} Hz" for k in osc)
                  + "). " + _chatter_sentence(rows, osc)
-                 + (f" Without the line the same valves settle (peak-to-peak "
+                 + (" Without the line the same valves settle (peak-to-peak "
                     + " / ".join(_mpa(rows[k]["lumped"]["ripple"]) for k in osc) + ")." if all(
                         rows[k]["lumped"]["ripple"] < 1e-3 * abs(rows[k]["lumped"]["final_p_s"]) for k in osc) else ""),
                  ""]
@@ -367,7 +355,7 @@ def _bifurcation(ctx, p, flow, c, body, rows, sustained):
                   f"tau = 1/(-zeta |p|) = {1e3 * tau:.0f} ms{grow}. A sweep through a boundary there would need that "
                   "long a dwell at every point. ")
     body += [growth + f"With this line the linear model of the original valve is stable for d_r2 "
-             f"{_ranges_mm(MAP_DR2, zd > 0)} (grid {to_mm(MAP_DR2[0]):.2g}-{to_mm(MAP_DR2[-1]):.2g} mm, least damping "
+             f"{ranges_text(MAP_DR2, zd > 0, unit='mm', scale=1e3)} (grid {to_mm(MAP_DR2[0]):.2g}-{to_mm(MAP_DR2[-1]):.2g} mm, least damping "
              f"{np.min(zd):+.4f} to {np.max(zd):+.4f}). The sweep below takes the line length instead, where the "
              "coupled valve + line model of the same valve changes stability faster.", ""]
     found = sweep_values(p, flow=flow)
