@@ -133,20 +133,22 @@ def test_circuit_dynamics_numbers_are_library_calls(report_run):
         assert v.toolkit == f"{to_mpa(m['ripple']):#.3g} MPa"
         assert v.verdict == ("reproduced" if abs(m["ripple"] - paper_a) <= cd.AMPLITUDE_TOL else "differs")
         assert f"{m['pilot_seat_impacts']:.0f} pilot seat impacts" in v.reason
-    # the bifurcation sweep: its grid, its linear damping, its verdict in the text
-    h = ctx.cache["circuit_dynamics"]["hysteresis"]
+    # the bifurcation sweep: its grid, its linear damping, its verdict and boundary in the text
+    # (read from the section's text: with the sections built in worker processes, the report's
+    # context keeps no section's private cache)
     values = cd.sweep_values(p, flow=ctx.flow)[0]
-    assert np.array_equal(h.values, values)
+    assert "| line length [m] | " + " | ".join(f"{v:.3g}" for v in values) + " |" in sec.body
     pl = poles(p, flow=ctx.flow, circuit=Circuit(line_length=values, line_diameter=BORE))
     zeta = np.where(np.isnan(pl), np.inf, damping_ratio(pl)).min(axis=-1)      # NaN: padding of shorter lines
-    assert h.min_damping == pytest.approx(zeta, abs=1e-12)
-    pb = poles(p, flow=ctx.flow, circuit=Circuit(line_length=h.linear_boundary + np.array([-1e-4, 1e-4]),
-                                                 line_diameter=BORE))
+    assert "| zeta_min (linear) | " + " | ".join(f"{z:+.4f}" for z in zeta) + " |" in sec.body
+    found = re.search(r"\*\*(\w+)\*\* \(hard self-excitation\).*?onset ([\d.]+) m, offset ([\d.]+) m.*?"
+                      r"lies at ([\d.]+) m", sec.body, flags=re.S)
+    assert found, sec.body
+    verdict, onset, offset, boundary = found.group(1), *map(float, found.groups()[1:])
+    pb = poles(p, flow=ctx.flow, circuit=Circuit(line_length=boundary + np.array([-1e-4, 1e-4]), line_diameter=BORE))
     zb = np.where(np.isnan(pb), np.inf, damping_ratio(pb)).min(axis=-1)
-    assert zb[0] > 0 > zb[1]                                # zeta_min changes sign at the boundary
-    assert h.verdict == "subcritical" and h.offset < h.linear_boundary < h.onset   # measured by this section
-    assert f"**{h.verdict}**" in sec.body and f"onset {h.onset:.3g} m, offset {h.offset:.3g} m" in sec.body
-    assert f"lies at {h.linear_boundary:.4g} m" in sec.body
+    assert zb[0] > 0 > zb[1]                                # zeta_min changes sign at the stated boundary
+    assert verdict == "subcritical" and offset < boundary < onset   # measured by this section
 
 
 def _untimed(text):
