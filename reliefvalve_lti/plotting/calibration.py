@@ -159,24 +159,5 @@ def plot_target_contours(x, y, maps, ax=None, shade=None, band=None, points=None
 
 def save_calibration_plot(result, path, dpi: int = 110):
     """Draw :func:`plot_calibration` into an image file (atomic write); returns the path."""
-    import os
-    import tempfile
-    axs = plot_calibration(result)
-    fig = axs[0].figure
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    ext = os.path.splitext(path)[1] or ".png"
-    tmp = None
-    try:
-        fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp" + ext, dir=folder)
-        os.close(fd)
-        fig.savefig(tmp, dpi=dpi)
-        os.replace(tmp, path)
-    except OSError as exc:
-        if tmp is not None and os.path.exists(tmp):
-            os.unlink(tmp)
-        from ..errors import OutputError
-        raise OutputError(f"--png: {path!r} cannot be written: {exc.strerror or exc}") from None
-    finally:
-        plt.close(fig)
-    return path
+    from ._util import write_image
+    return write_image(plot_calibration(result)[0].figure, path, dpi=dpi)

@@ -420,20 +420,9 @@ def plot_uncertainty(res, ax=None, damping_threshold: float | None = 0.1, ripple
 
 def save_stability_maps(linear, nonlinear, path, dpi: int = 110):
     """Draw :func:`plot_stability_maps` into an image file (atomic write); returns the path."""
-    import os
-    from ..export import atomic_path
+    from ._util import write_image
     axes, _ = plot_stability_maps(linear, nonlinear)
-    fig = axes[0].figure
-    path = os.fspath(path)
-    try:
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, dpi=dpi, format=(os.path.splitext(path)[1].lstrip(".") or "png"))
-    except OSError as exc:
-        from ..errors import OutputError
-        raise OutputError(f"--png: {path!r} cannot be written: {exc.strerror or exc}") from None
-    finally:
-        plt.close(fig)
-    return path
+    return write_image(axes[0].figure, path, dpi=dpi)
 
 
 def plot_hysteresis(res, ax=None, title: bool = True):
@@ -474,17 +463,5 @@ def plot_hysteresis(res, ax=None, title: bool = True):
 
 def save_hysteresis(res, path, dpi: int = 110):
     """Draw :func:`plot_hysteresis` into an image file (atomic write); returns the path."""
-    import os
-    from ..export import atomic_path
-    drawn = plot_hysteresis(res)
-    fig = drawn["ax"].figure
-    path = os.fspath(path)
-    try:
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, dpi=dpi, format=(os.path.splitext(path)[1].lstrip(".") or "png"))
-    except OSError as exc:
-        from ..errors import OutputError
-        raise OutputError(f"--png: {path!r} cannot be written: {exc.strerror or exc}") from None
-    finally:
-        plt.close(fig)
-    return path
+    from ._util import write_image
+    return write_image(plot_hysteresis(res)["ax"].figure, path, dpi=dpi)
