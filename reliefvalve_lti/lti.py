@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["frequency_response", "wrap_phase_deg", "damping_ratio", "bisect", "log_bisect",
+__all__ = ["frequency_response", "wrap_phase_deg", "damping_ratio", "bisect", "log_bisect", "auto_levels",
            "ModalForm", "modal_form"]
 
 
@@ -123,8 +123,8 @@ def damping_ratio(poles) -> np.ndarray:
     return np.where(nonzero, -p.real / np.where(nonzero, wn, 1), 0.0)
 
 
-def _bisect(f, lo, hi, n, at_lo, midpoint, until_resolution=False):
-    if np.ndim(lo) == 0 and np.ndim(hi) == 0 and not until_resolution:
+def _bisect(f, lo, hi, n, at_lo, midpoint, until_resolution=False, levels=1):
+    if np.ndim(lo) == 0 and np.ndim(hi) == 0 and not until_resolution and levels == 1:
         f_lo = bool(f(lo)) if at_lo is None else bool(at_lo)
         for _ in range(int(n)):
             mid = midpoint(lo, hi)
@@ -135,17 +135,98 @@ def _bisect(f, lo, hi, n, at_lo, midpoint, until_resolution=False):
         return lo, hi
     lo, hi = np.broadcast_arrays(np.asarray(lo, dtype=float), np.asarray(hi, dtype=float))
     f_lo = np.asarray(f(lo) if at_lo is None else at_lo, dtype=bool)
-    for _ in range(int(n)):
-        mid = midpoint(lo, hi)
-        if until_resolution and np.all((mid == lo) | (mid == hi)):
-            break            # every bracket is down to adjacent floating-point numbers
-        same = np.asarray(f(mid), dtype=bool) == f_lo
-        lo = np.where(same, mid, lo)
-        hi = np.where(same, hi, mid)
+    if levels == "auto":
+        levels = auto_levels(lo.size)
+    levels = int(levels)
+    if levels < 1:
+        raise ValueError(f"levels: {levels!r} must be at least 1")
+    if levels == 1:
+        for _ in range(int(n)):
+            mid = midpoint(lo, hi)
+            if until_resolution and np.all((mid == lo) | (mid == hi)):
+                break            # every bracket is down to adjacent floating-point numbers
+            same = np.asarray(f(mid), dtype=bool) == f_lo
+            lo = np.where(same, mid, lo)
+            hi = np.where(same, hi, mid)
+        return lo, hi
+    scalar = lo.ndim == 0
+    shape = lo.shape
+    lo, hi, f_lo = lo.ravel(), hi.ravel(), np.broadcast_to(f_lo, shape).ravel()
+    done = 0
+    while done < int(n):
+        k = min(levels, int(n) - done)
+        edges = _midpoint_tree(lo, hi, k, midpoint)
+        mids = np.concatenate([edges[1 << (k - j - 1)::1 << (k - j)] for j in range(k)], axis=0)
+        same = np.asarray(f(mids.reshape((-1,) + shape)), dtype=bool).reshape(mids.shape) == f_lo
+        # the walk down, in plain Python (a few brackets): level j's midpoints start at 2^j - 1
+        E, S = edges.T.tolist(), same.T.tolist()
+        paths, resolved = [], [True] * k
+        for e, sm in zip(E, S):
+            p, path = 0, []
+            for j in range(k):
+                path.append(p)
+                if until_resolution and resolved[j]:
+                    m = e[(2 * p + 1) << (k - j - 1)]
+                    resolved[j] = m == e[p << (k - j)] or m == e[(p + 1) << (k - j)]
+                p = 2 * p + sm[(1 << j) - 1 + p]    # upper half when lo moves to the midpoint
+            path.append(p)
+            paths.append(path)
+        stop = resolved.index(True) if until_resolution and True in resolved else k
+        sh = k - stop                                # level ``stop``: brackets of 2^(k - stop) cells
+        lo = np.array([e[path[stop] << sh] for e, path in zip(E, paths)])
+        hi = np.array([e[(path[stop] + 1) << sh] for e, path in zip(E, paths)])
+        done += stop
+        if stop < k:
+            break             # every bracket is down to adjacent floating-point numbers
+    lo, hi = lo.reshape(shape), hi.reshape(shape)
+    if scalar and not until_resolution:
+        return float(lo), float(hi)       # as the one-halving scalar path
     return lo, hi
 
 
-def bisect(f, lo, hi, *, n: int, at_lo=None, until_resolution: bool = False):
+def _midpoint_tree(lo, hi, k, midpoint):
+    """The ends of every bracket ``k`` halvings of ``[lo, hi]`` can reach, ``(2^k + 1, size)``:
+    each halving puts the midpoint of every pair of neighbouring ends between them, the same
+    arithmetic as ``k`` sequential halvings (so a walk down picks the same numbers)."""
+    edges = np.stack([lo, hi])
+    for _ in range(k):
+        m = midpoint(edges[:-1], edges[1:])
+        e = np.empty((2 * edges.shape[0] - 1,) + lo.shape)
+        e[0::2] = edges
+        e[1::2] = m
+        edges = e
+    return edges
+
+
+SPECULATION_BUDGET = 256
+"""Points per call of a speculative bisection with ``levels="auto"`` (:func:`auto_levels`)."""
+
+
+def auto_levels(size: int, budget: int = SPECULATION_BUDGET) -> int:
+    """Halvings per predicate call for ``size`` brackets bisected at once: the most ``k`` with
+    ``(2^k - 1) size <= budget`` (at least 1).  A vectorised predicate costs about the same for a
+    few points as for one (its fixed cost dominates), so small problems take several halvings per
+    call; large ones one.
+
+    Parameters
+    ----------
+    size : int
+        Number of brackets.
+    budget : int
+        Points per call [-].
+
+    Examples
+    --------
+    >>> auto_levels(1), auto_levels(12), auto_levels(1000)
+    (8, 4, 1)
+    """
+    k = 1
+    while (2 ** (k + 1) - 1) * max(int(size), 1) <= budget:
+        k += 1
+    return k
+
+
+def bisect(f, lo, hi, *, n: int, at_lo=None, until_resolution: bool = False, levels=1):
     """Bracket the change of a boolean predicate by ``n`` halvings (arithmetic midpoints).
 
     ``f`` is true at one end of ``[lo, hi]`` and false at the other.  Each step evaluates
@@ -168,6 +249,13 @@ def bisect(f, lo, hi, *, n: int, at_lo=None, until_resolution: bool = False):
     until_resolution : bool
         Stop before ``n`` halvings once every bracket is down to adjacent floating-point
         numbers (the midpoint equals an end); further halvings could not move it.
+    levels : int or "auto"
+        Halvings per call of ``f`` (speculative bisection): ``f`` is then called with the
+        ``2^levels - 1`` midpoints the next ``levels`` halvings can reach, stacked along a new
+        first axis (shape ``(2^levels - 1,) + shape``; it must broadcast over it), and the walk
+        down picks the same midpoints as one halving per call: the same result in fewer,
+        larger calls, for a predicate whose cost is mostly fixed per call.  ``"auto"``:
+        :func:`auto_levels` of the number of brackets.  Default 1.
 
     Returns
     -------
@@ -180,10 +268,10 @@ def bisect(f, lo, hi, *, n: int, at_lo=None, until_resolution: bool = False):
     >>> round(0.5 * (lo + hi), 12)
     1.414213562373
     """
-    return _bisect(f, lo, hi, n, at_lo, lambda a, b: 0.5 * (a + b), until_resolution)
+    return _bisect(f, lo, hi, n, at_lo, lambda a, b: 0.5 * (a + b), until_resolution, levels)
 
 
-def log_bisect(f, lo, hi, *, n: int, at_lo=None):
+def log_bisect(f, lo, hi, *, n: int, at_lo=None, levels=1):
     """:func:`bisect` with geometric midpoints ``sqrt(lo hi)`` (positive ends).
 
     Parameters
@@ -196,6 +284,8 @@ def log_bisect(f, lo, hi, *, n: int, at_lo=None):
         Number of halvings (each halves the bracket in ``log x``).
     at_lo : bool or array_like of bool, optional
         ``f(lo)`` when known.
+    levels : int or "auto"
+        Halvings per call of ``f``, as :func:`bisect`.
 
     Returns
     -------
@@ -209,7 +299,7 @@ def log_bisect(f, lo, hi, *, n: int, at_lo=None):
     >>> round(float(np.sqrt(lo * hi)), 12)
     1.0
     """
-    return _bisect(f, lo, hi, n, at_lo, lambda a, b: np.sqrt(a * b))
+    return _bisect(f, lo, hi, n, at_lo, lambda a, b: np.sqrt(a * b), levels=levels)
 
 
 @dataclass(frozen=True)

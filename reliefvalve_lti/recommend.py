@@ -23,6 +23,7 @@ import numpy as np
 from .batch import evaluate_linear, nonlinear_metrics
 from .errors import ReliefValveError, OperatingPointError
 from .export import write_csv
+from .lti import auto_levels
 from .parameters import ParameterBatch, resolve_params
 from .steady_state import cracking_pressures
 from .steady_state import default_flow_range
@@ -325,8 +326,28 @@ def _circuits(circuit, line_lengths):
     return [circuit.replace(line_length=float(v)) for v in np.ravel(line_lengths)]
 
 
+_LINEAR_CACHE: dict = {}
+"""Results of :func:`_worst_linear` for the isolated valve, by their inputs (the recommendations of one
+session share their scans and searches); at most :data:`_LINEAR_CACHE_SIZE` entries, oldest dropped."""
+
+_LINEAR_CACHE_SIZE = 2048
+
+
 def _worst_linear(params, d, flows, model="original", circuit=None, line_lengths=None):
     """Worst-case (over flows, and line lengths with a circuit) min damping for each diameter in ``d`` (1-D) [-]."""
+    if circuit is None:    # a pure function of its inputs: computed once per session
+        key = (params, model, np.asarray(flows, dtype=float).tobytes(), np.asarray(d, dtype=float).tobytes())
+        hit = _LINEAR_CACHE.get(key)
+        if hit is None:
+            hit = _worst_linear_eval(params, d, flows, model, None, None)
+            if len(_LINEAR_CACHE) >= _LINEAR_CACHE_SIZE:
+                del _LINEAR_CACHE[next(iter(_LINEAR_CACHE))]
+            _LINEAR_CACHE[key] = hit
+        return hit[0].copy(), hit[1].copy()
+    return _worst_linear_eval(params, d, flows, model, circuit, line_lengths)
+
+
+def _worst_linear_eval(params, d, flows, model, circuit, line_lengths):
     if circuit is not None:
         L = np.ravel(circuit.line_length) if line_lengths is None else np.ravel(line_lengths)
         D, F, LL = np.meshgrid(d, flows, L, indexing="ij")
@@ -494,14 +515,34 @@ def recommend(params=None, *, min_damping: float | None = None, max_ripple: floa
     ok = g_slack >= 0
     step_tol = ripple_tol if "max_ripple" in req else tol
 
+    # the damping of a few designs costs about what one costs: with the linear requirement alone the
+    # bisection evaluates the midpoints of its next few halvings at once (the same midpoints)
+    levels = auto_levels(flows.size) if set(req) == {"min_damping"} and circuit is None else 1
+
     def refine(a, b):
         """Edge between a (meets) and b (fails), returns (meets, fails)."""
         while abs(b - a) > step_tol:
-            m = 0.5 * (a + b)
-            if evaluate(m)[1][0] >= 0:
-                a = m
+            if levels == 1:
+                m = 0.5 * (a + b)
+                if evaluate(m)[1][0] >= 0:
+                    a = m
+                else:
+                    b = m
+                continue
+            edges = [a, b]                  # every bracket the next halvings can reach, a-side first
+            for _ in range(levels):
+                mids = [0.5 * (u + v) for u, v in zip(edges[:-1], edges[1:])]
+                edges = [x for pair in zip(edges, mids + [None]) for x in pair][:-1]
+            order = [(2 * q + 1) << (levels - j - 1) for j in range(levels) for q in range(1 << j)]
+            meets = (evaluate(np.array([edges[i] for i in order]))[1] >= 0).tolist()
+            p = 0
+            for j in range(levels):
+                a, b = edges[p << (levels - j)], edges[(p + 1) << (levels - j)]
+                if not abs(b - a) > step_tol:
+                    break
+                p = 2 * p + meets[(1 << j) - 1 + p]      # a moves to the midpoint when it meets
             else:
-                b = m
+                a, b = edges[p], edges[p + 1]
         return a, b
 
     intervals = []

@@ -175,9 +175,11 @@ def _x_max(p):
 
 def _bisect(fun, lo, hi, n=200):
     """Vectorised bisection of ``fun(x) = 0`` with ``fun(lo) < 0 < fun(hi)`` (:func:`lti.bisect`
-    down to floating-point resolution); returns the final midpoint."""
+    down to floating-point resolution, several halvings per call of ``fun`` for a few brackets:
+    the same numbers); returns the final midpoint."""
     lo, hi = bisect(lambda x: fun(x) < 0, np.array(lo, dtype=float, copy=True),
-                    np.array(hi, dtype=float, copy=True), n=n, at_lo=True, until_resolution=True)
+                    np.array(hi, dtype=float, copy=True), n=n, at_lo=True, until_resolution=True,
+                    levels="auto")
     return 0.5 * (lo + hi)
 
 

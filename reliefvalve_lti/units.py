@@ -72,15 +72,20 @@ def to_ms(t):
     return t * MS_PER_S
 
 
-_EXACT = {("m", "mm"): to_mm, ("m**3/s", "L/min"): to_lpm, ("Pa", "MPa"): to_mpa, ("s", "ms"): to_ms}
+_EXACT = {("m", "mm"): to_mm, ("m**3/s", "L/min"): to_lpm, ("Pa", "MPa"): to_mpa, ("s", "ms"): to_ms,
+          ("m**3", "mL"): lambda v: v * 1.0e6, ("m**2", "mm**2"): lambda v: v * 1.0e6,
+          ("kg", "g"): lambda v: v * 1.0e3, ("N/m", "N/mm"): lambda v: v * 1.0e-3}
+"""Exact conversions of the display units (the toolkit's four, and the volumes, areas, masses and
+stiffnesses the plots show), which need no pint."""
 
 
 def to_display(value, unit: str, display_unit: str | None):
     """SI value(s) in ``unit`` converted to ``display_unit`` for human-readable output.
 
     The toolkit's display units (mm, L/min, MPa, ms) go through the exact functions above
-    (:func:`to_mm`, :func:`to_lpm`, :func:`to_mpa`, :func:`to_ms`); any other pair through
-    pint.  ``display_unit`` None, empty or equal to ``unit`` returns the value unchanged.
+    (:func:`to_mm`, :func:`to_lpm`, :func:`to_mpa`, :func:`to_ms`), and mL, mm^2, g and N/mm
+    (from m^3, m^2, kg and N/m) through their exact decimal factors; any other pair through
+    pint, which is then imported.  ``display_unit`` None, empty or equal to ``unit`` returns the value unchanged.
 
     Parameters
     ----------

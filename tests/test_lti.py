@@ -188,3 +188,43 @@ def test_lti_imports_no_control_at_module_level():
     top = [n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom))]
     names = {a.name.split(".")[0] for n in top for a in n.names} | {getattr(n, "module", None) for n in top}
     assert "control" not in names
+
+
+@pytest.mark.parametrize("levels", [2, 3, 5, "auto"])
+def test_speculative_bisection_is_the_same_bisection(levels):
+    """levels > 1 calls the predicate once per several halvings, with every midpoint those halvings
+    can reach: the walk takes exactly the midpoints of one halving per call, so the bracket is the
+    same to the last bit (vectorised, scalar, to floating-point resolution, geometric midpoints)."""
+    rng = np.random.default_rng(7)
+    c = rng.uniform(0.1, 50.0, 40)
+    calls = []
+
+    def f(x):
+        calls.append(np.shape(x))
+        return np.sin(x) * x * x > c
+
+    ref = lti.bisect(lambda x: np.sin(x) * x * x > c, np.zeros(40), np.full(40, 7.0), n=47)
+    got = lti.bisect(f, np.zeros(40), np.full(40, 7.0), n=47, levels=levels)
+    assert np.array_equal(ref[0], got[0]) and np.array_equal(ref[1], got[1])
+    k = lti.auto_levels(40) if levels == "auto" else levels
+    assert len(calls) == 1 + -(-47 // k)                     # f(lo), then one call per k halvings
+    assert calls[1] == (2 ** k - 1, 40)
+    ref = lti.bisect(lambda x: x ** 3 > c, np.zeros(40), np.full(40, 4.0), n=200, until_resolution=True)
+    got = lti.bisect(lambda x: x ** 3 > c, np.zeros(40), np.full(40, 4.0), n=200, until_resolution=True,
+                     levels=levels)
+    assert np.array_equal(ref[0], got[0]) and np.array_equal(ref[1], got[1])
+    assert np.all(np.nextafter(got[0], np.inf) == got[1])  # down to adjacent floats
+    ref = lti.bisect(lambda x: x * x > 2.0, 1.0, 2.0, n=60)
+    got = lti.bisect(lambda x: x * x > 2.0, 1.0, 2.0, n=60, levels=levels)
+    assert ref == got and isinstance(got[0], float)
+    ref = lti.log_bisect(lambda w: 1.0 / np.hypot(1.0, w / 250.0) < np.sqrt(0.5), 1.0, 1e5, n=53)
+    got = lti.log_bisect(lambda w: 1.0 / np.hypot(1.0, w / 250.0) < np.sqrt(0.5), 1.0, 1e5, n=53, levels=levels)
+    assert ref == got
+
+
+def test_auto_levels_budget():
+    """(2^k - 1) brackets x size within the budget, at least one halving per call."""
+    assert [lti.auto_levels(s) for s in (1, 2, 12, 37, 256, 10 ** 6)] == [8, 7, 4, 2, 1, 1]
+    assert lti.auto_levels(1, budget=7) == 3
+    with pytest.raises(ValueError, match="levels"):
+        lti.bisect(lambda x: x > 1.0, np.zeros(2), np.full(2, 2.0), n=5, levels=0)

@@ -187,3 +187,29 @@ def test_size_input_errors():
         recommend(min_damping=0.1, flow_range=FR, sizes=[0.5e-3, -1e-3])
     with pytest.raises(ReliefValveError, match="band_points"):
         recommend(min_damping=0.1, flow_range=FR, band_points=1)
+
+
+def test_speculative_search_and_shared_scans_change_no_number(monkeypatch):
+    """The bisection that evaluates the midpoints of several halvings at once, and the session's
+    shared damping evaluations, give the same recommendation to the last bit as one halving per
+    evaluation with nothing shared; a repeated recommendation evaluates nothing new."""
+    import sys
+    rec_mod = sys.modules["reliefvalve_lti.recommend"]
+    kw = dict(min_damping=0.107, flow_range=(10 / 60e3, 120 / 60e3))
+    small = ValveParameters(V_A=30e-6)
+    rec_mod._LINEAR_CACHE.clear()
+    fast = [recommend(**kw), recommend(small, min_damping=0.05, flow_range=kw["flow_range"])]
+    calls = []
+    real = rec_mod._worst_linear_eval
+    monkeypatch.setattr(rec_mod, "_worst_linear_eval", lambda *a: calls.append(1) or real(*a))
+    again = recommend(**kw)
+    assert calls == [] and again.d_r2 == fast[0].d_r2          # all from the session's evaluations
+    monkeypatch.setattr(rec_mod, "auto_levels", lambda n: 1)   # one halving per evaluation ...
+    monkeypatch.setattr(rec_mod, "_worst_linear", lambda p, d, q, model="original", circuit=None,
+                        line_lengths=None: real(p, d, q, model, circuit, line_lengths))   # ... nothing shared
+    slow = [recommend(**kw), recommend(small, min_damping=0.05, flow_range=kw["flow_range"])]
+    for f, s in zip(fast, slow):
+        assert f.d_r2 == s.d_r2 and f.d_r2_above == s.d_r2_above and f.achieved == s.achieved
+        assert f.feasible_intervals == s.feasible_intervals and f.best == s.best
+        assert f.choice.d_r2 == s.choice.d_r2 and f.choice.worst == s.choice.worst
+    assert fast[0].limited_by == "requirement" and 0.7e-3 < fast[0].d_r2 < 0.72e-3   # docstring: 0.7078 mm

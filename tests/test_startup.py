@@ -130,3 +130,14 @@ def test_solver_defaults_are_the_simulators():
     for name in solver_defaults.__all__:
         assert getattr(simulation, name) is getattr(solver_defaults, name), name
     assert simulation.DEFAULT_RTOL == 1e-6 and simulation.DEFAULT_DT_FIXED == 1e-6   # the paper's step, Sec. 5.1
+
+
+def test_plot_axes_in_display_units_need_no_pint():
+    """The design plots' axes (volumes in mL, diameters in mm, flows in L/min, stiffnesses in N/mm)
+    convert with exact factors: drawing them does not import pint; the values are pint's."""
+    code = ("from reliefvalve_lti.plotting.design import display\n"
+            "v, lab = display('V_A', [1.5e-3])\nassert abs(v[0] - 1500.0) < 1e-9 and lab.endswith('[mL]'), (v, lab)\n"
+            "v, lab = display('flow', [1.5e-3], 'm**3/s')\nassert abs(v[0] - 90.0) < 1e-12 and 'L/min' in lab\n"
+            "v, lab = display('k_2', [4.0e4])\nassert v[0] == 40.0 and lab.endswith('[N/mm]'), lab\n"
+            "display('d_r2', [0.8e-3]); display('m_1', [0.03]); display('rho', [870.0]); display('alpha', [0.3])")
+    assert "pint" not in _loaded_after(code)

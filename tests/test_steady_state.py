@@ -204,3 +204,22 @@ def test_set_cracking_pressure_bad_input(table3):
         set_cracking_pressure(table3, pressure="16 MPa", by="spring")
     with pytest.raises(ParameterError, match="x_0: value .* is implausible"):
         set_cracking_pressure(table3, pressure="2000 MPa")           # x_0 = 0.35 m
+
+
+def test_operating_point_bisection_is_one_halving_per_call_to_the_bit():
+    """operating_point bisects the pilot opening with several halvings per evaluation of the flow
+    balance (lti.bisect levels="auto"); the opening is the same float as with one halving per
+    evaluation, for a scalar, 12 flows and a batch of other valves (pilot stage changed)."""
+    from reliefvalve_lti import lti
+    from reliefvalve_lti.steady_state import _total_flow, _x_max
+    p = ValveParameters()
+    cases = [(p, 1.5e-3), (p, np.linspace(0.2e-3, 2e-3, 12)),
+             (ValveParameters.batch(d_2=[1.6e-3, 2.5e-3], k_2=[2.0e4, 4.0e4]), 1.0e-3)]
+    for params, q in cases:
+        op = operating_point(params, flow=q)
+        shape = np.broadcast_shapes(np.shape(q), np.shape(_x_max(params)))
+        qb = np.broadcast_to(np.asarray(q, dtype=float), shape)
+        lo, hi = lti.bisect(lambda x: _total_flow(params, x) - qb < 0, np.zeros(shape),
+                            np.broadcast_to(_x_max(params), shape) * (1 - 1e-12), n=200, at_lo=True,
+                            until_resolution=True, levels=1)
+        assert np.array_equal(np.asarray(op.x), 0.5 * (lo + hi))

@@ -18,7 +18,7 @@ from matplotlib.patches import Patch
 from ._util import axes as _axes
 from .titles import case_title
 from ..parameters import parameter_info
-from ..units import ureg, to_lpm, to_mm, to_mpa
+from ..units import to_display, to_lpm, to_mm, to_mpa
 
 __all__ = ["plot_linear_map", "plot_nonlinear_map", "plot_stability_maps", "plot_tradeoff", "save_stability_maps",
            "plot_recommendation", "plot_uncertainty", "plot_hysteresis", "save_hysteresis", "display"]
@@ -38,14 +38,13 @@ def display(name: str, values, unit: str | None = None):
     if unit is None:
         unit = parameter_info(name)["unit"]
     du = _DISPLAY.get(unit, unit)
-    reg = ureg()
     try:
-        factor = reg.Quantity(1.0, reg.parse_units(unit)).to(du).magnitude
+        shown = to_display(np.asarray(values, dtype=float), unit, du)   # exact factors: no pint for these
     except Exception:
-        factor, du = 1.0, unit
+        shown, du = np.asarray(values, dtype=float), unit
     label = _NAMES.get(name) or f"${_tex(name)}$"
     du_txt = _PRETTY.get(du, du)
-    return np.asarray(values, dtype=float) * factor, (f"{label} [{du_txt}]" if du not in ("dimensionless", "1", "")
+    return shown, (f"{label} [{du_txt}]" if du not in ("dimensionless", "1", "")
                                                        else f"{label} [-]")
 
 

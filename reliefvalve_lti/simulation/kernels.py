@@ -104,7 +104,7 @@ H31, H32, H33, H34, H35 = (-0.6762803392801253, 6.087714651680015, 16.4308432089
                            24.76722511418386, -6.594389125716872)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _ssqrt(dp, reg):
     """Sign-correct square root ``sign(dp) sqrt|dp|`` and its derivative, C1-regularised
     by an odd cubic below ``|dp| = reg`` (same as ``nonlinear_model.ssqrt``)."""
@@ -117,7 +117,7 @@ def _ssqrt(dp, reg):
     return 0.25 * sr * u * (5.0 - u * u), 0.25 * (5.0 - 3.0 * u * u) / sr
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _rsqrt(p, reg):
     """``sqrt|p|`` (damping, Eqs. 12 and 18) and its derivative, C1-regularised by an
     even quadratic below ``|p| = reg`` (same as ``nonlinear_model.rsqrt``)."""
@@ -130,7 +130,7 @@ def _rsqrt(p, reg):
     return sr * (0.75 + 0.25 * u * u), 0.5 * u / sr
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rhs_jac(c, model, z, q, seat_y, seat_x, f, J, want_jac):
     """Right-hand side ``f = dz/dt`` of Eqs. (8)-(18) and (optionally) ``J = df/dz``.
 
@@ -226,7 +226,7 @@ def rhs_jac(c, model, z, q, seat_y, seat_x, f, J, want_jac):
         J[ivx, ivx] = -f2 / m2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def orifice_rhs_jac(c, z, q, closed, f, J, want_jac):
     """Right-hand side of the orifice model (model 2) and its Jacobian.
 
@@ -241,7 +241,7 @@ def orifice_rhs_jac(c, z, q, closed, f, J, want_jac):
         J[0, 0] = -c[O_EV] * co * ds_p
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _model_rhs(c, model, z, q, sy, sx, f, J, want_jac):
     """:func:`rhs_jac` for the valves (models 0, 1), :func:`orifice_rhs_jac` for model 2
     (``sy`` is then the orifice's closed flag)."""
@@ -251,7 +251,7 @@ def _model_rhs(c, model, z, q, sy, sx, f, J, want_jac):
         rhs_jac(c, model, z, q, sy, sx, f, J, want_jac)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _force_y(c, model, z):
     """Net force on the main poppet without damping, Eq. (9) [N]."""
     if model == 0:
@@ -262,7 +262,7 @@ def _force_y(c, model, z):
     return c[I_A1] * (ps - pb) - c[I_K1] * (y + c[I_Y0]) - c[I_KD] * ye * ps
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _force_x(c, model, z):
     """Net force on the pilot poppet without damping, Eq. (15) [N]."""
     if model == 0:
@@ -273,7 +273,7 @@ def _force_x(c, model, z):
     return c[I_A2] * pc - c[I_K2] * (x + c[I_X0]) - c[I_KG] * xe * pc
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _lu(a, piv, n):
     """In-place LU factorisation with partial pivoting; returns False if singular."""
     for k in range(n):
@@ -301,7 +301,7 @@ def _lu(a, piv, n):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _lu_solve(a, piv, b, n):
     for k in range(n):
         p = piv[k]
@@ -321,7 +321,7 @@ def _lu_solve(a, piv, b, n):
         b[i] = s / a[i, i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _line_scaled(c, sc, nv, nl, lA, lB, lC, jl, jb, jr, b1, c2):
     """The line's constant operator in the solver's scaled states ``u = z / sc``, once per run.
 
@@ -342,7 +342,7 @@ def _line_scaled(c, sc, nv, nl, lA, lB, lC, jl, jb, jr, b1, c2):
         jr[k] = eva * c2[k] / sc[0]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _fu(c, model, u, sc, q, sy, sx, fu, Ju, zt, ft, Jt, want_jac, n, nl, lD, jl, jb, b1, c2):
     """Scaled right-hand side: ``u = z / sc``; ``fu = f(sc u) / sc``, ``Ju = D^-1 J D``.
 
@@ -390,7 +390,7 @@ def _fu(c, model, u, sc, q, sy, sx, fu, Ju, zt, ft, Jt, want_jac, n, nl, lD, jl,
                 Ju[i, j] = Jt[i, j] * sc[j] / sc[i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _schur_prepare(E, Ju, fac, nv, nl, jr, jb, jl, Linv, g):
     """Iteration matrix ``fac I - J`` of valve and line reduced onto the valve block.
 
@@ -421,7 +421,7 @@ def _schur_prepare(E, Ju, fac, nv, nl, jr, jb, jl, Linv, g):
     E[0, 0] -= s
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _solve(E, piv, b, nv, nl, jr, Linv, g, w):
     """Solve ``(fac I - J) x = b`` in place: the valve LU alone (``nl = 0``), or through the Schur
     complement of :func:`_schur_prepare` (the line part by its 2 x 2 blocks)."""
@@ -443,7 +443,7 @@ def _solve(E, piv, b, nv, nl, jr, Linv, g, w):
         b[nv + i] = w[i] + g[i] * b[0]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _q_at(knots_t, knots_q, seg, t):
     """The profile's flow at ``t`` within segment ``seg``, right-continuous at a jump (as
     ``FlowProfile.__call__``): at the segment's end the value after any jump there."""
@@ -457,7 +457,7 @@ def _q_at(knots_t, knots_q, seg, t):
     return knots_q[seg] + (knots_q[seg + 1] - knots_q[seg]) * (t - ta) / (tb - ta)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _p1(nv, nl, lC, lD, qp, ps, x):
     """Pump-end pressure ``p_1 = C_1 x_l + D_11 q_p + D_12 p_s`` [Pa] (``x`` holds the line states at ``nv``)."""
     p = lD[0, 0] * qp + lD[0, 1] * ps
@@ -466,7 +466,7 @@ def _p1(nv, nl, lC, lD, qp, ps, x):
     return p
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _pmin(c, model, z, pmin):
     if model == MODEL_ORIFICE:
         return z[0] if z[0] < pmin else pmin
@@ -479,7 +479,7 @@ def _pmin(c, model, z, pmin):
     return pmin
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc, h_init, h_max,
                     max_steps, evt_tol, out, stats, zf, nl, lA, lB, lC, lD, p1_col):
     """Integrate one run with RODAS4 and seat- and stop-contact events (impact law in the module docstring),
@@ -902,7 +902,7 @@ def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc
     return status
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def integrate_many(C, model, Z0, SEAT0, knots_t, knots_q, t_out, rtol, atol, sc_all, h_init, h_max,
                    max_steps, evt_tol, OUT, STATS, ZF, NL, LA, LB, LC, LD, p1_col):
     """:func:`integrate_rodas` over many parameter sets in parallel (``prange``).
@@ -919,7 +919,7 @@ def integrate_many(C, model, Z0, SEAT0, knots_t, knots_q, t_out, rtol, atol, sc_
 
 
 # -- the paper's approach: fixed-step Dormand-Prince (ode45's formula) ---------------------------
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def integrate_fixed(c, model, z0, seat0, knots_t, knots_q, t_out, dt, out, stats, zf):
     """Fixed-step Dormand-Prince 5 (the paper's Sec. 5.1 approach) with seat and stop projection.
 
@@ -1089,7 +1089,7 @@ METRIC_KEYS = ("final_p_s", "reach_time", "settling_time", "overshoot", "peak_p_
                "oscillation_frequency", "dominant_frequency")
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _fft(re, im):
     """In-place iterative radix-2 FFT of ``re + i im`` (length a power of 2), sign ``exp(-i ...)``."""
     n = re.shape[0]
@@ -1123,7 +1123,7 @@ def _fft(re, im):
         size *= 2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def dominant_frequency_kernel(t, p, w0):
     """Dominant angular frequency [rad/s] of ``p`` over the samples ``w0 ..`` of ``t`` [s].
 
@@ -1187,7 +1187,7 @@ def dominant_frequency_kernel(t, p, w0):
     return 2.0 * math.pi * (kbest + delta) / (N * d)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def metrics_kernel(t, p, t0, window, out):
     """Metrics of one ``p_s`` trace ``p`` [Pa] at times ``t`` [s] into ``out`` (NM,).
 
@@ -1275,14 +1275,14 @@ def metrics_kernel(t, p, t0, window, out):
     out[M_DOMFREQ] = dominant_frequency_kernel(t, p, w0) if ripple >= 1e-3 * af else math.nan
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def metrics_many(t, P, t0, window, OUT):
     """:func:`metrics_kernel` over the rows of ``P`` (m, len(t)) into ``OUT`` (m, NM)."""
     for r in prange(P.shape[0]):
         metrics_kernel(t, P[r], t0, window, OUT[r])
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def integrate_many_metrics(C, model, Z0, SEAT0, knots_t, knots_q, t_out, rtol, atol, sc_all, h_init, h_max,
                            max_steps, evt_tol, t0, window, METRICS, STATS, ZF, NL, LA, LB, LC, LD):
     """Metrics-only batch: :func:`integrate_rodas` then :func:`metrics_kernel` per run, in
