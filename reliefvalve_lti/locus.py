@@ -121,8 +121,15 @@ class ParameterLocus:
         -------
         list of dict
             ``{"value": v, "direction": "stabilising" | "destabilising", "frequency": |Im p| [rad/s]}``
-            (direction for increasing values).
+            (direction for increasing values).  Computed once per locus (and per ``iterations``);
+            each call returns new dicts.
         """
+        known = self.__dict__.setdefault("_boundaries", {})     # a locus is not changed once made
+        if iterations not in known:
+            known[iterations] = self._boundaries_of(iterations)
+        return [dict(b) for b in known[iterations]]
+
+    def _boundaries_of(self, iterations):
         mr = self.max_real_part
         out = []
         for i in np.nonzero(np.sign(mr[:-1]) != np.sign(mr[1:]))[0]:

@@ -23,8 +23,10 @@ from ..linear_model import poles
 from ..normalisation import dr2_ranges, normalisation_roots
 from ..simulation import simulate_step
 
-NEEDS = {"locus_dr2": "frequency"}
-"""Results of other sections this one uses (``ctx.cache`` key: section): the d_r2 locus."""
+NEEDS = {"locus_dr2": "frequency", "dr2_ranges": "frequency", "simulation": "simulation"}
+"""Results of other sections this one uses (``ctx.cache`` key: section): the d_r2 locus and the
+Condition I/II ranges of d_r2, and the step responses of Figs. 17 and 21 (each computed by this
+section when built alone)."""
 
 LARGE_DR2 = 1.6e-3
 """The paper's largest orifice (Fig. 18) [m]."""
@@ -53,7 +55,7 @@ def build(ctx) -> Section:
                             "" if ok1 else "the change is not small, or the damping ratio falls"))
 
     # (2) small orifice -----------------------------------------------------------------------------
-    ranges = dr2_ranges(p, flow=flow)
+    ranges = ctx.cache.get("dr2_ranges") or dr2_ranges(p, flow=flow)
     d_small = float(0.75 * ranges.condition_II_max) if np.isfinite(ranges.condition_II_max) else 0.3e-3
     small = p.replace(d_r2=d_small)
     z_small = _coupled_min_damping(small, flow, "original")
@@ -73,8 +75,9 @@ def build(ctx) -> Section:
                                            f"falls {100 * (z_con - z_small) / z_con:.0f} % below the contrast valve's"))
 
     # (3) and (4): nonlinear -------------------------------------------------------------------------------------
-    r_con = simulate_step(p, model="contrast", flow=flow)
-    r_08 = simulate_step(p.replace(d_r2=0.8e-3), model="original", flow=flow)
+    steps = (ctx.cache.get("simulation") or {}).get("steps", {})      # the same runs as Figs. 17 and 21
+    r_con = steps.get("fig17_step_contrast.png") or simulate_step(p, model="contrast", flow=flow)
+    r_08 = steps.get("fig21_step_dr2_0.8mm.png") or simulate_step(p.replace(d_r2=0.8e-3), model="original", flow=flow)
     t_con, t_08 = r_con.metrics["reach_time"], r_08.metrics["reach_time"]
     ok3 = t_08 > 1.1 * t_con
     txt3 = f"reach time d_r2 = 0.8 mm: {t_08 * 1e3:.2f} ms vs contrast {t_con * 1e3:.2f} ms (paper 31.6 vs 9.9 ms)"

@@ -273,6 +273,7 @@ def build(ctx) -> Section:
     wgc_max = {n: (float(np.max(la.margins.gain_crossovers)) if la.margins.gain_crossovers.size else 1e3)
                for n, la in sa.loops.items()}
     ranges = dr2_ranges(p, flow=flow)
+    ctx.cache["dr2_ranges"] = ranges
     dsel = condition_dr2(p, flow=flow, ranges=ranges)
     err_rows, approx_err, vs35 = [], {}, {}
     for key, (loop, text) in APPROXIMATIONS.items():
