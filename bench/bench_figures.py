@@ -41,7 +41,10 @@ def _env(root):
 
 
 def _run(argv, env, cwd):
-    """Wall and CPU time [s] of one process (CPU: user + system of it and its children)."""
+    """Wall and CPU time [s] of one process (CPU: user + system of it and its children).
+
+    ``cwd`` is a folder without the package: ``python -m`` puts the working folder first on
+    ``sys.path``, so the checkout that runs is the one first on ``PYTHONPATH``."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     proc = subprocess.run(argv, env=env, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -112,12 +115,12 @@ def main(argv=None):
     try:
         if not args.no_warmup:
             for i, (label, argv_, env) in enumerate(variants):
-                _run(argv_ + ["--out", os.path.join(tmp, f"warm{i}")], env, here)
+                _run(argv_ + ["--out", os.path.join(tmp, f"warm{i}")], env, tmp)
         for r in range(args.repeats):
             for i, (label, argv_, env) in enumerate(variants):
                 out = os.path.join(tmp, f"run{r}_{i}")
                 load = os.getloadavg()[0]
-                times[label].append(_run(argv_ + ["--out", out], env, here) + (load,))
+                times[label].append(_run(argv_ + ["--out", out], env, tmp) + (load,))
                 if first is None:
                     first = out
                 else:

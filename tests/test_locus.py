@@ -69,6 +69,9 @@ def test_stability_boundary(locus):
     assert np.all(locus.max_real_part[locus.values > v] < 0) and np.all(locus.max_real_part[locus.values < v] > 0)
     assert locus.min_damping[-1] == pytest.approx(np.min(-poles(ValveParameters().replace(d_r2=2e-3)).real /
                                                          np.abs(poles(ValveParameters().replace(d_r2=2e-3)))))
+    b[0]["value"] = -1.0                              # the caller's copy: the locus keeps its own
+    again = locus.stability_boundaries()
+    assert again[0]["value"] == v and again == locus._boundaries_of(50)   # computed once, the same numbers
 
 
 def test_bad_input():
