@@ -216,7 +216,8 @@ def _build_serial(ctx, names):
     return sections
 
 
-LONGEST_FIRST = ["design", "frequency", "calibration", "simulation", "circuit", "core", "conclusions"]
+LONGEST_FIRST = ["design", "calibration", "frequency", "simulation", "circuit_dynamics", "circuit", "core",
+                 "conclusions"]
 """Order in which the sections are handed to the workers (longest first, measured on 2 cores),
 so that the short ones fill the gaps at the end; it changes no result.  A section not listed
 here is handed out first (a new section is assumed long)."""
