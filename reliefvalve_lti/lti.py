@@ -135,8 +135,8 @@ def _bisect(f, lo, hi, n, at_lo, midpoint, until_resolution=False, levels=1):
         return lo, hi
     lo, hi = np.broadcast_arrays(np.asarray(lo, dtype=float), np.asarray(hi, dtype=float))
     f_lo = np.asarray(f(lo) if at_lo is None else at_lo, dtype=bool)
-    if levels == "auto":
-        levels = auto_levels(lo.size)
+    if levels == "auto":     # the walk down runs in plain Python: worth it for a few brackets only
+        levels = auto_levels(lo.size) if lo.size <= SPECULATION_MAX_BRACKETS else 1
     levels = int(levels)
     if levels < 1:
         raise ValueError(f"levels: {levels!r} must be at least 1")
@@ -201,6 +201,11 @@ def _midpoint_tree(lo, hi, k, midpoint):
 SPECULATION_BUDGET = 256
 """Points per call of a speculative bisection with ``levels="auto"`` (:func:`auto_levels`)."""
 
+SPECULATION_MAX_BRACKETS = 16
+"""Most brackets bisected at once for which ``levels="auto"`` takes several halvings per call (the
+walk down the midpoints runs in plain Python; for more brackets it would cost more than the calls
+it saves)."""
+
 
 def auto_levels(size: int, budget: int = SPECULATION_BUDGET) -> int:
     """Halvings per predicate call for ``size`` brackets bisected at once: the most ``k`` with
@@ -211,7 +216,7 @@ def auto_levels(size: int, budget: int = SPECULATION_BUDGET) -> int:
     Parameters
     ----------
     size : int
-        Number of brackets.
+        Number of brackets (or of points per midpoint) [-].
     budget : int
         Points per call [-].
 
@@ -255,7 +260,8 @@ def bisect(f, lo, hi, *, n: int, at_lo=None, until_resolution: bool = False, lev
         first axis (shape ``(2^levels - 1,) + shape``; it must broadcast over it), and the walk
         down picks the same midpoints as one halving per call: the same result in fewer,
         larger calls, for a predicate whose cost is mostly fixed per call.  ``"auto"``:
-        :func:`auto_levels` of the number of brackets.  Default 1.
+        :func:`auto_levels` of the number of brackets up to ``SPECULATION_MAX_BRACKETS`` (16)
+        of them, one halving per call beyond.  Default 1.
 
     Returns
     -------

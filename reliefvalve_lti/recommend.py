@@ -328,7 +328,7 @@ def _circuits(circuit, line_lengths):
 
 _LINEAR_CACHE: dict = {}
 """Results of :func:`_worst_linear` for the isolated valve, by their inputs (the recommendations of one
-session share their scans and searches); at most :data:`_LINEAR_CACHE_SIZE` entries, oldest dropped."""
+session share their scans and searches); at most ``_LINEAR_CACHE_SIZE`` entries, oldest dropped."""
 
 _LINEAR_CACHE_SIZE = 2048
 

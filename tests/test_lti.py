@@ -206,9 +206,9 @@ def test_speculative_bisection_is_the_same_bisection(levels):
     ref = lti.bisect(lambda x: np.sin(x) * x * x > c, np.zeros(40), np.full(40, 7.0), n=47)
     got = lti.bisect(f, np.zeros(40), np.full(40, 7.0), n=47, levels=levels)
     assert np.array_equal(ref[0], got[0]) and np.array_equal(ref[1], got[1])
-    k = lti.auto_levels(40) if levels == "auto" else levels
+    k = 1 if levels == "auto" else levels                    # "auto": one halving per call for 40 brackets
     assert len(calls) == 1 + -(-47 // k)                     # f(lo), then one call per k halvings
-    assert calls[1] == (2 ** k - 1, 40)
+    assert calls[1] == ((2 ** k - 1, 40) if k > 1 else (40,))
     ref = lti.bisect(lambda x: x ** 3 > c, np.zeros(40), np.full(40, 4.0), n=200, until_resolution=True)
     got = lti.bisect(lambda x: x ** 3 > c, np.zeros(40), np.full(40, 4.0), n=200, until_resolution=True,
                      levels=levels)
@@ -226,5 +226,8 @@ def test_auto_levels_budget():
     """(2^k - 1) brackets x size within the budget, at least one halving per call."""
     assert [lti.auto_levels(s) for s in (1, 2, 12, 37, 256, 10 ** 6)] == [8, 7, 4, 2, 1, 1]
     assert lti.auto_levels(1, budget=7) == 3
+    calls = []
+    lti.bisect(lambda x: calls.append(np.shape(x)) or x > 1.0, np.zeros(3), np.full(3, 2.0), n=12, levels="auto")
+    assert calls[1] == (2 ** lti.auto_levels(3) - 1, 3)      # a few brackets: several halvings per call
     with pytest.raises(ValueError, match="levels"):
         lti.bisect(lambda x: x > 1.0, np.zeros(2), np.full(2, 2.0), n=5, levels=0)
