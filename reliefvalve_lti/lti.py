@@ -123,10 +123,12 @@ def damping_ratio(poles) -> np.ndarray:
     return np.where(nonzero, -p.real / np.where(nonzero, wn, 1), 0.0)
 
 
-def _bisect(f, lo, hi, n, at_lo, midpoint, until_resolution=False, levels=1):
+def _bisect(f, lo, hi, n, at_lo, midpoint, until_resolution=False, levels=1, tol=None):
     if np.ndim(lo) == 0 and np.ndim(hi) == 0 and not until_resolution and levels == 1:
         f_lo = bool(f(lo)) if at_lo is None else bool(at_lo)
         for _ in range(int(n)):
+            if tol is not None and not abs(hi - lo) > tol:
+                break
             mid = midpoint(lo, hi)
             if bool(f(mid)) == f_lo:
                 lo = mid
@@ -142,6 +144,8 @@ def _bisect(f, lo, hi, n, at_lo, midpoint, until_resolution=False, levels=1):
         raise ValueError(f"levels: {levels!r} must be at least 1")
     if levels == 1:
         for _ in range(int(n)):
+            if tol is not None and np.all(~(np.abs(hi - lo) > tol)):
+                break            # every bracket is within the tolerance
             mid = midpoint(lo, hi)
             if until_resolution and np.all((mid == lo) | (mid == hi)):
                 break            # every bracket is down to adjacent floating-point numbers
@@ -160,24 +164,28 @@ def _bisect(f, lo, hi, n, at_lo, midpoint, until_resolution=False, levels=1):
         same = np.asarray(f(mids.reshape((-1,) + shape)), dtype=bool).reshape(mids.shape) == f_lo
         # the walk down, in plain Python (a few brackets): level j's midpoints start at 2^j - 1
         E, S = edges.T.tolist(), same.T.tolist()
-        paths, resolved = [], [True] * k
+        paths, resolved, within = [], [until_resolution] * k, [tol is not None] * k
         for e, sm in zip(E, S):
             p, path = 0, []
             for j in range(k):
                 path.append(p)
-                if until_resolution and resolved[j]:
+                a, b = e[p << (k - j)], e[(p + 1) << (k - j)]
+                if resolved[j]:
                     m = e[(2 * p + 1) << (k - j - 1)]
-                    resolved[j] = m == e[p << (k - j)] or m == e[(p + 1) << (k - j)]
+                    resolved[j] = m == a or m == b
+                if within[j]:
+                    within[j] = not abs(b - a) > tol
                 p = 2 * p + sm[(1 << j) - 1 + p]    # upper half when lo moves to the midpoint
             path.append(p)
             paths.append(path)
-        stop = resolved.index(True) if until_resolution and True in resolved else k
+        # the first level where one halving per call would have stopped (every bracket done)
+        stop = next((j for j in range(k) if resolved[j] or within[j]), k)
         sh = k - stop                                # level ``stop``: brackets of 2^(k - stop) cells
         lo = np.array([e[path[stop] << sh] for e, path in zip(E, paths)])
         hi = np.array([e[(path[stop] + 1) << sh] for e, path in zip(E, paths)])
         done += stop
         if stop < k:
-            break             # every bracket is down to adjacent floating-point numbers
+            break             # every bracket is down to adjacent floats, or within the tolerance
     lo, hi = lo.reshape(shape), hi.reshape(shape)
     if scalar and not until_resolution:
         return float(lo), float(hi)       # as the one-halving scalar path
@@ -231,7 +239,7 @@ def auto_levels(size: int, budget: int = SPECULATION_BUDGET) -> int:
     return k
 
 
-def bisect(f, lo, hi, *, n: int, at_lo=None, until_resolution: bool = False, levels=1):
+def bisect(f, lo, hi, *, n: int, at_lo=None, until_resolution: bool = False, levels=1, tol=None):
     """Bracket the change of a boolean predicate by ``n`` halvings (arithmetic midpoints).
 
     ``f`` is true at one end of ``[lo, hi]`` and false at the other.  Each step evaluates
@@ -262,6 +270,9 @@ def bisect(f, lo, hi, *, n: int, at_lo=None, until_resolution: bool = False, lev
         larger calls, for a predicate whose cost is mostly fixed per call.  ``"auto"``:
         :func:`auto_levels` of the number of brackets up to ``SPECULATION_MAX_BRACKETS`` (16)
         of them, one halving per call beyond.  Default 1.
+    tol : float, optional
+        Stop before ``n`` halvings once every bracket is no wider than ``tol`` [unit of x]
+        (checked before each halving).
 
     Returns
     -------
@@ -274,7 +285,7 @@ def bisect(f, lo, hi, *, n: int, at_lo=None, until_resolution: bool = False, lev
     >>> round(0.5 * (lo + hi), 12)
     1.414213562373
     """
-    return _bisect(f, lo, hi, n, at_lo, lambda a, b: 0.5 * (a + b), until_resolution, levels)
+    return _bisect(f, lo, hi, n, at_lo, lambda a, b: 0.5 * (a + b), until_resolution, levels, tol)
 
 
 def log_bisect(f, lo, hi, *, n: int, at_lo=None, levels=1):

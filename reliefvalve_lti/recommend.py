@@ -23,7 +23,7 @@ import numpy as np
 from .batch import evaluate_linear, nonlinear_metrics
 from .errors import ReliefValveError, OperatingPointError
 from .export import write_csv
-from .lti import auto_levels
+from .lti import auto_levels, bisect
 from .parameters import ParameterBatch, resolve_params
 from .steady_state import cracking_pressures
 from .steady_state import default_flow_range
@@ -521,29 +521,7 @@ def recommend(params=None, *, min_damping: float | None = None, max_ripple: floa
 
     def refine(a, b):
         """Edge between a (meets) and b (fails), returns (meets, fails)."""
-        while abs(b - a) > step_tol:
-            if levels == 1:
-                m = 0.5 * (a + b)
-                if evaluate(m)[1][0] >= 0:
-                    a = m
-                else:
-                    b = m
-                continue
-            edges = [a, b]                  # every bracket the next halvings can reach, a-side first
-            for _ in range(levels):
-                mids = [0.5 * (u + v) for u, v in zip(edges[:-1], edges[1:])]
-                edges = [x for pair in zip(edges, mids + [None]) for x in pair][:-1]
-            order = [(2 * q + 1) << (levels - j - 1) for j in range(levels) for q in range(1 << j)]
-            meets = (evaluate(np.array([edges[i] for i in order]))[1] >= 0).tolist()
-            p = 0
-            for j in range(levels):
-                a, b = edges[p << (levels - j)], edges[(p + 1) << (levels - j)]
-                if not abs(b - a) > step_tol:
-                    break
-                p = 2 * p + meets[(1 << j) - 1 + p]      # a moves to the midpoint when it meets
-            else:
-                a, b = edges[p], edges[p + 1]
-        return a, b
+        return bisect(lambda d: evaluate(d)[1] >= 0, a, b, n=200, at_lo=True, tol=step_tol, levels=levels)
 
     intervals = []
     i = 0

@@ -231,3 +231,18 @@ def test_auto_levels_budget():
     assert calls[1] == (2 ** lti.auto_levels(3) - 1, 3)      # a few brackets: several halvings per call
     with pytest.raises(ValueError, match="levels"):
         lti.bisect(lambda x: x > 1.0, np.zeros(2), np.full(2, 2.0), n=5, levels=0)
+
+
+@pytest.mark.parametrize("levels", [1, 3, "auto"])
+def test_bisect_tolerance_stops_as_the_while_loop(levels):
+    """tol: stop once the bracket is no wider than tol, checked before each halving, the same floats as
+    ``while abs(b - a) > tol: m = 0.5 (a + b); ...`` (scalar and speculative)."""
+    a, b = 0.3e-3, 0.35e-3
+    while abs(b - a) > 1e-9:
+        m = 0.5 * (a + b)
+        if m * m < 1.1e-7:
+            a = m
+        else:
+            b = m
+    got = lti.bisect(lambda x: x * x < 1.1e-7, 0.3e-3, 0.35e-3, n=200, at_lo=True, tol=1e-9, levels=levels)
+    assert got == (a, b) and abs(b - a) <= 1e-9 < 2 * abs(b - a)
