@@ -75,7 +75,9 @@ HALF_POWER = 1.0 / np.sqrt(2.0)
 LINEAR_METRICS = ("max_real_part", "min_damping", "least_damped_frequency", "bandwidth", "immunity",
                   "flow_bandwidth", "flow_immunity", "gain_margin_main", "phase_margin_main", "gain_margin_pilot",
                   "phase_margin_pilot")
-NONLINEAR_METRICS = ("reach_time", "settling_time", "ripple", "oscillation_frequency", "final_p_s", "sim_ok")
+NONLINEAR_METRICS = ("reach_time", "settling_time", "ripple", "oscillation_frequency", "dominant_frequency",
+                     "main_seat_impacts", "pilot_seat_impacts", "chatter", "final_p_s", "sim_ok")
+"""Step-response metrics of :func:`nonlinear_metrics` (definitions in :mod:`reliefvalve_lti.simulation`)."""
 
 METRIC_INFO = {
     "max_real_part": ("rad/s", "largest real part of the poles", "max"),
@@ -93,6 +95,10 @@ METRIC_INFO = {
     "settling_time": ("s", "step 0 -> Q: time p_s stays within +-2 %", "max"),
     "ripple": ("Pa", "peak-to-peak p_s at the end of the step response", "max"),
     "oscillation_frequency": ("rad/s", "frequency of a sustained oscillation of p_s (NaN if none)", None),
+    "dominant_frequency": ("rad/s", "FFT peak of p_s over the final window (NaN without ripple)", None),
+    "main_seat_impacts": ("count", "impacts of the main poppet on its seat over the step response", "max"),
+    "pilot_seat_impacts": ("count", "impacts of the pilot poppet on its seat over the step response", "max"),
+    "chatter": ("1", "1 where a poppet hits its seat 3 or more times in the final window while p_s oscillates", "max"),
     "final_p_s": ("Pa", "mean p_s over the final window", None),
     "sim_ok": ("1", "1 where the simulation completed", "min"),
 }
@@ -644,8 +650,12 @@ def nonlinear_metrics(params=None, *, flow=None, model: str = "original", t_end:
     -------
     dict of ndarray, broadcast shape of ``params``, ``flow`` (and ``circuit``)
         ``reach_time``, ``settling_time`` [s], ``ripple`` [Pa], ``oscillation_frequency``
-        [rad/s] (NaN unless the oscillation is sustained), ``final_p_s`` [Pa] and
-        ``sim_ok`` (1 where the run completed; failed runs hold NaN metrics).
+        [rad/s] (NaN unless the oscillation is sustained), ``dominant_frequency`` [rad/s]
+        (the spectral peak of the final window, NaN without ripple), ``main_seat_impacts``,
+        ``pilot_seat_impacts`` [count] (over the whole run), ``chatter`` [1.0 or 0.0] (a poppet
+        hits its seat at least ``CHATTER_IMPACTS`` (3, in ``reliefvalve_lti.simulation.metrics``)
+        times in the final window while ``p_s`` oscillates), ``final_p_s`` [Pa] and ``sim_ok`` (1 where the
+        run completed; failed runs hold NaN metrics): :data:`NONLINEAR_METRICS`.
     """
     try:
         from .simulation import simulate_batch
@@ -664,7 +674,7 @@ def nonlinear_metrics(params=None, *, flow=None, model: str = "original", t_end:
         arrays = {n: np.broadcast_to(a, shape).ravel() for n, a in p.to_dict().items()}
     else:
         arrays = {n: np.full(qf.size, v) for n, v in p.to_dict().items()}
-    names = ("reach_time", "settling_time", "ripple", "oscillation_frequency", "final_p_s")
+    names = tuple(k for k in NONLINEAR_METRICS if k != "sim_ok")
     out = {k: np.full(qf.size, np.nan) for k in names}
     out["sim_ok"] = np.zeros(qf.size)
     allp = ParameterBatch(arrays)

@@ -25,6 +25,7 @@ on local cores or a Dask cluster, optionally resumable from a results file.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -252,6 +253,14 @@ class NonlinearStabilityMap:
     circuit : Circuit or None
         The base circuit of a map of the valve in its circuit (its fields not on an axis);
         None for the isolated valve.
+    dominant_frequency : ndarray or None
+        Spectral peak of ``p_s`` over the final window [rad/s] (NaN without ripple; also
+        defined for a decaying oscillation).
+    chatter : ndarray of bool or None
+        Where a poppet chatters: it hits its seat at least 3 times in the final window while
+        ``p_s`` oscillates (the ``chatter`` metric of :mod:`reliefvalve_lti.simulation`).
+    pilot_seat_impacts, main_seat_impacts : ndarray or None
+        Seat impacts of each poppet over the run [count].
     """
 
     x_name: str
@@ -267,6 +276,10 @@ class NonlinearStabilityMap:
     flow: float = RATED_FLOW
     params: ValveParameters = field(default_factory=ValveParameters, repr=False)
     circuit: Any = field(default=None, repr=False)
+    dominant_frequency: np.ndarray | None = field(default=None, repr=False)
+    chatter: np.ndarray | None = field(default=None, repr=False)
+    pilot_seat_impacts: np.ndarray | None = field(default=None, repr=False)
+    main_seat_impacts: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def x_unit(self) -> str:
@@ -277,6 +290,20 @@ class NonlinearStabilityMap:
     def y_unit(self) -> str:
         """SI unit of the y axis."""
         return axis_unit(self.y_name)
+
+    @property
+    def chatter_fraction(self) -> float:
+        """Fraction of the completed runs that chatter [-] (NaN when the map holds no chatter flags)."""
+        if self.chatter is None or not np.any(self.ok):
+            return math.nan
+        return float(np.mean(self.chatter[self.ok]))
+
+    def _extra(self) -> dict:
+        """The optional arrays that are present: ``{name: (array, SI unit)}``."""
+        extra = {"dominant_frequency": (self.dominant_frequency, "rad/s"), "chatter": (self.chatter, "1"),
+                 "pilot_seat_impacts": (self.pilot_seat_impacts, "count"),
+                 "main_seat_impacts": (self.main_seat_impacts, "count")}
+        return {k: v for k, v in extra.items() if v[0] is not None}
 
     @property
     def sustained(self) -> np.ndarray:
@@ -301,6 +328,9 @@ class NonlinearStabilityMap:
              "ok": self.ok.tolist(),
              "units": {"x": self.x_unit, "y": self.y_unit, "ripple": "Pa",
                        "oscillation_frequency": "rad/s", "reach_time": "s", "settling_time": "s"}}
+        for k, (v, unit) in self._extra().items():
+            d[k] = np.asarray(v, dtype=float).tolist()
+            d["units"][k] = unit
         if self.circuit is not None:
             d["circuit"] = self.circuit.to_dict()
         return d
@@ -311,6 +341,7 @@ class NonlinearStabilityMap:
         cols = {self.x_name: X, self.y_name: Y, "ripple": self.ripple, "sustained": self.sustained.astype(int),
                 "oscillation_frequency": self.oscillation_frequency, "reach_time": self.reach_time,
                 "settling_time": self.settling_time, "ok": self.ok.astype(int)}
+        cols.update({k: np.asarray(v, dtype=float) for k, (v, _) in self._extra().items()})
         return write_csv(path, cols)
 
 
@@ -372,4 +403,6 @@ def nonlinear_stability_map(params=None, *, x=("d_r2", None), y=(AXIS_FLOW, None
     return NonlinearStabilityMap(x_name=xa[0], x_values=xa[1], y_name=ya[0], y_values=ya[1], ripple=r["ripple"],
                                  oscillation_frequency=r["oscillation_frequency"], reach_time=r["reach_time"],
                                  settling_time=r["settling_time"], ok=r["sim_ok"].astype(bool), model=model,
-                                 flow=float(flow), params=base, circuit=circuit)
+                                 flow=float(flow), params=base, circuit=circuit,
+                                 dominant_frequency=r["dominant_frequency"], chatter=r["chatter"] == 1.0,
+                                 pilot_seat_impacts=r["pilot_seat_impacts"], main_seat_impacts=r["main_seat_impacts"])

@@ -350,8 +350,8 @@ def run_points(base, *, fields: dict, flows, task: str = "linear", model: str = 
         raise ParameterError(f"task: {task!r} is not available for the valve in its circuit "
                              f"(only {', '.join(map(repr, CIRCUIT_TASKS))})")
     options["sim_options"] = dict(options.get("sim_options") or {})
+    nonlinear = task == "nonlinear" or (task == "design" and bool(options.get("nonlinear")))
     if chunk_size is None:
-        nonlinear = task == "nonlinear" or (task == "design" and options.get("nonlinear"))
         chunk_size = NONLINEAR_CHUNK if nonlinear else (LINEAR_CHUNK if task == "linear" else DESIGN_CHUNK)
     flows = np.asarray(flows, dtype=float)
     slices = chunk_slices(flows.size, chunk_size)
@@ -359,6 +359,8 @@ def run_points(base, *, fields: dict, flows, task: str = "linear", model: str = 
     keys = [f"{s.start}-{s.stop}" for s in slices]
     if study is not None:
         study = dict(study, chunk_size=chunk_size, task=task, options=options)
+        if nonlinear:       # a results file of an earlier version, with fewer step metrics, is refused
+            study["nonlinear_metrics"] = list(batch.NONLINEAR_METRICS)
     with _blas_limit(options.get("circuit") is not None):
         parts = run_tasks(_run_chunk, payloads, keys=keys, executor=executor, client=client,
                           results_file=results_file, study=study, progress=progress, desc=desc)

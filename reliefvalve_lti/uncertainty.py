@@ -47,6 +47,7 @@ smallest damping ratio at one candidate (default: the one nearest the base
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from typing import Mapping
 
@@ -59,7 +60,7 @@ from .steady_state import resolve_flow
 from .study import AXIS_FLOW, LINEAR_CHUNK, axis_values, run_points, study_description
 
 __all__ = ["Uniform", "LogUniform", "Normal", "DEFAULT_DISTRIBUTIONS", "DAMPING_FACTORS", "uncertainty_study",
-           "UncertaintyResult", "sample_factors", "apply_factors", "DEFAULT_CANDIDATES"]
+           "UncertaintyResult", "sample_factors", "apply_factors", "DEFAULT_CANDIDATES", "NONLINEAR_KEYS"]
 
 DAMPING_FACTORS = {"f_1": ("A_m", "l_1"), "f_2": ("A_p", "l_2")}
 """Damping scale factors and the fields they scale (both only enter ``f_1`` / ``f_2``)."""
@@ -179,7 +180,9 @@ class UncertaintyResult:
         The sampled factors (the same for every candidate).
     metrics : dict of ndarray, shape (k, n)
         ``min_damping`` [-], ``max_real_part`` [rad/s] (worst case over ``flows``), and
-        with the simulator ``ripple`` [Pa], ``reach_time``, ``settling_time`` [s].
+        with the simulator (:data:`~reliefvalve_lti.uncertainty.NONLINEAR_KEYS`) ``ripple`` [Pa], ``reach_time``,
+        ``settling_time`` [s], ``dominant_frequency`` [rad/s], ``main_seat_impacts``,
+        ``pilot_seat_impacts`` [count] and ``chatter`` [1.0 or 0.0] of the step response.
     flows : ndarray
         Flows at which each sample is evaluated [m^3/s].
     seed : int
@@ -219,9 +222,26 @@ class UncertaintyResult:
         with np.errstate(invalid="ignore"):
             return np.mean(v >= threshold if above else v <= threshold, axis=1)
 
+    def probability_chatter(self, z: float = 1.959964):
+        """Probability that the valve chatters after the step (the ``chatter`` metric of the
+        simulator), per candidate, with the Wilson score interval over the completed runs.
+
+        Returns ``(p, low, high)`` arrays of shape (k,); needs a study with ``nonlinear=True``."""
+        if "chatter" not in self.metrics:
+            raise ReliefValveError("probability_chatter: the study has no simulated step responses "
+                                   "(run uncertainty_study(..., nonlinear=True))")
+        c = self.metrics["chatter"]
+        done = np.isfinite(c)
+        n = np.maximum(done.sum(axis=1), 1)
+        p = np.where(done, c == 1.0, False).sum(axis=1) / n
+        return (p,) + _wilson(p, n, z)
+
     def quantiles(self, metric: str, q=(0.05, 0.5, 0.95)) -> np.ndarray:
-        """Quantiles of ``metric`` per candidate, shape (k, len(q))."""
-        return np.nanquantile(self.metrics[metric], q, axis=1).T
+        """Quantiles of ``metric`` per candidate, shape (k, len(q)) (NaN where no sample has a value,
+        e.g. ``dominant_frequency`` without ripple)."""
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)        # all-NaN candidates give NaN
+            return np.nanquantile(self.metrics[metric], q, axis=1).T
 
     def sensitivity_d_r2(self) -> float:
         """The candidate used for the sensitivity ranking: nearest the base d_r2 [m]."""
@@ -250,12 +270,19 @@ class UncertaintyResult:
         from .plotting.design import plot_uncertainty
         return plot_uncertainty(self, ax=ax, **kw)
 
+    def _chatter_dict(self) -> dict:
+        if "chatter" not in self.metrics:
+            return {}
+        p, lo, hi = self.probability_chatter()
+        return {"probability_chatter": p.tolist(), "probability_chatter_interval": [lo.tolist(), hi.tolist()]}
+
     def to_dict(self) -> dict:
         p, lo, hi = self.probability_stable()
         return {"d_r2": self.d_r2.tolist(), "names": list(self.names), "seed": self.seed,
                 "n_samples": self.n_samples, "flows": self.flows.tolist(),
                 "distributions": {k: d.describe() for k, d in self.distributions.items()},
                 "probability_stable": p.tolist(), "probability_stable_interval": [lo.tolist(), hi.tolist()],
+                **self._chatter_dict(),
                 "quantiles": {m: {"q": [0.05, 0.5, 0.95], "values": self.quantiles(m).tolist()}
                               for m in self.metrics},
                 "sensitivity": {"metric": "min_damping", "d_r2": self.sensitivity_d_r2(),
@@ -263,7 +290,8 @@ class UncertaintyResult:
                 "factors": self.factors.tolist(),
                 "metrics": {k: v.tolist() for k, v in self.metrics.items()},
                 "units": {"d_r2": "m", "flows": "m^3/s", "min_damping": "1", "max_real_part": "rad/s",
-                          "ripple": "Pa", "reach_time": "s", "settling_time": "s"}}
+                          "ripple": "Pa", "reach_time": "s", "settling_time": "s", "dominant_frequency": "rad/s",
+                          "main_seat_impacts": "count", "pilot_seat_impacts": "count", "chatter": "1"}}
 
     def to_csv(self, path=None) -> str:
         """One row per (candidate, sample): d_r2, factors, metrics (SI)."""
@@ -276,12 +304,19 @@ class UncertaintyResult:
         return write_csv(path, cols)
 
 
+NONLINEAR_KEYS = ("ripple", "reach_time", "settling_time", "dominant_frequency", "main_seat_impacts",
+                  "pilot_seat_impacts", "chatter")
+"""Step-response metrics a study with ``nonlinear=True`` keeps per sample (see
+:data:`reliefvalve_lti.batch.NONLINEAR_METRICS`)."""
+
+
 def _wilson(p, n, z):
     p = np.asarray(p, dtype=float)
     den = 1 + z * z / n
     centre = (p + z * z / (2 * n)) / den
     half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return np.clip(centre - half, 0, 1), np.clip(centre + half, 0, 1)
+    # the interval holds p (at p = 0 or 1 the rounding of centre -+ half may miss it by an ulp)
+    return np.minimum(np.clip(centre - half, 0, 1), p), np.maximum(np.clip(centre + half, 0, 1), p)
 
 
 def uncertainty_study(params=None, *, d_r2=None, samples: int = 256, seed: int = 0,
@@ -354,7 +389,7 @@ def uncertainty_study(params=None, *, d_r2=None, samples: int = 256, seed: int =
                         options={"sim_options": sim_options}, executor=executor, client=client,
                         results_file=results_file, study=dict(study, part="nonlinear"), progress=progress,
                         desc="uncertainty (nonlinear)", chunk_size=chunk_size)
-        for key in ("ripple", "reach_time", "settling_time"):
+        for key in NONLINEAR_KEYS:
             metrics[key] = nl[key].reshape(k, n)
     return UncertaintyResult(d_r2=cands, names=names, factors=factors, metrics=metrics, flows=flows,
                              seed=int(seed), distributions=dists, params=base)

@@ -260,6 +260,12 @@ def _fmt(v, scale=1.0, digits=4):
     return f"{v * scale:.{digits}g}"
 
 
+def _yes_no(flag):
+    """A chatter flag (1.0, 0.0 or NaN for a failed run) as table text."""
+    flag = float(flag)
+    return "-" if math.isnan(flag) else ("yes" if flag == 1.0 else "no")
+
+
 def _line_axes(*texts):
     """The circuit axes (``line_length``, ``line_diameter``) named by ``NAME=A:B:N`` option values."""
     from ..study import is_circuit_axis
@@ -300,10 +306,15 @@ def cmd_sweep(args):
         headers += ["reach [ms]", "settle [ms]", "ripple [MPa]"]
     scale = {"reach_time": 1e3, "settling_time": 1e3, "ripple": 1e-6}
     worst = {c: res.worst(c) for c in cols}
+    chatter = res.worst("chatter") if "chatter" in res.metrics else None
+    if chatter is not None:
+        headers += ["chatters"]
     rows = []
     for i, v in enumerate(values):
         shown = format_quantity(v, info["unit"], du, digits=4).split(" ")[0]
         rows.append([shown] + [_fmt(worst[c][i], scale.get(c, 1.0)) for c in cols])
+        if chatter is not None:
+            rows[-1].append(_yes_no(chatter[i]))
     where = "" if args.circuit is None else f" behind a {describe_circuit(args.circuit, line_axes)}"
     emit_table(rows, headers, title=f"Sweep of {name}, {args.model} valve{where}; worst case over {res.flows.size} "
                                     f"flows, {to_lpm(res.flows.min()):.4g}-{to_lpm(res.flows.max()):.4g} L/min")
@@ -351,6 +362,7 @@ def cmd_map(args):
             ["stability boundary points", f"{len(lm.boundary())}"]]
     if nl is not None:
         rows.append(["largest ripple [MPa]", _fmt(np.nanmax(nl.ripple), 1e-6)])
+        rows.append(["points that chatter", f"{int(np.count_nonzero(nl.chatter))} of {nl.chatter.size}"])
     where = "" if args.circuit is None else f" behind a {describe_circuit(args.circuit, line_axes)}"
     emit_table(rows, ["quantity", "value"], title=f"Stability map, {args.model} valve{where}")
     return 0
@@ -380,10 +392,15 @@ def cmd_uncertainty(args):
             rq = res.quantiles("ripple")[i]
             tq = res.quantiles("reach_time")[i]
             row += [_fmt(rq[1], 1e-6), _fmt(rq[2], 1e-6), _fmt(tq[1], 1e3), _fmt(tq[2], 1e3)]
+        if "chatter" in res.metrics:
+            pc, pc_lo, pc_hi = (a[i] for a in res.probability_chatter())
+            row += [f"{pc:.3f}", f"{pc_lo:.3f}-{pc_hi:.3f}"]
         rows.append(row)
     headers = ["d_r2 [mm]", "P(stable)", "95 % interval", "zeta_min 5 %", "median", "95 %"]
     if "ripple" in res.metrics:
         headers += ["ripple median [MPa]", "ripple 95 %", "reach median [ms]", "reach 95 %"]
+    if "chatter" in res.metrics:
+        headers += ["P(chatter)", "95 % interval"]
     fl = f"{to_lpm(res.flows.min()):.4g}" + (f"-{to_lpm(res.flows.max()):.4g}" if res.flows.size > 1 else "")
     emit_table(rows, headers, title=f"Uncertainty: {res.n_samples} Latin-hypercube samples, seed {res.seed}, "
                                     f"flow {fl} L/min")
