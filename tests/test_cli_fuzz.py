@@ -9,6 +9,8 @@ get only small sizes.
 """
 import contextlib
 import io
+import os
+import tempfile
 
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
@@ -35,6 +37,22 @@ NAMES = st.sampled_from(["d_r2", "V_A", "V_B", "k_2", "x_0", "y_0", "d_2", "E", 
 SETTING = st.builds(lambda n, q: f"{n}={q}", NAMES, QUANTITY) | QUANTITY
 MODEL = st.sampled_from(["original", "contrast", "both", "", "Original", "x"])
 
+OUT_DIR = tempfile.mkdtemp(prefix="reliefvalve-fuzz-")
+"""Where the drawn --png paths point (a file in it is made once, to stand in a path's way)."""
+open(os.path.join(OUT_DIR, "file"), "w").close()
+PNGS = st.sampled_from([os.path.join(OUT_DIR, n) for n in
+                        ("a.png", "b.PNG", "missing/c.png", "file/d.png", "e.jpg", "f", "g.png.tmp", "")]
+                       + [OUT_DIR, "", "/dev/null", "/proc/x.png"])
+"""--png values: writable, in a new folder, under a file, other extensions, a folder, unwritable
+(``map --png`` writes the format its extension names, ``simulate --png`` only .png)."""
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _remove_out_dir():
+    yield
+    import shutil
+    shutil.rmtree(OUT_DIR, ignore_errors=True)
+
 COMMON = [("--flow", QUANTITY), ("--set", SETTING), ("--allow-implausible", None), ("--json", None)]
 """Options of every analysis subcommand (values drawn by the strategy; None: a flag)."""
 
@@ -55,7 +73,8 @@ SUBCOMMANDS = {
               ("--quiet", None)],
     "map": [("--x", st.sampled_from(["d_r2=0.5mm:1mm:2", "V_A=1L:2L:2", "d_r2=x", "flow=30:90L/min:2"])),
             ("--y", st.sampled_from(["flow=30:90L/min:2", "d_r2=0.5mm:1mm:2", "flow=0:1:2", ""])),
-            ("--model", MODEL), ("--executor", st.sampled_from(["serial", "threads"])), ("--quiet", None)],
+            ("--model", MODEL), ("--executor", st.sampled_from(["serial", "threads"])), ("--quiet", None),
+            ("--png", PNGS)],
     "uncertainty": [("--samples", st.sampled_from(["2", "3", "0", "-4", "x", "1e9"])),
                     ("--seed", st.sampled_from(["0", "1", "-1", "x"])),
                     ("--d-r2", st.sampled_from(["0.4mm,0.8mm", "0.8mm", "", "x", "-1mm"])),
@@ -67,7 +86,8 @@ SUBCOMMANDS = {
                   ("--grid", st.sampled_from(["4", "0", "x"]))],
     "simulate step": [("--t-end", st.sampled_from(["0.06", "60 ms", "0", "-1", "x", "1e9"])),
                       ("--t-step", st.sampled_from(["0.05", "50ms", "1", "-1"])),
-                      ("--model", MODEL), ("--rtol", st.sampled_from(["1e-6", "0", "x", "1"]))],
+                      ("--model", MODEL), ("--rtol", st.sampled_from(["1e-6", "0", "x", "1"])),
+                      ("--png", PNGS)],
 }
 """Each subcommand with its own options (heavy ones limited to small sizes)."""
 
@@ -120,3 +140,7 @@ def test_no_traceback_and_a_one_line_error(argv):
     if status != 0:
         lines = [line for line in err.splitlines() if line.strip()]
         assert len(lines) == 1, (argv, err)
+    # nothing half-written: no temporary file is left next to a --png target
+    left = [os.path.join(d, f) for d, _, files in os.walk(OUT_DIR) for f in files if f.endswith(".tmp.png")
+            or (f.startswith(".") and ".tmp" in f)]
+    assert not left, (argv, left)
