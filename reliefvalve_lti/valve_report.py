@@ -9,7 +9,9 @@ questions about *their* valve, first and plainly:
 2. Which view decides, and why: the coupled model; the paper's loop-by-loop view
    (Eqs. 28-34, each loop closed on its own) is shown as the paper's reasoning.
 3. How fast it responds: the nonlinear step response 0 -> rated flow (Eqs. 8-18):
-   reach time and overshoot.
+   reach time and overshoot; then whether it settles within +/- 2 % or, over the last
+   20 ms of the run, still oscillates (ripple and frequency) or chatters (a poppet hitting
+   its seat repeatedly: the simulator's ``chatter`` metric).
 4. Which d_r2 to drill: :func:`reliefvalve_lti.recommend.recommend`, the largest
    available size whose whole tolerance band meets the damping requirement.
 
@@ -315,13 +317,7 @@ def valve_report(params=None, *, out, flow=None, flow_range=None, min_damping: f
               f"{_loop_text('pilot', lv['pilot'])} and {_loop_text('main', lv['main'])}: the loop view "
               f"{agree} the coupled model, which is {'stable' if lv['coupled_stable'] else 'UNSTABLE'} there"
               + ("." if lv["agree"] else "; where they disagree, the coupling the loop view leaves out decides."))
-    overshoot = metrics.get("overshoot", float("nan"))
-    s_speed = (f"**Response**: after a flow step 0 -> {_lpm(q_rated)} (nonlinear model, Eqs. 8-18) p_s reaches 98 % "
-               f"of its final {to_mpa(metrics['final_p_s']):.4g} MPa after {_ms(metrics['reach_time'])}, "
-               + (f"with an overshoot of {overshoot * 100:.3g} % (peak {to_mpa(metrics['peak_p_s']):.4g} MPa)"
-                  if overshoot >= OVERSHOOT_FLOOR else "without overshoot")
-               + ", and stays within "
-               f"+/- 2 % after {_ms(metrics['settling_time'])}.")
+    s_speed = _response_text(q_rated, metrics)
     ch = rec.choice
     if rec.manufacturable:
         s_orifice = (f"**Orifice**: for a least damping ratio >= {min_damping:g} over {fr_text}, "
@@ -448,6 +444,39 @@ def _first_axes(drawn):
         elif isinstance(d, (list, tuple, np.ndarray)):
             stack.extend(list(np.ravel(np.asarray(d, dtype=object))))
     raise ReliefValveError("report: a plot returned nothing to save")
+
+
+def _response_text(q_rated, metrics) -> str:
+    """The answer on the step response: reach time and overshoot, then how it ends: settled
+    within +/- 2 %, or still oscillating over the final window (with its ripple, its frequency and,
+    when a poppet hits its seat repeatedly there, the chatter), as the simulator's metrics say."""
+    from .simulation import WINDOW
+    from .simulation.metrics import CHATTER_IMPACTS, CHATTER_RIPPLE
+    overshoot = metrics.get("overshoot", float("nan"))
+    final = metrics["final_p_s"]
+    text = (f"**Response**: after a flow step 0 -> {_lpm(q_rated)} (nonlinear model, Eqs. 8-18) p_s reaches 98 % "
+            f"of its final {to_mpa(final):.4g} MPa after {_ms(metrics['reach_time'])}, "
+            + (f"with an overshoot of {overshoot * 100:.3g} % (peak {to_mpa(metrics['peak_p_s']):.4g} MPa)"
+               if overshoot >= OVERSHOOT_FLOOR else "without overshoot"))
+    ripple = metrics["ripple"]
+    if not (np.isfinite(ripple) and ripple >= CHATTER_RIPPLE * abs(final)):
+        return text + f", and stays within +/- 2 % after {_ms(metrics['settling_time'])}."
+    w_ms = f"{WINDOW * 1e3:.3g} ms"
+    freq = metrics.get("dominant_frequency", float("nan"))
+    at = f" at {freq / (2 * np.pi):.4g} Hz" if np.isfinite(freq) else ""
+    if metrics.get("chatter") == 1.0:
+        hits = [(k, int(metrics.get(f"{k}_seat_impacts", 0))) for k in ("pilot", "main")]
+        hits = [(k, n) for k, n in hits if n]
+        who = " and ".join(f"the {k} poppet {n} times" if i else f"the {k} poppet hits its seat {n} times"
+                           for i, (k, n) in enumerate(hits))
+        return (text + f", but does not settle: **the valve chatters**. p_s oscillates by {to_mpa(ripple):.3g} MPa "
+                f"peak to peak over the last {w_ms}{at}, and {who} over the run (at least {CHATTER_IMPACTS} "
+                "times within those last " + w_ms + ").")
+    if np.isfinite(metrics.get("oscillation_frequency", float("nan"))):
+        return (text + f", but does not settle: p_s oscillates by {to_mpa(ripple):.3g} MPa peak to peak over the "
+                f"last {w_ms}{at}, a sustained oscillation clear of the seats.")
+    return (text + f", and has not settled by the end of the run: p_s still moves by {to_mpa(ripple):.3g} MPa "
+            f"peak to peak over the last {w_ms}{at}, decaying.")
 
 
 def _inputs_table(p) -> list:

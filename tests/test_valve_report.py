@@ -31,6 +31,7 @@ VALVES = {
     "k_2=30N/mm": ({"k_2": "30 N/mm"}, None),
     "d_2=2.5mm": ({"d_2": "2.5 mm"}, None),
     "small valve at 40 L/min": (SMALL_VALVE, from_lpm(40.0)),
+    "V_A=15mL (chatters)": ({"V_A": "15 mL"}, None),
 }
 
 
@@ -123,6 +124,50 @@ def test_statements_carry_the_library_numbers(report):
     d = json.loads((out / "report.json").read_text())
     assert d["min_damping"] == rep.min_damping and d["worst_flow"] == rep.worst_flow
     assert d["parameters"]["d_r2"] == p.d_r2 and d["recommendation"]["choice"]["d_r2"] == ch.d_r2
+
+
+@pytest.mark.slow
+def test_response_says_how_the_step_ends(report):
+    """Settled within +/- 2 %, or, when p_s still oscillates over the final window, the ripple and
+    frequency of report.json, and "chatters" exactly when the simulator's chatter flag is set."""
+    name, p, rep, out = report
+    text = (out / "REPORT.md").read_text()
+    step = rep.step
+    if step["ripple"] < 1e-3 * step["final_p_s"]:
+        m = re.search(r"stays within \+/- 2 % after ([\d.]+) ms", text)
+        assert m and float(m.group(1)) == pytest.approx(step["settling_time"] * 1e3, rel=5e-3)
+        assert "does not settle" not in text
+    else:
+        m = re.search(r"p_s (?:oscillates|still moves) by ([\d.]+) MPa peak to peak over the last 20 ms at ([\d.]+) Hz",
+                      text)
+        assert m and float(m.group(1)) == pytest.approx(step["ripple"] / 1e6, rel=5e-3)
+        assert float(m.group(2)) == pytest.approx(step["dominant_frequency"] / (2 * np.pi), rel=5e-4)
+        assert "stays within +/- 2 %" not in text
+    assert ("**the valve chatters**" in text) == (step["chatter"] == 1.0)
+    if step["chatter"] == 1.0:
+        assert f"the pilot poppet hits its seat {int(step['pilot_seat_impacts'])} times" in text
+    if name.startswith("V_A=15mL"):                  # tests/test_stops.py: this inlet volume chatters
+        assert step["chatter"] == 1.0 and not rep.stable
+
+
+def test_response_text_of_each_ending():
+    """The four endings of the response sentence, from the metrics alone."""
+    from reliefvalve_lti.valve_report import _response_text
+    base = dict(final_p_s=2e7, reach_time=0.01, overshoot=0.0, peak_p_s=2e7, settling_time=0.012,
+                ripple=1.0, oscillation_frequency=np.nan, dominant_frequency=np.nan, chatter=0.0,
+                pilot_seat_impacts=0.0, main_seat_impacts=0.0)
+    q = from_lpm(90.0)
+    assert _response_text(q, base).endswith("and stays within +/- 2 % after 12 ms.")
+    w = 2 * np.pi * 500.0
+    sustained = dict(base, ripple=0.3e6, oscillation_frequency=w, dominant_frequency=w)
+    assert "oscillates by 0.3 MPa peak to peak over the last 20 ms at 500 Hz, a sustained oscillation clear" \
+        in _response_text(q, sustained)
+    decaying = dict(base, ripple=0.3e6, dominant_frequency=w)
+    assert "has not settled by the end of the run: p_s still moves by 0.3 MPa" in _response_text(q, decaying)
+    chatter = dict(sustained, chatter=1.0, pilot_seat_impacts=40.0, main_seat_impacts=3.0)
+    t = _response_text(q, chatter)
+    assert "**the valve chatters**" in t
+    assert "the pilot poppet hits its seat 40 times and the main poppet 3 times over the run" in t
 
 
 @pytest.mark.slow

@@ -17,7 +17,7 @@ def register(sub, common):
                             "to drill, with figures",
                        description="A design report of the valve of --params/--set in --out: first the answers (is "
                                    "it stable over its flow range, with the least damping ratio, the flow and the "
-                                   "mode; which view decides; the step response's reach time and overshoot; the "
+                                   "mode; which view decides; the step response's reach time, overshoot and whether it settles or chatters; the "
                                    "d_r2 to drill), then the Bode diagram, poles, locus over d_r2, step response, "
                                    "stability map over d_r2 x flow, the orifice choice and a table of the inputs. "
                                    "Writes REPORT.md, report.json (SI) and six PNG figures; compares with the paper "
