@@ -38,6 +38,11 @@ V_A V_B    uniform 0.8 - 1.2           chamber volumes known to +-20 %
 V_C        uniform 0.8 - 1.2
 =========  =========================  =================================================
 
+With ``circuit=`` (the valve fed through an inlet line, :class:`reliefvalve_lti.circuit.Circuit`)
+every sample is the coupled valve + line model, and the distributions may also scale the
+line's length and bore (:data:`CIRCUIT_FACTORS`); the factor on ``E`` changes the line's wave
+speed too, since the oil's bulk modulus enters the line's effective one.
+
 Sampling is a scrambled Latin hypercube (:class:`scipy.stats.qmc.LatinHypercube`) with
 the given seed; the same samples are used for every candidate diameter (common
 random numbers), so differences between candidates are not sampling noise.  The
@@ -49,7 +54,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass, field
-from typing import Mapping
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -57,10 +62,11 @@ from .export import write_csv
 from .errors import ReliefValveError, ParameterError
 from .parameters import ValveParameters, ParameterBatch, PARAMETER_NAMES, resolve_name, resolve_params
 from .steady_state import resolve_flow
-from .study import AXIS_FLOW, LINEAR_CHUNK, axis_values, run_points, study_description
+from .study import AXIS_FLOW, CIRCUIT_AXES, LINEAR_CHUNK, axis_values, run_points, study_description
 
 __all__ = ["Uniform", "LogUniform", "Normal", "DEFAULT_DISTRIBUTIONS", "DAMPING_FACTORS", "uncertainty_study",
-           "UncertaintyResult", "sample_factors", "apply_factors", "DEFAULT_CANDIDATES", "NONLINEAR_KEYS"]
+           "UncertaintyResult", "sample_factors", "apply_factors", "DEFAULT_CANDIDATES", "NONLINEAR_KEYS",
+           "CIRCUIT_FACTORS"]
 
 DAMPING_FACTORS = {"f_1": ("A_m", "l_1"), "f_2": ("A_p", "l_2")}
 """Damping scale factors and the fields they scale (both only enter ``f_1`` / ``f_2``)."""
@@ -124,10 +130,18 @@ DEFAULT_DISTRIBUTIONS: dict = {
 """Default uncertain factors (multiplicative, see the module docstring)."""
 
 
+CIRCUIT_FACTORS = tuple(CIRCUIT_AXES)
+"""Factors on the inlet line of a study with ``circuit=`` (``line_length``, ``line_diameter``):
+multiplicative on the circuit's value, like the valve's factors.  The line's wave speed also
+follows the factor on ``E`` (the oil's bulk modulus enters the line's effective one)."""
+
+
 def _check_distributions(dists: Mapping) -> dict:
     out = {}
     for name, d in dists.items():
-        if name not in DAMPING_FACTORS:
+        if name in CIRCUIT_FACTORS:
+            pass
+        elif name not in DAMPING_FACTORS:
             name = resolve_name(name, "distributions")
             if name == "d_r2":
                 raise ParameterError("distributions: d_r2 is the design variable (candidates), not an uncertain factor")
@@ -187,6 +201,10 @@ class UncertaintyResult:
         Flows at which each sample is evaluated [m^3/s].
     seed : int
     distributions : dict
+    params : ValveParameters
+        The nominal parameter set.
+    circuit : Circuit or None
+        The circuit of a study of the valve in its circuit (None: the isolated valve).
     """
 
     d_r2: np.ndarray
@@ -197,6 +215,7 @@ class UncertaintyResult:
     seed: int
     distributions: dict = field(repr=False, default_factory=dict)
     params: ValveParameters = field(default_factory=ValveParameters, repr=False)
+    circuit: Any = field(default=None, repr=False)
 
     @property
     def n_samples(self) -> int:
@@ -278,7 +297,7 @@ class UncertaintyResult:
 
     def to_dict(self) -> dict:
         p, lo, hi = self.probability_stable()
-        return {"d_r2": self.d_r2.tolist(), "names": list(self.names), "seed": self.seed,
+        d = {"d_r2": self.d_r2.tolist(), "names": list(self.names), "seed": self.seed,
                 "n_samples": self.n_samples, "flows": self.flows.tolist(),
                 "distributions": {k: d.describe() for k, d in self.distributions.items()},
                 "probability_stable": p.tolist(), "probability_stable_interval": [lo.tolist(), hi.tolist()],
@@ -292,6 +311,9 @@ class UncertaintyResult:
                 "units": {"d_r2": "m", "flows": "m^3/s", "min_damping": "1", "max_real_part": "rad/s",
                           "ripple": "Pa", "reach_time": "s", "settling_time": "s", "dominant_frequency": "rad/s",
                           "main_seat_impacts": "count", "pilot_seat_impacts": "count", "chatter": "1"}}
+        if self.circuit is not None:
+            d["circuit"] = self.circuit.to_dict()
+        return d
 
     def to_csv(self, path=None) -> str:
         """One row per (candidate, sample): d_r2, factors, metrics (SI)."""
@@ -321,7 +343,7 @@ def _wilson(p, n, z):
 
 def uncertainty_study(params=None, *, d_r2=None, samples: int = 256, seed: int = 0,
                       distributions: Mapping | None = None, flows=None, nonlinear: bool = False,
-                      sim_flow=None, sim_options: dict | None = None, executor=None, client=None,
+                      sim_flow=None, sim_options: dict | None = None, circuit=None, executor=None, client=None,
                       results_file=None, progress: bool | None = None,
                       chunk_size: int | None = None) -> UncertaintyResult:
     """Latin-hypercube Monte Carlo of the valve's stability for candidate orifice diameters.
@@ -348,6 +370,12 @@ def uncertainty_study(params=None, *, d_r2=None, samples: int = 256, seed: int =
         Final flow of the simulated step [m^3/s], default the operating flow (90 L/min).
     sim_options : dict, optional
         Passed to the simulator.
+    circuit : Circuit, optional
+        The valve in its circuit (:class:`reliefvalve_lti.circuit.Circuit`, scalar fields): each
+        sample's metrics are then those of the coupled valve + line model (and, with
+        ``nonlinear``, of the valve simulated behind its line); ``V_A`` is the valve's own inlet
+        chamber.  ``distributions`` may then also hold factors on the line
+        (:data:`~reliefvalve_lti.uncertainty.CIRCUIT_FACTORS`).  None: the isolated valve.
     executor, client, results_file, progress, chunk_size
         See :func:`reliefvalve_lti.study.run_points`.
 
@@ -363,20 +391,35 @@ def uncertainty_study(params=None, *, d_r2=None, samples: int = 256, seed: int =
     _, cands = axis_values("d_r2", cands, "d_r2")
     flows = np.array([q_op]) if flows is None else axis_values(AXIS_FLOW, flows, "flows")[1]
     names = list(dists)
+    on_line = [nm for nm in names if nm in CIRCUIT_FACTORS]
+    if on_line and circuit is None:
+        raise ParameterError(f"distributions: {on_line[0]} is a factor on the inlet line; it needs circuit=")
+    if circuit is not None and circuit.shape != ():
+        raise ParameterError("circuit: an uncertainty study takes one circuit (scalar fields); vary the line "
+                             "through distributions (line_length, line_diameter)")
     factors = sample_factors(dists, samples, seed)
     n, k, m = factors.shape[0], cands.size, flows.size
-    batch = apply_factors(base, names, np.tile(factors, (k, 1)), extra={"d_r2": np.repeat(cands, n)})
+    valve = [i for i, nm in enumerate(names) if nm not in CIRCUIT_FACTORS]
+    batch = apply_factors(base, [names[i] for i in valve], np.tile(factors[:, valve], (k, 1)),
+                          extra={"d_r2": np.repeat(cands, n)})
     # points ordered (candidate, sample, flow)
     varied = {nm: a for nm, a in batch.to_dict().items() if np.any(a != getattr(base, nm)) or nm == "d_r2"}
+    for nm in on_line:                          # the line's factors: circuit axes of the points
+        varied[nm] = np.tile(float(getattr(circuit, nm)) * factors[:, names.index(nm)], k)
     fields = {nm: np.repeat(a, m) for nm, a in varied.items()}
     fl = np.tile(flows, k * n)
+    extra = {"seed": int(seed), "samples": int(n), "sim_flow": float(sim_flow),
+             "distributions": {k_: d.describe() for k_, d in dists.items()}}
+    line = {}
+    if circuit is not None:
+        line = {"circuit": circuit.to_dict()}
+        extra.update(line)
     study = study_description("uncertainty", base, [["d_r2", cands], [AXIS_FLOW, flows]], flow=q_op,
-                              model="original",
-                              extra={"seed": int(seed), "samples": int(n), "sim_flow": float(sim_flow),
-                                     "distributions": {k_: d.describe() for k_, d in dists.items()}})
-    res = run_points(base, fields=fields, flows=fl, task="linear", model="original", executor=executor,
-                     client=client, results_file=None if nonlinear else results_file, study=study,
-                     progress=progress, desc="uncertainty (linear)", chunk_size=chunk_size or LINEAR_CHUNK)
+                              model="original", extra=extra)
+    res = run_points(base, fields=fields, flows=fl, task="linear", model="original", options=dict(line),
+                     executor=executor, client=client, results_file=None if nonlinear else results_file,
+                     study=study, progress=progress, desc="uncertainty (linear)",
+                     chunk_size=chunk_size or LINEAR_CHUNK)
     metrics = {}
     with np.errstate(invalid="ignore"):
         z = res["min_damping"].reshape(k, n, m)
@@ -386,10 +429,10 @@ def uncertainty_study(params=None, *, d_r2=None, samples: int = 256, seed: int =
     if nonlinear:
         _, sf = axis_values(AXIS_FLOW, sim_flow, "sim_flow")
         nl = run_points(base, fields=varied, flows=np.full(k * n, sf[0]), task="nonlinear", model="original",
-                        options={"sim_options": sim_options}, executor=executor, client=client,
+                        options={"sim_options": sim_options, **line}, executor=executor, client=client,
                         results_file=results_file, study=dict(study, part="nonlinear"), progress=progress,
                         desc="uncertainty (nonlinear)", chunk_size=chunk_size)
         for key in NONLINEAR_KEYS:
             metrics[key] = nl[key].reshape(k, n)
     return UncertaintyResult(d_r2=cands, names=names, factors=factors, metrics=metrics, flows=flows,
-                             seed=int(seed), distributions=dists, params=base)
+                             seed=int(seed), distributions=dists, params=base, circuit=circuit)

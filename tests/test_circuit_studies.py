@@ -189,7 +189,7 @@ def test_cli_line_options_on_the_analysis_subcommands(capsys, tmp_path):
     (["simulate", "ramp", "--line-length=-2m"], "--line-length"),
     (["simulate", "step", "--line-length", "2m", "--line-diameter", "16"], "did you mean mm"),
     (["recommend", "--min-damping", "0", "--line-lengths", "1m,2m"], "--line-lengths"),
-    (["uncertainty", "--line-length", "2m"], "isolated valve"),
+    (["condition", "--line-length", "2m"], "isolated valve"),
     (["static", "--source-volume", "1L"], "isolated valve"),
     (["coefficients", "--line-model", "lossless"], "isolated valve"),
 ])

@@ -22,8 +22,8 @@ CIRCUIT_OPTIONS = {"line_length": "--line-length", "line_diameter": "--line-diam
                    "source_volume": "--source-volume", "line_model": "--line-model"}
 """Circuit field -> its command-line option (shared by every subcommand)."""
 
-CIRCUIT_COMMANDS = ("poles", "margins", "locus", "map", "sweep", "recommend", "report", "circuit", "hysteresis",
-                    "simulate step", "simulate ramp", "explore")
+CIRCUIT_COMMANDS = ("poles", "margins", "locus", "map", "sweep", "uncertainty", "recommend", "report", "circuit",
+                    "hysteresis", "simulate step", "simulate ramp", "explore")
 """The subcommands that analyse the valve in its circuit (they set ``circuit_ok``); the others
 analyse the isolated valve and refuse a line option."""
 

@@ -177,13 +177,18 @@ def register(sub, common):
                        description="Monte Carlo (Latin hypercube, seeded) over the uncertain coefficients (C_d, C_v, "
                                    "damping f_1/f_2, E, chamber volumes; see reliefvalve_lti.uncertainty): probability "
                                    "of linear stability and distribution of the smallest damping ratio for each "
-                                   "candidate d_r2, and which coefficient matters most.")
+                                   "candidate d_r2, and which coefficient matters most. With a line (--line-length) "
+                                   "each sample is the coupled valve + line model (and, with --nonlinear, the valve "
+                                   "simulated behind its line); the factor on E also changes the line's wave speed.")
     p.add_argument("--samples", metavar="N", default="256", help="number of samples (default 256)")
+    p.add_argument("--line-length-tolerance", metavar="T", default=None,
+                   help="with a line: relative scatter of its length, a fraction (0.1: a uniform factor 0.9-1.1 "
+                        "on --line-length)")
     p.add_argument("--seed", metavar="S", default="0", help="seed (default 0); the same seed gives the same result")
     p.add_argument("--d-r2", metavar="LIST", default="0.3mm,0.4mm,0.6mm,0.8mm,1.2mm,1.6mm",
                    help="candidate diameters, a list (0.4mm,0.8mm) or a range A:B:N (default 0.3,0.4,0.6,0.8,1.2,1.6 mm)")
     _study_options(p)
-    p.set_defaults(func=cmd_uncertainty)
+    p.set_defaults(func=cmd_uncertainty, circuit_ok=True)
 
     p = sub.add_parser("recommend", parents=[common],
                        help="the d_r2 to drill: largest available size that meets a damping (and/or ripple) "
@@ -375,9 +380,23 @@ def cmd_uncertainty(args):
     seed = _positive_int("--seed", args.seed, 0, 2 ** 63 - 1)
     cands = parse_list("--d-r2", args.d_r2, "d_r2", args.allow_implausible)
     flows = _flows(args, params, flow, True)
+    dists = None
+    if args.line_length_tolerance is not None:
+        from ..uncertainty import DEFAULT_DISTRIBUTIONS, Uniform
+        if args.circuit is None:
+            raise CLIError("--line-length-tolerance: needs a line (--line-length L)")
+        try:
+            tol = float(args.line_length_tolerance)
+        except ValueError:
+            tol = math.nan
+        if not 0.0 < tol < 1.0:
+            raise CLIError(f"--line-length-tolerance: {args.line_length_tolerance!r} must be a fraction between 0 "
+                           "and 1, e.g. 0.1 for +/-10 %")
+        dists = dict(DEFAULT_DISTRIBUTIONS, line_length=Uniform(1.0 - tol, 1.0 + tol))
     with _executor(args) as kw:
         res = uncertainty_study(params, d_r2=cands, samples=n, seed=seed, flows=flows, nonlinear=args.nonlinear,
-                                results_file=args.results, progress=False if args.quiet else None, **kw)
+                                circuit=args.circuit, distributions=dists, results_file=args.results,
+                                progress=False if args.quiet else None, **kw)
     if args.csv:
         res.to_csv(args.csv)
     if args.json:
@@ -402,8 +421,9 @@ def cmd_uncertainty(args):
     if "chatter" in res.metrics:
         headers += ["P(chatter)", "95 % interval"]
     fl = f"{to_lpm(res.flows.min()):.4g}" + (f"-{to_lpm(res.flows.max()):.4g}" if res.flows.size > 1 else "")
+    where = "" if args.circuit is None else f", behind a {describe_circuit(args.circuit)}"
     emit_table(rows, headers, title=f"Uncertainty: {res.n_samples} Latin-hypercube samples, seed {res.seed}, "
-                                    f"flow {fl} L/min")
+                                    f"flow {fl} L/min{where}")
     print()
     emit_table([[nm, f"{rho:+.3f}"] for nm, rho in res.sensitivity()], ["factor", "Spearman rho with zeta_min"],
                title=f"Sensitivity ranking at d_r2 = {to_mm(res.sensitivity_d_r2()):.4g} mm")
