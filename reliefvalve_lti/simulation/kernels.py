@@ -42,7 +42,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit, prange, types
+from numba.extending import intrinsic
 
 from .dormand_prince import DP_A, DP_B, DP_C      # the one Dormand-Prince tableau (frozen as constants)
 
@@ -102,6 +103,30 @@ H21, H22, H23, H24, H25 = (10.12623508344586, -7.487995877610167, -34.8009186155
                            -7.992771707568823, 1.025137723295662)
 H31, H32, H33, H34, H35 = (-0.6762803392801253, 6.087714651680015, 16.43084320892478,
                            24.76722511418386, -6.594389125716872)
+
+
+@intrinsic
+def _borrowed(typingctx, arr):
+    """A view of the array ``arr`` that holds no reference to its memory (a NULL meminfo).
+
+    numba counts the references of every array passed to a compiled function that is not
+    inlined (an atomic increment on entry and a decrement on exit), and a RODAS4 step makes
+    a dozen such calls with up to 13 arrays each: measured on the calibration scan, that
+    counting took about 37 % of the solver's time.  On a view without a meminfo the counting
+    is a null test.  Only for arrays that their owner keeps alive while the view is used (the
+    arguments and work arrays of :func:`integrate_rodas`, for the run), and never returned or
+    stored.  The data, shape and strides are the array's own, so every result is the same."""
+    if not isinstance(arr, types.Array):
+        return None
+
+    def codegen(context, builder, signature, args):
+        aryty = signature.args[0]
+        src = context.make_array(aryty)(context, builder, value=args[0])
+        view = context.make_array(aryty)(context, builder)
+        context.populate_array(view, data=src.data, shape=src.shape, strides=src.strides,
+                               itemsize=src.itemsize, meminfo=None, parent=None)
+        return view._getvalue()
+    return arr(arr), codegen
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -519,20 +544,8 @@ def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc
     """
     nv = 7 if model == MODEL_ORIGINAL else (6 if model == MODEL_CONTRAST else 1)
     n = nv + nl
-    n_store = out.shape[1]
-    if p1_col >= 0:
-        n_store = p1_col
-    if n_store > n:
-        n_store = n
-    iy = 3 if model == 0 else 2
-    if model == MODEL_ORIFICE:
-        iy = n + 1          # no poppets: iy, ix index pad entries of znew/zold held at +1 (no seat event fires)
-    ix = iy + 2
+    # the work arrays, owned here for the whole run; the core borrows them (see _borrowed)
     u = np.empty(n)
-    for i in range(n):
-        u[i] = z0[i] / sc[i]
-    sy = seat0[0] != 0
-    sx = seat0[1] != 0
     f0 = np.empty(n)
     fx = np.zeros(n)
     Ju = np.empty((nv, nv))
@@ -546,7 +559,6 @@ def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc
     jl = np.empty((nl, 2))
     b1 = np.empty(nl)
     c2 = np.empty(nl)
-    _line_scaled(c, sc, nv, nl, lA, lB, lC, jl, jb, jr, b1, c2)     # the line's constant scaled operator
     Linv = np.empty((nl, 2))
     gl = np.empty(nl)
     wl = np.empty(nl)
@@ -564,8 +576,85 @@ def integrate_rodas(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc
     cd2 = np.empty(n)
     cd3 = np.empty(n)
     dummy = np.empty((nv, nv))
+    c1 = np.empty(nl)
+    return _rodas_core(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc, h_init, h_max, max_steps,
+                       evt_tol, out, stats, zf, nl, lA, lB, lC, lD, p1_col,
+                       u, f0, fx, Ju, E, piv, zt, ft, Jt, jr, jb, jl, b1, c2, Linv, gl, wl,
+                       k1, k2, k3, k4, k5, k6, ui, fi, unew, znew, zold, cd2, cd3, dummy, c1)
+
+
+@njit(cache=True, error_model="numpy")
+def _rodas_core(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc, h_init, h_max, max_steps, evt_tol,
+                out, stats, zf, nl, lA, lB, lC, lD, p1_col,
+                u, f0, fx, Ju, E, piv, zt, ft, Jt, jr, jb, jl, b1, c2, Linv, gl, wl,
+                k1, k2, k3, k4, k5, k6, ui, fi, unew, znew, zold, cd2, cd3, dummy, c1):
+    """The body of :func:`integrate_rodas`, on arrays borrowed from its caller: every array
+    is first viewed through :func:`_borrowed`, so that the helper calls of a step (six
+    right-hand sides, six solves) do no reference counting on them.  The arrays belong to
+    :func:`integrate_rodas` and its caller, which outlive this call."""
+    c = _borrowed(c)
+    z0 = _borrowed(z0)
+    seat0 = _borrowed(seat0)
+    knots_t = _borrowed(knots_t)
+    knots_q = _borrowed(knots_q)
+    t_out = _borrowed(t_out)
+    sc = _borrowed(sc)
+    out = _borrowed(out)
+    stats = _borrowed(stats)
+    zf = _borrowed(zf)
+    lA = _borrowed(lA)
+    lB = _borrowed(lB)
+    lC = _borrowed(lC)
+    lD = _borrowed(lD)
+    u = _borrowed(u)
+    f0 = _borrowed(f0)
+    fx = _borrowed(fx)
+    Ju = _borrowed(Ju)
+    E = _borrowed(E)
+    piv = _borrowed(piv)
+    zt = _borrowed(zt)
+    ft = _borrowed(ft)
+    Jt = _borrowed(Jt)
+    jr = _borrowed(jr)
+    jb = _borrowed(jb)
+    jl = _borrowed(jl)
+    b1 = _borrowed(b1)
+    c2 = _borrowed(c2)
+    Linv = _borrowed(Linv)
+    gl = _borrowed(gl)
+    wl = _borrowed(wl)
+    k1 = _borrowed(k1)
+    k2 = _borrowed(k2)
+    k3 = _borrowed(k3)
+    k4 = _borrowed(k4)
+    k5 = _borrowed(k5)
+    k6 = _borrowed(k6)
+    ui = _borrowed(ui)
+    fi = _borrowed(fi)
+    unew = _borrowed(unew)
+    znew = _borrowed(znew)
+    zold = _borrowed(zold)
+    cd2 = _borrowed(cd2)
+    cd3 = _borrowed(cd3)
+    dummy = _borrowed(dummy)
+    c1 = _borrowed(c1)
+    nv = 7 if model == MODEL_ORIGINAL else (6 if model == MODEL_CONTRAST else 1)
+    n = nv + nl
+    n_store = out.shape[1]
+    if p1_col >= 0:
+        n_store = p1_col
+    if n_store > n:
+        n_store = n
+    iy = 3 if model == 0 else 2
+    if model == MODEL_ORIFICE:
+        iy = n + 1          # no poppets: iy, ix index pad entries of znew/zold held at +1 (no seat event fires)
+    ix = iy + 2
+    for i in range(n):
+        u[i] = z0[i] / sc[i]
+    sy = seat0[0] != 0
+    sx = seat0[1] != 0
+    _line_scaled(c, sc, nv, nl, lA, lB, lC, jl, jb, jr, b1, c2)     # the line's constant scaled operator
     n_cd = n_store                                # states interpolated at the output times
-    c1 = np.empty(nl)                             # p_1 = D_1 [q_p, p_s] + c1 . u_l (c1 = C_1 sc)
     if p1_col >= 0:
         if n_cd < 1:
             n_cd = 1                              # p_s, for the feedthrough D_12 p_s
@@ -930,15 +1019,38 @@ def integrate_fixed(c, model, z0, seat0, knots_t, knots_q, t_out, dt, out, stats
     stroke stop is projected onto it likewise (held while the net force pushes it there).  Output by linear interpolation between steps.
     Returns the status code (``DIVERGED`` when the explicit method blows up)."""
     n = z0.shape[0]
-    n_store = out.shape[1]
-    iy = 3 if model == 0 else 2
-    ix = iy + 2
+    # the work arrays, owned here for the whole run; the core borrows them (see _borrowed)
     z = z0.copy()
     zs = np.empty(n)
     K = np.empty((6, n))
     ft = np.empty(n)
     dummy = np.empty((n, n))
     zprev = np.empty(n)
+    return _fixed_core(c, model, z0, seat0, knots_t, knots_q, t_out, dt, out, stats, zf, z, zs, K, ft, dummy, zprev)
+
+
+@njit(cache=True, error_model="numpy")
+def _fixed_core(c, model, z0, seat0, knots_t, knots_q, t_out, dt, out, stats, zf, z, zs, K, ft, dummy, zprev):
+    """The body of :func:`integrate_fixed` on arrays borrowed from it (see :func:`_rodas_core`)."""
+    c = _borrowed(c)
+    z0 = _borrowed(z0)
+    seat0 = _borrowed(seat0)
+    knots_t = _borrowed(knots_t)
+    knots_q = _borrowed(knots_q)
+    t_out = _borrowed(t_out)
+    out = _borrowed(out)
+    stats = _borrowed(stats)
+    zf = _borrowed(zf)
+    z = _borrowed(z)
+    zs = _borrowed(zs)
+    K = _borrowed(K)
+    ft = _borrowed(ft)
+    dummy = _borrowed(dummy)
+    zprev = _borrowed(zprev)
+    n = z0.shape[0]
+    n_store = out.shape[1]
+    iy = 3 if model == 0 else 2
+    ix = iy + 2
     sy = seat0[0] != 0
     sx = seat0[1] != 0
     ty = False
