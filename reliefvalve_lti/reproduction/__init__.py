@@ -216,7 +216,7 @@ def _build_serial(ctx, names):
     return sections
 
 
-LONGEST_FIRST = ["design", "calibration", "frequency", "simulation", "circuit_dynamics", "circuit", "core",
+LONGEST_FIRST = ["design", "calibration", "frequency", "simulation", "circuit", "circuit_dynamics", "core",
                  "conclusions"]
 """Order in which the sections are handed to the workers (longest first, measured on 2 cores),
 so that the short ones fill the gaps at the end; it changes no result.  A section not listed

@@ -2,10 +2,8 @@
 from __future__ import annotations
 
 import numpy as np
-import sympy as sp
 
 from . import Section, Verdict
-from .. import symbolic
 from ..coefficients import coefficients
 from ..linear_model import poles, state_matrices
 from ..nonlinear_model import jacobian
@@ -28,6 +26,7 @@ def table4_comparison(params, flow=TABLE4_FLOW):
 
 def table1_values(params, op):
     """Derived Table 1 values next to the printed expressions evaluated at the same point."""
+    from .. import symbolic          # sympy: imported by the worker that builds this section only
     derived = coefficients(params, op=op)
     printed = symbolic.table1_printed()
     vals = symbolic.numeric(tuple(printed.values()), params, op)
@@ -82,6 +81,7 @@ def build(ctx) -> Section:
     # Table 2 ------------------------------------------------------------------------------
     c = coefficients(p, op=op)
     ctx.cache["coefficients"] = c
+    from .. import symbolic
     table2 = symbolic.table2_markdown(c.to_dict())      # shown in the report and in the README block
     body += ["", "### Table 2, reconstructed", "",
              "Table 2 is missing from the text; each symbol below is defined by matching the loop transfer "
