@@ -139,9 +139,7 @@ follows the factor on ``E`` (the oil's bulk modulus enters the line's effective 
 def _check_distributions(dists: Mapping) -> dict:
     out = {}
     for name, d in dists.items():
-        if name in CIRCUIT_FACTORS:
-            pass
-        elif name not in DAMPING_FACTORS:
+        if name not in DAMPING_FACTORS and name not in CIRCUIT_FACTORS:
             name = resolve_name(name, "distributions")
             if name == "d_r2":
                 raise ParameterError("distributions: d_r2 is the design variable (candidates), not an uncertain factor")
@@ -250,9 +248,8 @@ class UncertaintyResult:
             raise ReliefValveError("probability_chatter: the study has no simulated step responses "
                                    "(run uncertainty_study(..., nonlinear=True))")
         c = self.metrics["chatter"]
-        done = np.isfinite(c)
-        n = np.maximum(done.sum(axis=1), 1)
-        p = np.where(done, c == 1.0, False).sum(axis=1) / n
+        n = np.maximum(np.isfinite(c).sum(axis=1), 1)            # the completed runs (failed: NaN)
+        p = (c == 1.0).sum(axis=1) / n
         return (p,) + _wilson(p, n, z)
 
     def quantiles(self, metric: str, q=(0.05, 0.5, 0.95)) -> np.ndarray:
@@ -297,23 +294,23 @@ class UncertaintyResult:
 
     def to_dict(self) -> dict:
         p, lo, hi = self.probability_stable()
-        d = {"d_r2": self.d_r2.tolist(), "names": list(self.names), "seed": self.seed,
-                "n_samples": self.n_samples, "flows": self.flows.tolist(),
-                "distributions": {k: d.describe() for k, d in self.distributions.items()},
-                "probability_stable": p.tolist(), "probability_stable_interval": [lo.tolist(), hi.tolist()],
-                **self._chatter_dict(),
-                "quantiles": {m: {"q": [0.05, 0.5, 0.95], "values": self.quantiles(m).tolist()}
-                              for m in self.metrics},
-                "sensitivity": {"metric": "min_damping", "d_r2": self.sensitivity_d_r2(),
-                                "ranking": self.sensitivity()},
-                "factors": self.factors.tolist(),
-                "metrics": {k: v.tolist() for k, v in self.metrics.items()},
-                "units": {"d_r2": "m", "flows": "m^3/s", "min_damping": "1", "max_real_part": "rad/s",
-                          "ripple": "Pa", "reach_time": "s", "settling_time": "s", "dominant_frequency": "rad/s",
-                          "main_seat_impacts": "count", "pilot_seat_impacts": "count", "chatter": "1"}}
+        out = {"d_r2": self.d_r2.tolist(), "names": list(self.names), "seed": self.seed,
+               "n_samples": self.n_samples, "flows": self.flows.tolist(),
+               "distributions": {k: d.describe() for k, d in self.distributions.items()},
+               "probability_stable": p.tolist(), "probability_stable_interval": [lo.tolist(), hi.tolist()],
+               **self._chatter_dict(),
+               "quantiles": {m: {"q": [0.05, 0.5, 0.95], "values": self.quantiles(m).tolist()}
+                             for m in self.metrics},
+               "sensitivity": {"metric": "min_damping", "d_r2": self.sensitivity_d_r2(),
+                               "ranking": self.sensitivity()},
+               "factors": self.factors.tolist(),
+               "metrics": {k: v.tolist() for k, v in self.metrics.items()},
+               "units": {"d_r2": "m", "flows": "m^3/s", "min_damping": "1", "max_real_part": "rad/s",
+                         "ripple": "Pa", "reach_time": "s", "settling_time": "s", "dominant_frequency": "rad/s",
+                         "main_seat_impacts": "count", "pilot_seat_impacts": "count", "chatter": "1"}}
         if self.circuit is not None:
-            d["circuit"] = self.circuit.to_dict()
-        return d
+            out["circuit"] = self.circuit.to_dict()
+        return out
 
     def to_csv(self, path=None) -> str:
         """One row per (candidate, sample): d_r2, factors, metrics (SI)."""

@@ -26,7 +26,6 @@ only the CLI imports it.
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -469,12 +468,13 @@ def _response_text(q_rated, metrics) -> str:
         hits = [(k, n) for k, n in hits if n]
         who = " and ".join(f"the {k} poppet {n} times" if i else f"the {k} poppet hits its seat {n} times"
                            for i, (k, n) in enumerate(hits))
+        which = "one of them " if len(hits) > 1 else ""
         return (text + f", but does not settle: **the valve chatters**. p_s oscillates by {to_mpa(ripple):.3g} MPa "
-                f"peak to peak over the last {w_ms}{at}, and {who} over the run (at least {CHATTER_IMPACTS} "
-                "times within those last " + w_ms + ").")
+                f"peak to peak over the last {w_ms}{at}, and {who} over the run ({which}at least "
+                f"{CHATTER_IMPACTS} times within those last {w_ms}).")
     if np.isfinite(metrics.get("oscillation_frequency", float("nan"))):
         return (text + f", but does not settle: p_s oscillates by {to_mpa(ripple):.3g} MPa peak to peak over the "
-                f"last {w_ms}{at}, a sustained oscillation clear of the seats.")
+                f"last {w_ms}{at}, a sustained oscillation without chatter.")
     return (text + f", and has not settled by the end of the run: p_s still moves by {to_mpa(ripple):.3g} MPa "
             f"peak to peak over the last {w_ms}{at}, decaying.")
 
@@ -510,7 +510,7 @@ def _markdown(p, variant, q_rated, fr_text, statements, md, q_worst, rec, metric
         pole = f"{z.real:.4g} {sign} {abs(z.imag):.4g}j" if z.imag > 0 else f"{z.real:.4g}"
         lines.append(f"| {names[i]} | {pole} | {abs(z) / (2 * np.pi):.4g} | {md.damping_ratio[i]:.4f} |")
     lines += ["", "## Figures", "",
-              f"![Bode diagram](bode.png)", "",
+              "![Bode diagram](bode.png)", "",
               f"Bode diagram of p_s/Q of the coupled model at {_lpm(q_rated)}, with R2 and without (contrast).", "",
               "![poles](poles.png)", "", "Poles of the coupled model (complex plane and damping against frequency).",
               "", "![locus](locus_dr2.png)", "", f"Poles as d_r2 varies, each at its own operating point, "

@@ -160,14 +160,15 @@ def test_response_text_of_each_ending():
     assert _response_text(q, base).endswith("and stays within +/- 2 % after 12 ms.")
     w = 2 * np.pi * 500.0
     sustained = dict(base, ripple=0.3e6, oscillation_frequency=w, dominant_frequency=w)
-    assert "oscillates by 0.3 MPa peak to peak over the last 20 ms at 500 Hz, a sustained oscillation clear" \
+    assert "oscillates by 0.3 MPa peak to peak over the last 20 ms at 500 Hz, a sustained oscillation without" \
         in _response_text(q, sustained)
     decaying = dict(base, ripple=0.3e6, dominant_frequency=w)
     assert "has not settled by the end of the run: p_s still moves by 0.3 MPa" in _response_text(q, decaying)
     chatter = dict(sustained, chatter=1.0, pilot_seat_impacts=40.0, main_seat_impacts=3.0)
     t = _response_text(q, chatter)
     assert "**the valve chatters**" in t
-    assert "the pilot poppet hits its seat 40 times and the main poppet 3 times over the run" in t
+    assert "the pilot poppet hits its seat 40 times and the main poppet 3 times over the run (one of them at " \
+        "least 3 times within those last 20 ms)" in t
 
 
 @pytest.mark.slow
