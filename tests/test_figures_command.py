@@ -343,3 +343,32 @@ def test_jobs_must_be_a_positive_number(tmp_path, capsys):
     out, err = capsys.readouterr()
     assert rc == 2 and out == "" and err.count("\n") == 1 and "--jobs" in err
     assert not (tmp_path / "x").exists()
+
+
+def _worker_settings(_):
+    """In a report worker: its collector thresholds and BLAS thread counts."""
+    import gc
+    from threadpoolctl import threadpool_info
+    return gc.get_threshold(), sorted({i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"})
+
+
+@pytest.mark.parametrize("method", ["fork", "spawn"])
+def test_report_settings_in_the_workers_and_restored_after(method):
+    """While the report is built, the collector runs with GC_THRESHOLD and BLAS on one thread, in
+    this process and in a worker forked or spawned meanwhile; both are put back afterwards."""
+    import concurrent.futures as cf
+    import gc
+    import multiprocessing
+    from threadpoolctl import threadpool_info
+    import reliefvalve_lti.reproduction as R
+
+    def blas_threads():
+        return sorted({i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"})
+    before, blas_before = gc.get_threshold(), blas_threads()
+    assert before != R.GC_THRESHOLD
+    with R._report_settings():
+        assert gc.get_threshold() == R.GC_THRESHOLD and blas_threads() == [1]
+        with cf.ProcessPoolExecutor(1, mp_context=multiprocessing.get_context(method),
+                                    initializer=R._worker_init) as pool:
+            assert pool.submit(_worker_settings, None).result() == (R.GC_THRESHOLD, [1])
+    assert gc.get_threshold() == before and blas_threads() == blas_before

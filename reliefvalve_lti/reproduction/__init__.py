@@ -17,6 +17,8 @@ processes (:func:`build_sections`, ``--jobs``), so a section gets another's resu
 """
 from __future__ import annotations
 
+import contextlib
+import gc
 import importlib
 import os
 import sys
@@ -247,10 +249,46 @@ def _section_task(payload):
     return section, list(ctx.written), {k: ctx.cache[k] for k in wanted if k in ctx.cache}
 
 
+GC_THRESHOLD = (100_000, 50, 100)
+"""Garbage-collector thresholds while the report is built (:func:`gc.set_threshold`; Python's
+default is ``(700, 10, 10)``).  Drawing 25 figures makes millions of short-lived objects, and with
+the default the collector ran often enough to take about 5 % of the report's CPU time, mostly
+scanning the long-lived objects of the imported libraries; the cycles the figures leave are still
+collected, in fewer and larger passes.  The previous thresholds are restored afterwards."""
+
+
+@contextlib.contextmanager
+def _report_settings():
+    """While the report is built (and in the workers forked meanwhile): :data:`GC_THRESHOLD` and
+    BLAS on one thread (:func:`_worker_init`); the previous settings are restored afterwards."""
+    from threadpoolctl import threadpool_limits
+    before = gc.get_threshold()
+    gc.set_threshold(*GC_THRESHOLD)
+    try:
+        with threadpool_limits(1, user_api="blas"):
+            yield
+    finally:
+        gc.set_threshold(*before)
+
+
+_BLAS_LIMIT = None
+"""In a worker: the threadpoolctl limiter that keeps its BLAS single-threaded."""
+
+
 def _worker_init():
-    """In each worker: SIGTERM and SIGINT unwind a running section like Ctrl-C (``atomic_path``
-    then removes its temporary file); an idle worker just ends."""
+    """In each worker: BLAS on one thread and the report's collector thresholds (as set by
+    :func:`_report_settings` in the parent, which a forked worker inherits and a spawned one
+    does not); SIGTERM and SIGINT unwind a running section like Ctrl-C (``atomic_path`` then
+    removes its temporary file); an idle worker just ends.
+
+    The workers already use every core and the report's matrices are small: a BLAS call that
+    woke OpenBLAS's threads left them spinning for a while on a core the other worker needs
+    (about 2 % of the report's CPU time)."""
     import signal
+    global _BLAS_LIMIT
+    gc.set_threshold(*GC_THRESHOLD)           # also with the spawn start method
+    from threadpoolctl import threadpool_limits
+    _BLAS_LIMIT = threadpool_limits(1, user_api="blas")
 
     def handler(signum, frame):
         if _IN_TASK:
@@ -408,7 +446,8 @@ def generate(outdir="figures", params: ValveParameters | None = None, flow: floa
     if unknown:
         raise OutputError(f"--only: unknown section(s) {sorted(unknown)}; known: {', '.join(SECTIONS)}")
     t0 = time.perf_counter()
-    sections = build_sections(ctx, names, jobs=jobs)
+    with _report_settings():
+        sections = build_sections(ctx, names, jobs=jobs)
     ctx.cache["sections"] = sections
     ctx.write_text("REPORT.md", render_report(ctx, sections, time.perf_counter() - t0))
     if readme is not None:
