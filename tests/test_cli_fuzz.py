@@ -44,7 +44,7 @@ PNGS = st.sampled_from([os.path.join(OUT_DIR, n) for n in
                         ("a.png", "b.PNG", "missing/c.png", "file/d.png", "e.jpg", "f", "g.png.tmp", "")]
                        + [OUT_DIR, "", "/dev/null", "/proc/x.png"])
 """--png values: writable, in a new folder, under a file, other extensions, a folder, unwritable
-(``map --png`` writes the format its extension names, ``simulate --png`` only .png)."""
+(every ``--png`` takes only a .png name)."""
 
 
 @pytest.fixture(scope="module", autouse=True)

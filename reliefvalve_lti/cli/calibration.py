@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import re
 
-from .common import resolve, emit_json, emit_table, CLIError, parse_flow
+from .common import resolve, emit_json, emit_table, CLIError, parse_flow, check_png
 from ..units import to_si
 
 _NUMBER = re.compile(r"^\s*[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?\s*$")
@@ -31,7 +31,7 @@ def register(sub, common):
                    help="bounds of a free parameter, e.g. V_A=0.1L:3L (repeatable or comma separated; a unit on HI "
                         "applies to LO; default a factor of 10 each side of the start)")
     p.add_argument("--out", metavar="FILE.toml", required=True, help="write the fitted parameter file here")
-    p.add_argument("--png", metavar="FILE", default=None, help="also draw the fit into a PNG file")
+    p.add_argument("--png", metavar="FILE.png", default=None, help="also draw the fit into a PNG file")
     p.add_argument("--model", choices=["original", "contrast"], default="original",
                    help="original (with R2) or contrast (no R2) valve (default: original)")
     p.add_argument("--t-step", metavar="T", default=None,
@@ -75,6 +75,7 @@ def cmd_fit(args):
     if not free:
         raise CLIError("--free: name at least one parameter, e.g. --free V_A,E")
     bounds = parse_bounds(args.bounds, free)
+    check_png(args.png)
     starts = None
     if args.starts is not None:
         try:

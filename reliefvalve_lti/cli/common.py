@@ -16,7 +16,7 @@ from ..units import to_si
 # building the parser (``reliefvalve --help``) imports none of them.
 
 __all__ = ["common_parser", "resolve", "resolve_circuit", "emit_json", "emit_table", "write_csv", "parse_flow",
-           "CLIError", "atomic_write_text", "parse_range", "describe_circuit", "CIRCUIT_OPTIONS", "CIRCUIT_COMMANDS"]
+           "CLIError", "atomic_write_text", "check_png", "parse_range", "describe_circuit", "CIRCUIT_OPTIONS", "CIRCUIT_COMMANDS"]
 
 CIRCUIT_OPTIONS = {"line_length": "--line-length", "line_diameter": "--line-diameter",
                    "source_volume": "--source-volume", "line_model": "--line-model"}
@@ -74,6 +74,27 @@ def parse_flow(text, name="--flow") -> float:
         raise CLIError(f"{name}: value {text!r} is {q:g} m^3/s, implausibly large; a bare number is m^3/s: "
                        f"did you mean '{text} L/min'?")
     return q
+
+
+def check_png(path, option="--png"):
+    """A ``--png`` file, checked before anything runs: a name ending in .png (any case), not a
+    folder, in a folder that exists, or can be created, and is writable.  Returns ``path``
+    (``None`` stays ``None``); a :class:`CLIError` names the option and the path otherwise."""
+    if path is None:
+        return None
+    if not path.strip() or not path.lower().endswith(".png"):
+        raise CLIError(f"{option}: {path!r} must be a file name ending in .png")
+    folder = os.path.dirname(os.path.abspath(path))
+    probe = folder
+    while not os.path.exists(probe) and os.path.dirname(probe) != probe:
+        probe = os.path.dirname(probe)
+    if not os.path.isdir(probe):
+        raise CLIError(f"{option}: {path!r} cannot be written: {probe!r} is a file, not a folder")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise CLIError(f"{option}: {path!r} cannot be written: no permission in folder {probe!r}")
+    if os.path.isdir(path):
+        raise CLIError(f"{option}: {path!r} is a folder")
+    return path
 
 
 def atomic_write_text(path, text):

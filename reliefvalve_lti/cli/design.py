@@ -15,7 +15,7 @@ import math
 import re
 import sys
 
-from .common import resolve, emit_json, emit_table, CLIError, parse_range, describe_circuit
+from .common import resolve, emit_json, emit_table, CLIError, parse_range, describe_circuit, check_png
 from ..units import to_si, to_lpm, to_mm, to_mpa
 
 _NUM = re.compile(r"^\s*[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?\s*$")
@@ -168,7 +168,7 @@ def register(sub, common):
                    help="x axis (default d_r2=0.3mm:2mm:100); a parameter, flow, or with a line line_length / "
                         "line_diameter (e.g. line_length=0.3m:10m:100:log)")
     p.add_argument("--y", metavar="NAME=A:B:N", default="flow=10:120L/min:100", help="y axis (default flow=10:120L/min:100)")
-    p.add_argument("--png", metavar="FILE", default=None, help="also draw the map(s) into a PNG file")
+    p.add_argument("--png", metavar="FILE.png", default=None, help="also draw the map(s) into a PNG file")
     _study_options(p, flows=False)
     p.set_defaults(func=cmd_map, circuit_ok=True)
 
@@ -244,7 +244,7 @@ def register(sub, common):
                    help="peak-to-peak of p_s, relative to p_s, above which a point oscillates (default 5e-5)")
     p.add_argument("--disturbance", metavar="R", default="1e-5",
                    help="kick of p_s at the start of every point, relative to p_s (default 1e-5)")
-    p.add_argument("--png", metavar="FILE", default=None, help="also draw the bifurcation diagram into a PNG file")
+    p.add_argument("--png", metavar="FILE.png", default=None, help="also draw the bifurcation diagram into a PNG file")
     g = p.add_argument_group("study options")
     g.add_argument("--model", choices=["original", "contrast"], default="original",
                    help="original (with R2) or contrast (no R2) valve (default: original)")
@@ -335,6 +335,7 @@ def cmd_map(args):
     y = parse_axis("--y", args.y, args.allow_implausible)
     if x[0] == y[0]:
         raise CLIError(f"--y: the same quantity {y[0]!r} is on both axes")
+    check_png(args.png)
     progress = False if args.quiet else None
     nl = None
     with _executor(args) as kw:
@@ -553,18 +554,6 @@ def _duration(option, text):
     return v
 
 
-def _check_png(path):
-    """A ``--png`` file name ending in .png whose folder exists, checked before anything runs."""
-    import os
-    if not path.strip() or not path.lower().endswith(".png"):
-        raise CLIError(f"--png: {path!r} must be a file name ending in .png")
-    folder = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(folder) or not os.access(folder, os.W_OK | os.X_OK):
-        raise CLIError(f"--png: folder {folder!r} does not exist or cannot be written")
-    if os.path.isdir(path):
-        raise CLIError(f"--png: {path!r} is a folder")
-
-
 def cmd_hysteresis(args):
     line_axes = _line_axes(args.param)
     params, flow = resolve(args, line_axes=line_axes)
@@ -573,8 +562,7 @@ def cmd_hysteresis(args):
     max_dwell = None if args.max_dwell is None else _duration("--max-dwell", args.max_dwell)
     threshold = _fraction("--threshold", args.threshold)
     disturbance = _fraction("--disturbance", args.disturbance)
-    if args.png:
-        _check_png(args.png)
+    check_png(args.png)
     from ..hysteresis import hysteresis_sweep
     with _executor(args) as kw:
         res = hysteresis_sweep(params, parameter=name, values=values, model=args.model, circuit=args.circuit,

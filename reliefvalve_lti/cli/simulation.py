@@ -16,9 +16,8 @@ both pressures.  A line needs ``--method rodas4``.
 from __future__ import annotations
 
 import math
-import os
 
-from .common import resolve, emit_json, emit_table, CLIError, parse_flow
+from .common import resolve, emit_json, emit_table, CLIError, parse_flow, check_png
 from ..units import to_si, to_lpm, to_mpa, to_ms
 
 
@@ -90,25 +89,6 @@ def _solver_parser():
     return sp
 
 
-def _png_path(args):
-    """The ``--png`` file, checked before anything runs: a .png name in a folder that exists
-    (or can be created) and is writable."""
-    path = args.png
-    if path is None:
-        return None
-    if not path.strip() or not path.lower().endswith(".png"):
-        raise CLIError(f"--png: {path!r} must be a file name ending in .png")
-    folder = os.path.dirname(os.path.abspath(path))
-    probe = folder
-    while not os.path.exists(probe) and os.path.dirname(probe) != probe:
-        probe = os.path.dirname(probe)
-    if not os.path.isdir(probe) or not os.access(probe, os.W_OK | os.X_OK):
-        raise CLIError(f"--png: folder {folder!r} cannot be written")
-    if os.path.isdir(path):
-        raise CLIError(f"--png: {path!r} is a folder")
-    return path
-
-
 def _solver_kwargs(args):
     return dict(method=args.method, rtol=_positive(args.rtol, "--rtol"), atol=_positive(args.atol, "--atol"),
                 dt=_time(args.dt, "--dt") or _bad_zero("--dt"), dt_out=_time(args.dt_out, "--dt-out") or _bad_zero("--dt-out"))
@@ -142,7 +122,7 @@ def _where(args):
 
 def cmd_step(args):
     from ..simulation import simulate_step
-    _png_path(args)
+    check_png(args.png)
     params, flow = resolve(args)
     res = simulate_step(params, model=args.model, flow=flow, t_step=_time(args.t_step, "--t-step"),
                         t_end=_time(args.t_end, "--t-end"), flow_initial=_flow_initial(args), **_solver_kwargs(args),
@@ -153,7 +133,7 @@ def cmd_step(args):
 
 def cmd_ramp(args):
     from ..simulation import simulate_ramp
-    _png_path(args)
+    check_png(args.png)
     params, flow = resolve(args)
     res = simulate_ramp(params, model=args.model, flow=flow, t_ramp=_time(args.t_ramp, "--t-ramp") or _bad_zero("--t-ramp"),
                         t_hold=_time(args.t_hold, "--t-hold"), flow_initial=_flow_initial(args),
