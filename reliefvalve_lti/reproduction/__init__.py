@@ -218,11 +218,12 @@ def _build_serial(ctx, names):
     return sections
 
 
-LONGEST_FIRST = ["design", "calibration", "frequency", "simulation", "circuit", "circuit_dynamics", "core",
+LONGEST_FIRST = ["design", "core", "calibration", "frequency", "simulation", "circuit", "circuit_dynamics",
                  "conclusions"]
-"""Order in which the sections are handed to the workers (longest first, measured on 2 cores),
-so that the short ones fill the gaps at the end; it changes no result.  A section not listed
-here is handed out first (a new section is assumed long)."""
+"""Order in which the sections are handed to free workers: longest first (measured on 2 cores), so
+that the short ones fill the gaps at the end, except that core comes early because the frequency
+section needs its result; it changes no result.  A section not listed here is handed out first
+(a new section is assumed long)."""
 
 
 PRELOAD = ("control",)
@@ -321,7 +322,6 @@ def _worker_context(names):
 
 def _build_parallel(ctx, names, jobs):
     import concurrent.futures as cf
-    import multiprocessing
     needs = {n: {k: src for k, src in section_needs(n).items() if src in names} for n in names}
     wanted = {n: sorted({k for m in names for k, src in needs[m].items() if src == n}) for n in names}
     order = sorted(names, key=lambda n: LONGEST_FIRST.index(n) if n in LONGEST_FIRST else -1)
@@ -332,11 +332,14 @@ def _build_parallel(ctx, names, jobs):
                                   initializer=_worker_init)
     try:
         while len(done) < len(names):
-            for n in [n for n in order if n not in done and n not in running.values()]:
-                if all(src in done for src in needs[n].values()):
-                    given = {k: ctx.cache[k] for k in needs[n] if k in ctx.cache}
-                    payload = (n, ctx.outdir, ctx.params, ctx.flow, given, wanted[n])
-                    running[pool.submit(_section_task, payload)] = n
+            # a section is handed out when a worker is free (not queued in advance), so that the
+            # next one is always the first of `order` whose inputs are ready at that moment
+            ready = [n for n in order if n not in done and n not in running.values()
+                     and all(src in done for src in needs[n].values())]
+            for n in ready[:jobs - len(running)]:
+                given = {k: ctx.cache[k] for k in needs[n] if k in ctx.cache}
+                payload = (n, ctx.outdir, ctx.params, ctx.flow, given, wanted[n])
+                running[pool.submit(_section_task, payload)] = n
             if hasattr(bar, "set_postfix_str"):
                 bar.set_postfix_str(", ".join(sorted(running.values(), key=SECTIONS.index)))
             finished, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)

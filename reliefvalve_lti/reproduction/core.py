@@ -7,6 +7,7 @@ from . import Section, Verdict
 from ..coefficients import coefficients
 from ..linear_model import poles, state_matrices
 from ..nonlinear_model import jacobian
+from ..normalisation import symbolic_check
 from ..paper_values import TABLE4, TABLE4_ROUNDING, TABLE4_FLOW
 from ..units import from_lpm, to_lpm, to_mm, to_mpa
 from ..steady_state import operating_point, static_characteristic, cracking_pressures, static_residuals
@@ -126,6 +127,9 @@ def build(ctx) -> Section:
         f"symbolic and numeric-Jacobian routes agree to {max(agree):.0e}.",
         "", f"Reconstructed Table 2 (values at {'Table 3' if ctx.is_table3 else 'these parameters'}, {to_lpm(ctx.flow):.4g} L/min):", "", table2,
     ]
+    # the sympy proof of Eqs. (40)-(41) that the frequency section reports: done here, where sympy
+    # is loaded anyway for Table 1, so that a worker building the frequency section does not load it
+    ctx.cache["normalisation_symbolic"] = symbolic_check()
     return Section("core", "Steady state, linearisation and linear models", "\n".join(body),
                    figures=list(ctx.written), verdicts=verdicts, readme="\n".join(readme))
 

@@ -94,7 +94,6 @@ def build(ctx) -> Section:
     z_w = tr.worst("min_damping")
     k_best = int(np.nanargmax(z_w))
     i_rated = int(np.argmin(np.abs(tr.flows - rated)))
-    k08 = int(np.argmin(np.abs(tr.values - p.d_r2)))
     from ..plotting.design import plot_tradeoff
     axes, _ = plot_tradeoff(tr, recommendation=rec_tight, rated_flow=tr.flows[i_rated],
                             recommendation_label=f"largest d_r2 with\n$\\zeta_{{min}}$ >= {TIGHT_DAMPING}:\n"
@@ -118,7 +117,7 @@ def build(ctx) -> Section:
     body += ["Beyond the paper: the design rule of Sec. 6 (\"R2 small enough for stability, as large as possible "
              "for speed\") evaluated for the Table 3 valve over its operating range "
              f"({tr.flows.size} flows, {fr}), every design at its own operating point.", "",
-             f"![orifice trade-off](tradeoff_dr2.png)", "",
+             "![orifice trade-off](tradeoff_dr2.png)", "",
              "| d_r2 | worst zeta_min | worst max Re p [rad/s] | worst bandwidth of T [rad/s] | "
              "worst attenuation of T [dB] | reach time at "
              f"{to_lpm(tr.flows[i_rated]):.3g} L/min [ms] | worst ripple [MPa] |", "|---|---|---|---|---|---|---|"]
@@ -158,7 +157,7 @@ def build(ctx) -> Section:
              f"{fr}, and ripple after the 0 -> Q step <= {MAX_RIPPLE / 1e6:.2f} MPa (the paper's measured fluctuation "
              f"of its original valve, Sec. 5.3) at {RIPPLE_FLOWS} flows of the range.", "",
              f"* **{rec.summary()}.**",
-             f"* Feasible diameters: " + ", ".join(f"{_mm(a)} to {_mm(b)}" for a, b in rec.feasible_intervals)
+             "* Feasible diameters: " + ", ".join(f"{_mm(a)} to {_mm(b)}" for a, b in rec.feasible_intervals)
              + (". The binding edge is the *lower* one: a smaller orifice fails the requirement."
                 if rec.feasible and rec.limited_by == "search range" and rec.feasible_intervals[0][0] > d_grid[0]
                 else "."),

@@ -13,7 +13,7 @@ from . import Section, Verdict
 from ..block_diagram import block_diagram
 from ..linear_model import MODELS, state_space
 from ..locus import parameter_locus
-from ..loops import (LOOP_NAMES, LOOP_EQUATIONS, APPROXIMATIONS, loop_transfer_functions, approximate_loops,
+from ..loops import (LOOP_NAMES, APPROXIMATIONS, loop_transfer_functions, approximate_loops,
                      approximation_errors, assumption_checks, bode_data)
 from ..margins import stability_analysis, transmission_zeros, NOISE_BAND
 from ..normalisation import (classify, dr2_ranges, dr2_for_ratio, normalisation_curves, normalisation_roots,
@@ -21,6 +21,11 @@ from ..normalisation import (classify, dr2_ranges, dr2_for_ratio, normalisation_
 from ..parameters import resolve_params
 from ..steady_state import operating_point, resolve_flow
 from ..units import to_lpm, to_mm
+
+NEEDS = {"normalisation_symbolic": "core"}
+"""Results of other sections this one uses (``ctx.cache`` key: section): the sympy proof of
+Eqs. (40)-(41) (:func:`reliefvalve_lti.normalisation.symbolic_check`, computed by this section
+when built alone)."""
 
 BODE_OMEGA = np.logspace(0, 6, 1500)
 """Frequency grid of the Bode figures [rad/s]."""
@@ -335,7 +340,7 @@ def build(ctx) -> Section:
     cls = classify(p, flow=flow, op=op)
     roots, full = cls.roots, normalisation_roots(p, op=op, include_zeta1=True)
     th = cls.thresholds
-    symb = symbolic_check()
+    symb = ctx.cache.get("normalisation_symbolic") or symbolic_check()
     apx = roots.approximations()
     body += ["", "### Normalisation (Eqs. 35-41) and Conditions I/II", "",
              f"Eqs. (37)-(39) are the coefficient identities of the factorisation Eq. (36); sympy derives Eq. (40) "
