@@ -144,12 +144,16 @@ def make_fig_condition(params=None, *, flow=None, condition: str, d_r2: float):
     return fig, data
 
 
-def make_fig_normalisation(params=None, *, flow=None, which: str = "alpha", designs=None):
-    """Fig. 9 (``which="alpha"``) or Fig. 10 (``"beta"``) with the exact roots overlaid; ``flow`` [m^3/s]."""
+def make_fig_normalisation(params=None, *, flow=None, which: str = "alpha", designs=None, curves=None):
+    """Fig. 9 (``which="alpha"``) or Fig. 10 (``"beta"``) with the exact roots overlaid; ``flow`` [m^3/s].
+
+    ``curves``: the :func:`~reliefvalve_lti.normalisation.normalisation_curves` of ``params`` at
+    ``flow`` with ``designs`` when already computed (both figures draw the same curves)."""
     params = resolve_params(params)
     flow = resolve_flow(params, flow)
     from ..plotting.frequency import single_axes
-    curves = normalisation_curves(params, flow=flow, designs=designs)
+    if curves is None:
+        curves = normalisation_curves(params, flow=flow, designs=designs)
     fig, ax = single_axes(figsize=(6.8, 5.0))
     curves.plot(ax=ax, which=which)
     return fig, curves
@@ -374,8 +378,9 @@ def build(ctx) -> Section:
     figs_n = {}
     designs = {f"Fig. 11 design (d_r2 = {_mm(dsel['I'])})": p.replace(d_r2=dsel["I"]),
                f"Fig. 12 design (d_r2 = {_mm(dsel['II'])})": p.replace(d_r2=dsel["II"])}
+    curves = normalisation_curves(p, flow=flow, designs=designs)
     for which, name in (("alpha", "fig09_normalisation_alpha.png"), ("beta", "fig10_normalisation_beta.png")):
-        fig, _ = make_fig_normalisation(p, flow=flow, which=which, designs=designs)
+        fig, _ = make_fig_normalisation(p, flow=flow, which=which, curves=curves)
         figs_n[which] = ctx.save_figure(fig, name)
     fig, d11 = make_fig_condition(p, flow=flow, condition="I", d_r2=dsel["I"])
     n11 = ctx.save_figure(fig, "fig11_bode_main_condition1.png")
