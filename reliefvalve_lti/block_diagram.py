@@ -263,7 +263,7 @@ def block_diagram(params=None, *, flow=None, model: str = "original",
     op.require_main_open("the block diagram")
     c = coefficients(p, op=op)
     v = {k: float(np.asarray(val)) for k, val in c.items()}
-    A1, A2, E = p.A_1, p.A_2, p.E
+    A1, A2 = p.A_1, p.A_2
     KA, KB, KC, KD, KE, KF, KG, Gr = (v[k] for k in "K_A K_B K_C K_D K_E K_F K_G G_r".split())
     blocks, systems = {}, {}
 

@@ -645,7 +645,7 @@ def _choose(evaluate, req, sizes, tol, n_band) -> OrificeChoice:
     failed = None
     best_i = None
     for i in range(sizes.size - 1, -1, -1):
-        worst, slack_pts = {}, []
+        worst = {}
         d_w = f_w = None
         if lin is not None:
             z = lin["min_damping"][i]

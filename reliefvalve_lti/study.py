@@ -27,7 +27,7 @@ from . import batch
 from .circuit import Circuit
 from .errors import ParameterError
 from .parallel import run_tasks, chunk_slices
-from .parameters import ParameterBatch, resolve_name, parameter_info, resolve_params
+from .parameters import ParameterBatch, resolve_name, parameter_info
 from .steady_state import default_flows, resolve_flow
 from .units import to_si
 

@@ -7,10 +7,14 @@ import json
 import math
 import os
 import sys
-from typing import Iterable
+from typing import TYPE_CHECKING, Iterable
 
-from ..errors import ReliefValveError, ParameterError, OutputError
+from ..errors import ReliefValveError
 from ..units import to_si
+
+if TYPE_CHECKING:                      # annotations only: not imported when the parser is built
+    import numpy as np
+    from ..parameters import ValveParameters
 
 # numpy, the parameter set and the writers are imported inside the functions that use them:
 # building the parser (``reliefvalve --help``) imports none of them.

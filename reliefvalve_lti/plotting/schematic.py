@@ -33,7 +33,7 @@ def _spring(ax, p0, p1, n=7, width=0.35, **kw):
     p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
     d = p1 - p0
     L = np.hypot(*d)
-    u, v = d / L, np.array([-d[1], d[0]]) / L
+    v = np.array([-d[1], d[0]]) / L
     t = np.linspace(0, 1, 2 * n + 1)
     off = np.zeros_like(t)
     off[1:-1:2], off[2:-1:2] = width / 2, -width / 2

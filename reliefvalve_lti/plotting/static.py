@@ -1,8 +1,6 @@
 """Static pressure-flow characteristic."""
 from __future__ import annotations
 
-import numpy as np
-
 from ..units import to_lpm, to_mpa
 from ._util import axes
 
