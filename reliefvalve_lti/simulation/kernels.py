@@ -367,7 +367,7 @@ def _line_scaled(c, sc, nv, nl, lA, lB, lC, jl, jb, jr, b1, c2):
         jr[k] = eva * c2[k] / sc[0]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def _fu(c, model, u, sc, q, sy, sx, fu, Ju, zt, ft, Jt, want_jac, n, nl, lD, jl, jb, b1, c2):
     """Scaled right-hand side: ``u = z / sc``; ``fu = f(sc u) / sc``, ``Ju = D^-1 J D``.
 
@@ -739,46 +739,53 @@ def _rodas_core(c, model, z0, seat0, knots_t, knots_q, t_out, rtol, atol, sc, h_
                 for i in range(n):
                     k1[i] = f0[i] + h * D1 * fx[i]
                 _solve(E, piv, k1, nv, nl, jr, Linv, gl, wl)
-                # stage 2
-                for i in range(n):
-                    ui[i] = u[i] + A21 * k1[i]
-                _fu(c, model, ui, sc, qa + dq * (t + CC2 * h - ta), sy, sx, fi, dummy, zt, ft, Jt, False, n, nl, lD, jl,
-                    jb, b1, c2)
-                for i in range(n):
-                    k2[i] = fi[i] + (C21 / h) * k1[i] + h * D2 * fx[i]
-                _solve(E, piv, k2, nv, nl, jr, Linv, gl, wl)
-                # stage 3
-                for i in range(n):
-                    ui[i] = u[i] + A31 * k1[i] + A32 * k2[i]
-                _fu(c, model, ui, sc, qa + dq * (t + CC3 * h - ta), sy, sx, fi, dummy, zt, ft, Jt, False, n, nl, lD, jl,
-                    jb, b1, c2)
-                for i in range(n):
-                    k3[i] = fi[i] + (C31 * k1[i] + C32 * k2[i]) / h + h * D3 * fx[i]
-                _solve(E, piv, k3, nv, nl, jr, Linv, gl, wl)
-                # stage 4
-                for i in range(n):
-                    ui[i] = u[i] + A41 * k1[i] + A42 * k2[i] + A43 * k3[i]
-                _fu(c, model, ui, sc, qa + dq * (t + CC4 * h - ta), sy, sx, fi, dummy, zt, ft, Jt, False, n, nl, lD, jl,
-                    jb, b1, c2)
-                for i in range(n):
-                    k4[i] = fi[i] + (C41 * k1[i] + C42 * k2[i] + C43 * k3[i]) / h + h * D4 * fx[i]
-                _solve(E, piv, k4, nv, nl, jr, Linv, gl, wl)
-                # stage 5 (at t + h)
-                for i in range(n):
-                    ui[i] = u[i] + A51 * k1[i] + A52 * k2[i] + A53 * k3[i] + A54 * k4[i]
-                _fu(c, model, ui, sc, qa + dq * (t + h - ta), sy, sx, fi, dummy, zt, ft, Jt, False, n, nl, lD, jl,
-                    jb, b1, c2)
-                for i in range(n):
-                    k5[i] = fi[i] + (C51 * k1[i] + C52 * k2[i] + C53 * k3[i] + C54 * k4[i]) / h
-                _solve(E, piv, k5, nv, nl, jr, Linv, gl, wl)
-                # stage 6: embedded solution ui + k5, then the final correction k6
-                for i in range(n):
-                    ui[i] = ui[i] + k5[i]
-                _fu(c, model, ui, sc, qa + dq * (t + h - ta), sy, sx, fi, dummy, zt, ft, Jt, False, n, nl, lD, jl,
-                    jb, b1, c2)
-                for i in range(n):
-                    k6[i] = fi[i] + (C61 * k1[i] + C62 * k2[i] + C63 * k3[i] + C64 * k4[i] + C65 * k5[i]) / h
-                _solve(E, piv, k6, nv, nl, jr, Linv, gl, wl)
+                # stages 2-6: one right-hand side and one solve each, written once (a single call
+                # site of each, so that _fu can be inlined without six copies of it)
+                for st in range(2, 7):
+                    if st == 2:
+                        for i in range(n):
+                            ui[i] = u[i] + A21 * k1[i]
+                        ts = t + CC2 * h
+                    elif st == 3:
+                        for i in range(n):
+                            ui[i] = u[i] + A31 * k1[i] + A32 * k2[i]
+                        ts = t + CC3 * h
+                    elif st == 4:
+                        for i in range(n):
+                            ui[i] = u[i] + A41 * k1[i] + A42 * k2[i] + A43 * k3[i]
+                        ts = t + CC4 * h
+                    elif st == 5:              # at t + h
+                        for i in range(n):
+                            ui[i] = u[i] + A51 * k1[i] + A52 * k2[i] + A53 * k3[i] + A54 * k4[i]
+                        ts = t + h
+                    else:                      # the embedded solution ui + k5, then the final correction k6
+                        for i in range(n):
+                            ui[i] = ui[i] + k5[i]
+                        ts = t + h
+                    _fu(c, model, ui, sc, qa + dq * (ts - ta), sy, sx, fi, dummy, zt, ft, Jt, False, n, nl, lD,
+                        jl, jb, b1, c2)
+                    if st == 2:
+                        for i in range(n):
+                            k2[i] = fi[i] + (C21 / h) * k1[i] + h * D2 * fx[i]
+                        ks = k2
+                    elif st == 3:
+                        for i in range(n):
+                            k3[i] = fi[i] + (C31 * k1[i] + C32 * k2[i]) / h + h * D3 * fx[i]
+                        ks = k3
+                    elif st == 4:
+                        for i in range(n):
+                            k4[i] = fi[i] + (C41 * k1[i] + C42 * k2[i] + C43 * k3[i]) / h + h * D4 * fx[i]
+                        ks = k4
+                    elif st == 5:
+                        for i in range(n):
+                            k5[i] = fi[i] + (C51 * k1[i] + C52 * k2[i] + C53 * k3[i] + C54 * k4[i]) / h
+                        ks = k5
+                    else:
+                        for i in range(n):
+                            k6[i] = fi[i] + (C61 * k1[i] + C62 * k2[i] + C63 * k3[i] + C64 * k4[i]
+                                             + C65 * k5[i]) / h
+                        ks = k6
+                    _solve(E, piv, ks, nv, nl, jr, Linv, gl, wl)
                 stats[S_FEV] += 5
                 err = 0.0
                 if nl == 0:
