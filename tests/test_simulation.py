@@ -416,13 +416,13 @@ def test_kernels_cached_reads_numbas_cache_index(tmp_path, monkeypatch):
 
 
 def test_warm_up_warns_once_before_a_compile(monkeypatch):
-    """A cold cache (faked: the real compile takes ~40 s) gives one CompilationWarning naming the time;
+    """A cold cache (faked: the real compile takes ~50 s) gives one CompilationWarning naming the time;
     the next call (kernel loaded) and a warm cache give none."""
     import warnings
     from reliefvalve_lti.simulation import solvers
     monkeypatch.setattr(solvers, "_WARM", set())
     monkeypatch.setattr(solvers, "kernels_cached", lambda kind="rodas4", dispatchers=None: False)
-    with pytest.warns(sim.CompilationWarning, match=r"compiling the simulator once \(about 40 s on 2 idle cores"):
+    with pytest.warns(sim.CompilationWarning, match=r"compiling the simulator once \(about 50 s on 2 idle cores"):
         solvers.warm_up("rodas4")
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -432,4 +432,4 @@ def test_warm_up_warns_once_before_a_compile(monkeypatch):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         solvers.warm_up("rodas4")
-    assert sim.COMPILE_SECONDS == {"rodas4": 40.0, "fixed-rk": 5.0}
+    assert sim.COMPILE_SECONDS == {"rodas4": 50.0, "fixed-rk": 5.0}

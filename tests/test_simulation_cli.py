@@ -96,7 +96,7 @@ def test_png_bad_target_exit_2_one_line(tmp_path, capsys, where, match):
 
 
 def test_first_compile_is_announced_once_on_stderr(capsys, monkeypatch):
-    """With a cold numba cache (faked, the real compile takes ~40 s) the first `simulate step` prints one
+    """With a cold numba cache (faked, the real compile takes ~50 s) the first `simulate step` prints one
     warning line on stderr before compiling; the kernels are then loaded: no second message."""
     from reliefvalve_lti.simulation import solvers
     monkeypatch.setattr(solvers, "_WARM", set())
@@ -104,7 +104,7 @@ def test_first_compile_is_announced_once_on_stderr(capsys, monkeypatch):
     monkeypatch.setattr(solvers, "kernels_cached", lambda kind="rodas4", dispatchers=None: cold["v"])
     assert main(["simulate", "step", "--dt-out", "1ms"]) == 0
     err = capsys.readouterr().err
-    assert err.splitlines() == ["reliefvalve: warning: compiling the simulator once (about 40 s on 2 idle cores, "
+    assert err.splitlines() == ["reliefvalve: warning: compiling the simulator once (about 50 s on 2 idle cores, "
                                 "longer on a busy machine); later runs load it from the cache"]
     assert main(["simulate", "step", "--dt-out", "1ms"]) == 0
     assert capsys.readouterr().err == ""

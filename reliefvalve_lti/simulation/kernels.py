@@ -3,7 +3,7 @@
 Nothing here is public API: :mod:`reliefvalve_lti.simulation.solvers` packs the
 parameters, calls these kernels and turns their raw arrays into result objects.  The kernels
 are compiled on first use and cached on disk (``cache=True``), so the compile cost
-(about 40 s on 2 idle cores, announced once by a CompilationWarning) is paid once per installation.
+(about 50 s on 2 idle cores, announced once by a CompilationWarning) is paid once per installation.
 
 Contents
 --------
@@ -298,7 +298,7 @@ def _force_x(c, model, z):
     return c[I_A2] * pc - c[I_K2] * (x + c[I_X0]) - c[I_KG] * xe * pc
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def _lu(a, piv, n):
     """In-place LU factorisation with partial pivoting; returns False if singular."""
     for k in range(n):
@@ -326,7 +326,7 @@ def _lu(a, piv, n):
     return True
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def _lu_solve(a, piv, b, n):
     for k in range(n):
         p = piv[k]

@@ -28,8 +28,8 @@ implicit:
     the seat events.  Batches run in parallel over the cores (``numba.prange``).
     Why numba: the right-hand side is ~60 flops, so a Python-level solver spends
     >99 % of its time in interpreter overhead; compiling the whole integrator
-    removes it (see ``bench/bench_simulation.py``).  The compile takes about 40 s
-    once (measured 38 s on a 2-core machine; the fixed-step kernel 5 s more) and is
+    removes it (see ``bench/bench_simulation.py``).  The compile takes about 50 s
+    once (measured 48 s on a 2-core machine; the fixed-step kernel 2-5 s more) and is
     cached on disk; :func:`warm_up` warns (:class:`CompilationWarning`) before a compile,
     never when the kernels load from the cache.
 ``method="LSODA" | "Radau" | "BDF"``
@@ -216,10 +216,10 @@ def check_solver_args(method, rtol, atol, dt_out):
 # -------------------------------------------------------------------------------------------
 _WARM = set()
 
-COMPILE_SECONDS = {"rodas4": 40.0, "fixed-rk": 5.0}
-"""About how long the first compile of each kernel family takes [s] (measured on an idle 2-core
-machine: 38 s for RODAS4 and its batch and metrics kernels, 4.6 s for the fixed-step RK; 73 s
-for RODAS4 on the same machine under load); loading them from numba's cache takes about 1 s."""
+COMPILE_SECONDS = {"rodas4": 50.0, "fixed-rk": 5.0}
+"""About how long the first compile of each kernel family takes [s] (measured on a 2-core
+machine: 48 s for RODAS4 and its batch and metrics kernels, 2.3-4.6 s for the fixed-step RK;
+longer under load); loading them from numba's cache takes about 1 s."""
 
 _KERNELS = {"rodas4": ("metrics_many", "metrics_kernel", "integrate_rodas", "integrate_many_metrics",
                        "integrate_many"),
