@@ -174,6 +174,52 @@ def test_nonlinear_map_equals_direct_simulation(nl_map):
         assert nl_map.reach_time[i, j] == pytest.approx(res.metrics["reach_time"][0], rel=1e-12)
 
 
+def test_nonlinear_plot_crosses_the_chattering_points_and_keeps_every_legend_entry(nl_map):
+    """A cross at each point whose chatter flag is set (the flags of the map, and a pattern set
+    here), none without flags; with a failed point and the linear boundary overlaid, the legend
+    of the nonlinear panel lists all three."""
+    import dataclasses
+    import matplotlib.pyplot as plt
+    from reliefvalve_lti.plotting.design import plot_nonlinear_map, plot_stability_maps
+    assert nl_map.chatter is not None and nl_map.chatter.shape == nl_map.ripple.shape
+    drawn = plot_nonlinear_map(nl_map)
+    assert (drawn["chatter"] is None) == (not nl_map.chatter.any())
+    pattern = np.array([[True, False, True], [False, False, True]])
+    ripple = nl_map.ripple.copy()
+    ripple[1, 0] = np.nan                                      # a failed run: no cross there
+    m = dataclasses.replace(nl_map, chatter=pattern | np.array([[False] * 3, [True, False, False]]),
+                            ripple=ripple, ok=np.isfinite(ripple))
+    drawn = plot_nonlinear_map(m)
+    xs, ys = drawn["chatter"].get_data()
+    assert len(xs) == 3
+    np.testing.assert_allclose(sorted(xs), sorted(nl_map.x_values[[0, 2, 2]] * 1e3))      # d_r2 [mm]
+    np.testing.assert_allclose(sorted(ys), sorted(nl_map.y_values[[0, 0, 1]] * 1e6))      # V_A [mL]
+    lin = linear_stability_map(ValveParameters(), x=("d_r2", nl_map.x_values), y=("V_A", nl_map.y_values),
+                               executor="serial")
+    axes, _ = plot_stability_maps(lin, m)
+    labels = [t.get_text() for t in axes[1].get_legend().get_texts()]
+    assert labels == ["no result", "a poppet chatters", "linear stability boundary"]
+    assert plot_nonlinear_map(dataclasses.replace(m, chatter=None))["chatter"] is None
+    plt.close("all")
+
+
+def test_panel_titles_of_a_valve_far_from_table3_are_wrapped(nl_map):
+    """The case of a valve with many changed parameters is wrapped between its items at 70
+    characters a line, so that the title stays within its panel (one line was cut off)."""
+    import dataclasses
+    import matplotlib.pyplot as plt
+    from reliefvalve_lti.plotting.design import plot_nonlinear_map
+    far = ValveParameters().replace(k_1=2.0e4, k_2=3.0e4, m_1=0.05, m_2=0.01, d_1=7e-3, d_2=1.5e-3)
+    m = dataclasses.replace(nl_map, params=far)
+    fig, ax = plt.subplots()
+    plot_nonlinear_map(m, ax=ax)
+    lines = ax.get_title().split("\n")
+    assert len(lines) >= 3 and max(len(line) for line in lines) <= 70, lines
+    assert all(line.endswith(",") for line in lines[:-2]), lines      # broken between items only
+    assert "k_2 = 30 N/mm" in ax.get_title()
+    plt.close("all")
+
+
 def test_nonlinear_plot_and_side_by_side(nl_map, tmp_path):
     lin = linear_stability_map(ValveParameters(), x=("d_r2", nl_map.x_values), y=("V_A", nl_map.y_values))
     from reliefvalve_lti.plotting.design import plot_stability_maps, save_stability_maps

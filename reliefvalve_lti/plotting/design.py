@@ -89,6 +89,24 @@ def _map_axes(ax, m):
     return xv, yv, xlog, ylog
 
 
+_PANEL_TITLE_WIDTH = 70
+"""Characters per line of a map panel's title: a longer case (a valve far from Table 3, a line)
+is wrapped so that it stays within its panel."""
+
+
+def _panel_title(head: str, m) -> str:
+    """``head: <the map's case>``, wrapped between its comma-separated items at
+    :data:`_PANEL_TITLE_WIDTH` characters a line."""
+    lines = [""]
+    for item in f"{head}: {_map_case(m)}".split(", "):
+        if lines[-1] and len(lines[-1]) + 2 + len(item) > _PANEL_TITLE_WIDTH:
+            lines[-1] += ","
+            lines.append(item)
+        else:
+            lines[-1] += (", " if lines[-1] else "") + item
+    return "\n".join(lines)
+
+
 def _map_case(m) -> str:
     """The case line of a map: variant, flow (unless an axis is the flow), what else differs from Table 3."""
     axes_names = (m.x_name, m.y_name)
@@ -160,16 +178,18 @@ def plot_linear_map(m, ax=None, quantity: str = "min_damping", boundary: bool = 
     cb = fig.colorbar(mesh, ax=ax, label=clabel) if colorbar else None
     if handles:
         ax.legend(handles=handles, loc="lower right", fontsize=7, framealpha=0.85)
-    ax.set_title(f"linear view: {_map_case(m)}", fontsize=10)
+    ax.set_title(_panel_title("linear view", m), fontsize=10)
     return {"mesh": mesh, "boundary": cs, "colorbar": cb}
 
 
 def plot_nonlinear_map(m, ax=None, colorbar: bool = True, floor: float = 1e3):
     """Colour map of the sustained ripple of a
     :class:`~reliefvalve_lti.stability_map.NonlinearStabilityMap` [MPa], log colours
-    (values below ``floor`` Pa are shown at the floor).
+    (values below ``floor`` [Pa] are shown at the floor); the points where a poppet chatters
+    (the map's ``chatter`` flags: repeated seat impacts while ``p_s`` oscillates) are crossed.
 
-    Returns ``{"mesh": QuadMesh, "colorbar": Colorbar or None}``."""
+    Returns ``{"mesh": QuadMesh, "colorbar": Colorbar or None, "chatter": Line2D or None (the
+    crosses), "handles": the legend entries}``."""
     fig, ax = _axes(ax, figsize=(6.4, 4.8))
     xv, yv, xlog, ylog = _map_axes(ax, m)
     r = np.asarray(m.ripple, dtype=float) / 1e6
@@ -185,11 +205,23 @@ def plot_nonlinear_map(m, ax=None, colorbar: bool = True, floor: float = 1e3):
         ax.pcolormesh(_edges(xv, xlog), _edges(yv, ylog), np.where(failed, 1.0, np.nan), cmap="Greys",
                       vmin=0, vmax=2.5, shading="flat")
         handles.append(Patch(facecolor="0.75", label="no result"))
+    crosses = None
+    chatter = None if m.chatter is None else np.asarray(m.chatter, dtype=bool) & ~failed
+    if chatter is not None and chatter.any():
+        from matplotlib import patheffects
+        jj, ii = np.nonzero(chatter)
+        limits = ax.get_xlim(), ax.get_ylim()
+        crosses, = ax.plot(np.asarray(xv)[ii], np.asarray(yv)[jj], ls="none", marker="x", ms=5, mew=1.3,
+                           color="w", path_effects=[patheffects.withStroke(linewidth=2.6, foreground="k")],
+                           label="a poppet chatters")
+        ax.set_xlim(limits[0])
+        ax.set_ylim(limits[1])
+        handles.append(crosses)
     if handles:
-        ax.legend(handles=handles, loc="lower right", fontsize=7)
-    ax.set_title(f"nonlinear view: {_map_case(m)}\n(ripple < {floor / 1e3:g} kPa drawn at {floor / 1e3:g} kPa)",
+        ax.legend(handles=handles, loc="best", fontsize=7)      # placed clear of the crosses
+    ax.set_title(_panel_title("nonlinear view", m) + f"\n(ripple < {floor / 1e3:g} kPa drawn at {floor / 1e3:g} kPa)",
                  fontsize=10)
-    return {"mesh": mesh, "colorbar": cb}
+    return {"mesh": mesh, "colorbar": cb, "chatter": crosses, "handles": handles}
 
 
 def plot_stability_maps(linear, nonlinear=None, ax=None, overlay_boundary: bool = True):
@@ -210,8 +242,9 @@ def plot_stability_maps(linear, nonlinear=None, ax=None, overlay_boundary: bool 
                 xv, _ = display(linear.x_name, linear.x_values, linear.x_unit)
                 yv, _ = display(linear.y_name, linear.y_values, linear.y_unit)
                 axes[1].contour(xv, yv, mr, levels=[0.0], colors="c", linewidths=1.4, linestyles="--")
-                axes[1].legend(handles=[plt.Line2D([], [], color="c", ls="--", label="linear stability boundary")],
-                               loc="lower right", fontsize=7)
+                axes[1].legend(handles=drawn[1]["handles"]      # the nonlinear panel's entries stay
+                               + [plt.Line2D([], [], color="c", ls="--", label="linear stability boundary")],
+                               loc="best", fontsize=7)
     return axes, drawn
 
 

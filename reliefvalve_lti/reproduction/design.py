@@ -190,7 +190,8 @@ def build(ctx) -> Section:
     ctx.cache["design_maps"] = (lm, nm)
     from ..plotting.design import plot_stability_maps
     axes, _ = plot_stability_maps(lm, nm)
-    axes[0].figure.suptitle(f"Stability over d_r2 x V_A at {to_lpm(rated):.3g} L/min (Table 3 otherwise)", fontsize=11)
+    other = "Table 3 otherwise" if ctx.is_table3 else "this valve otherwise"
+    axes[0].figure.suptitle(f"Stability over d_r2 x V_A at {to_lpm(rated):.3g} L/min ({other})", fontsize=11)
     ctx.save_figure(axes[0].figure, "stability_map_dr2_VA.png")
     lin_at_nl = linear_stability_map(p, x=("d_r2", nm.x_values), y=("V_A", nm.y_values), flow=rated)
     agree = np.mean(lin_at_nl.stable == (nm.ripple < RIPPLE_OSCILLATING))
@@ -217,7 +218,14 @@ def build(ctx) -> Section:
     body += [line,
              f"* The nonlinear view agrees with the linear one at {100 * agree:.1f} % of its points (a ripple above "
              f"{RIPPLE_OSCILLATING / 1e3:g} kPa at the end of the run where the linear model is unstable, below it "
-             f"where it is stable); the largest ripple is {_ripple(np.nanmax(nm.ripple))} MPa.", ""]
+             f"where it is stable); the largest ripple is {_ripple(np.nanmax(nm.ripple))} MPa."]
+    if nm.chatter is not None:
+        n_ch, n_osc = int(np.sum(nm.chatter & nm.ok)), int(np.sum(nm.ok & (nm.ripple >= RIPPLE_OSCILLATING)))
+        from ..simulation.metrics import CHATTER_IMPACTS, WINDOW
+        body.append(f"* A poppet chatters (crossed in the figure: it hits its seat {CHATTER_IMPACTS} or more times in "
+                    f"the last {WINDOW * 1e3:g} ms while p_s oscillates) at {n_ch} of the {int(np.sum(nm.ok))} "
+                    f"points; {n_osc} points oscillate.")
+    body.append("")
 
     # -- uncertainty ------------------------------------------------------------------------------
     un = uncertainty_study(p, d_r2=UNCERTAINTY_CANDIDATES, samples=UNCERTAINTY_SAMPLES, seed=UNCERTAINTY_SEED,
