@@ -272,8 +272,8 @@ def _report_settings():
         gc.set_threshold(*before)
 
 
-_BLAS_LIMIT = None
-"""In a worker: the threadpoolctl limiter that keeps its BLAS single-threaded."""
+_WORKER_SETTINGS = None
+"""In a worker: :func:`_report_settings`, entered for the worker's life."""
 
 
 def _worker_init():
@@ -286,10 +286,9 @@ def _worker_init():
     woke OpenBLAS's threads left them spinning for a while on a core the other worker needs
     (about 2 % of the report's CPU time)."""
     import signal
-    global _BLAS_LIMIT
-    gc.set_threshold(*GC_THRESHOLD)           # also with the spawn start method
-    from threadpoolctl import threadpool_limits
-    _BLAS_LIMIT = threadpool_limits(1, user_api="blas")
+    global _WORKER_SETTINGS
+    _WORKER_SETTINGS = _report_settings()     # also with the spawn start method
+    _WORKER_SETTINGS.__enter__()
 
     def handler(signum, frame):
         if _IN_TASK:
