@@ -145,6 +145,21 @@ def test_linear_plot_draws_the_map_data(map_va):
     plt.close("all")
 
 
+def test_linear_axis_of_a_volume_starts_at_zero_not_below():
+    """Cells extend half a step beyond the end values; a volume from 1 mL in steps of 300 mL would put
+    the first cell's lower edge at -149 mL: clipped at 0 (no negative V_A on the axis)."""
+    va = np.linspace(1e-6, 3e-3, 11)
+    m = linear_stability_map(ValveParameters(), x=("d_r2", D_R2[2:]), y=("V_A", va), executor="serial")
+    ax = m.plot()["mesh"].axes
+    lo, hi = ax.get_ylim()
+    assert lo == 0.0                                            # mL; the first cell is [0, 150] mL
+    assert hi == pytest.approx(3000 + 150 - 0.05)               # the last edge half a step beyond 3000 mL
+    x_lo, _ = ax.get_xlim()
+    assert x_lo == pytest.approx(0.5 - 0.15)                     # d_r2 from 0.5 mm in 0.3 mm steps: not clipped
+    import matplotlib.pyplot as plt
+    plt.close("all")
+
+
 # -- nonlinear view --------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def nl_map():

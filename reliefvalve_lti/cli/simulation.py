@@ -192,12 +192,6 @@ def _final_pump(res):
 
 def _draw(res, path):
     """Draw ``res`` (its ``.plot()``) into ``path`` as a PNG, atomically."""
-    from ..export import atomic_path
-    from ..plotting import close_figure
+    from ..plotting._util import write_image
     lines = res.plot()
-    fig = next(iter(lines.values())).figure
-    try:
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, dpi=110, format="png")
-    finally:
-        close_figure(fig)
+    write_image(next(iter(lines.values())).figure, path)

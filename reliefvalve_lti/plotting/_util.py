@@ -22,10 +22,11 @@ def write_image(fig, path, *, dpi=110):
     An unwritable path raises :class:`~reliefvalve_lti.errors.OutputError` naming ``--png``."""
     import os
     from ..export import atomic_path
+    from . import save_figure
     path = os.fspath(path)
     try:
         with atomic_path(path) as tmp:
-            fig.savefig(tmp, dpi=dpi, format=(os.path.splitext(path)[1].lstrip(".") or "png"))
+            save_figure(fig, tmp, dpi=dpi, format=(os.path.splitext(path)[1].lstrip(".") or "png"))
     except OSError as exc:
         from ..errors import OutputError
         raise OutputError(f"--png: {path!r} cannot be written: {exc.strerror or exc}") from None

@@ -65,6 +65,8 @@ def _geometric(v):
 
 
 def _edges(v, log):
+    """Cell edges around the map values ``v``: midway between neighbours (geometrically with ``log``),
+    the outer ones half a step beyond the ends; on a linear axis of positive values clipped at zero."""
     v = np.asarray(v, dtype=float)
     if v.size == 1:
         return np.array([v[0] * 0.95, v[0] * 1.05])
@@ -73,7 +75,10 @@ def _edges(v, log):
         mid = 0.5 * (lv[1:] + lv[:-1])
         return np.exp(np.concatenate([[lv[0] - (mid[0] - lv[0])], mid, [lv[-1] + (lv[-1] - mid[-1])]]))
     mid = 0.5 * (v[1:] + v[:-1])
-    return np.concatenate([[v[0] - (mid[0] - v[0])], mid, [v[-1] + (v[-1] - mid[-1])]])
+    edges = np.concatenate([[v[0] - (mid[0] - v[0])], mid, [v[-1] + (v[-1] - mid[-1])]])
+    if np.all(v > 0):       # a positive quantity (a volume, a diameter, a flow): no cell reaches below zero
+        edges = np.maximum(edges, 0.0)
+    return edges
 
 
 def _map_axes(ax, m):
