@@ -128,6 +128,8 @@ def build(ctx) -> Section:
     i08 = int(np.argmin(np.abs(MAP_DR2 - 0.8e-3)))
     plot_damping_vs_length(MAP_LENGTHS, z_o[i08], ax=axes[1], label=f"original, d_r2 = {to_mm(MAP_DR2[i08]):.2g} mm",
                            color="C0")
+    axes[1].set_title(f"least damping against the line length, {to_lpm(flow):.4g} L/min", fontsize=10)
+    fig.get_layout_engine().set(wspace=0.08)     # the map's colour-bar label clear of the right panel's axis label
     ctx.save_figure(fig, "circuit_stability_map.png")
     stable_o = z_o > 0
     helps = np.any(stable_o, axis=0) & ~(z_c > 0)
