@@ -180,7 +180,25 @@ def to_si(name: str, value, unit: str) -> float:
             f"expected a unit convertible to {unit}")
     if math.isnan(num) or math.isinf(num):
         return num
-    return float(reg.Quantity(num, q_unit).to(target).magnitude)
+    if reg.Quantity(0.0, q_unit).to(target).magnitude != 0.0:     # an offset unit (degC): pint's conversion
+        return float(reg.Quantity(num, q_unit).to(target).magnitude)
+    return _scaled(m.group("num"), reg.Quantity(1.0, q_unit).to(target).magnitude)
+
+
+def _scaled(num_text: str, factor: float) -> float:
+    """``num_text`` (a decimal number) times the unit factor ``factor``, correctly rounded.
+
+    pint's factors carry rounding (1 mL is 1.0000000000000002e-06 m^3, one litre being
+    ``(0.1 m)**3``), so ``"1500 mL"`` times the factor would miss ``0.0015`` by one unit in the last
+    place and a file spelling Table 3's values in its own units would not be Table 3.  A factor
+    within two units in the last place of a short fraction (denominator up to 1e10: 1/1000000 for
+    mL, 1/60000 for L/min) is taken as that fraction, and the product of the exact decimal and
+    the factor is rounded once."""
+    from fractions import Fraction
+    exact = Fraction(factor).limit_denominator(10 ** 10)
+    if abs(float(exact) - factor) > 2 * math.ulp(factor):        # no short fraction: the factor as it is
+        exact = Fraction(factor)
+    return float(Fraction(num_text) * exact)
 
 
 def format_quantity(value: float, unit: str, display_unit: str | None = None, digits: int = 6) -> str:

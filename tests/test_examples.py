@@ -31,10 +31,10 @@ def test_choose_orifice_script_exits_1_when_no_size_meets(capsys):
 
 
 def test_table3_file_is_table3():
+    """The example file spells Table 3 in mL, mm^2, um, L/min: read back, it is Table 3 exactly (a report
+    from it says 'exactly Table 3', not that V_A = 0.0015 differs from 0.0015)."""
     p = ValveParameters.from_toml(os.path.join(EX, "table3.toml"))
-    base = ValveParameters()
-    for name, (a, b) in p.differences(base).items():
-        assert a == pytest.approx(b, rel=1e-12), name
+    assert p.differences() == {} and p == ValveParameters()
 
 
 def test_small_orifice_file(capsys):

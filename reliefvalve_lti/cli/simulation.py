@@ -192,6 +192,6 @@ def _final_pump(res):
 
 def _draw(res, path):
     """Draw ``res`` (its ``.plot()``) into ``path`` as a PNG, atomically."""
-    from ..plotting._util import write_image
+    from ..plotting import write_image
     lines = res.plot()
     write_image(next(iter(lines.values())).figure, path)

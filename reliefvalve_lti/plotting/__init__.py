@@ -6,7 +6,7 @@ draws the result objects it is given and reads their units and labels from them.
 pyplot is imported only when something is drawn.
 """
 
-__all__ = ["new_axes", "close_figure", "save_figure", "preload"]
+__all__ = ["new_axes", "close_figure", "save_figure", "write_image", "preload"]
 
 
 def new_axes(ax=None, figsize=(6.4, 4.4)):
@@ -56,24 +56,31 @@ def save_figure(fig, path, *, dpi=110, format=None):
     format : str, optional
         File format (default: from the extension of ``path``).
     """
-    import os
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    fmt = (format or os.path.splitext(os.fspath(path))[1].lstrip(".") or "png").lower()
-    engine = fig.get_layout_engine()
-    if engine is not None and fig.axes and fmt == "png" and isinstance(fig.canvas, FigureCanvasAgg):
-        # the layout measures text in pixels: run it on the renderer savefig draws with (same dpi)
-        shown = fig.dpi
-        fig.set_dpi(dpi)
-        try:
-            engine.execute(fig)
-        finally:
-            fig.set_dpi(shown)
-        fig.set_layout_engine(None)      # laid out: savefig then draws once
-        if fig.get_layout_engine() is not None:   # rcParams ask for an engine by default: keep the positions
-            fig.set_layout_engine("none")
-    fig.savefig(path, dpi=dpi, format=format)
-    return path
+    from ._util import save_figure as _save
+    return _save(fig, path, dpi=dpi, format=format)
 
+
+def write_image(fig, path, *, dpi=110):
+    """Save ``fig`` atomically to the image file ``path`` (:func:`save_figure`: one layout pass and
+    one draw), close it and return ``path``.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure; closed afterwards, also when the file cannot be written.
+    path : str or path-like
+        The file; its format from the extension (default PNG); it gets the permissions the
+        umask gives.
+    dpi : float
+        Resolution [dots per inch].
+
+    Raises
+    ------
+    OutputError
+        When ``path`` cannot be written (the message names ``--png``).
+    """
+    from ._util import write_image as _write
+    return _write(fig, path, dpi=dpi)
 
 def preload():
     """Import pyplot and the plotting modules now (e.g. once in a parent process before it forks

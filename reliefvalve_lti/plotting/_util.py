@@ -15,6 +15,27 @@ def close(fig):
     plt.close(fig)
 
 
+def save_figure(fig, path, *, dpi=110, format=None):
+    """:func:`reliefvalve_lti.plotting.save_figure`: one layout pass, then one draw."""
+    import os
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    fmt = (format or os.path.splitext(os.fspath(path))[1].lstrip(".") or "png").lower()
+    engine = fig.get_layout_engine()
+    if engine is not None and fig.axes and fmt == "png" and isinstance(fig.canvas, FigureCanvasAgg):
+        # the layout measures text in pixels: run it on the renderer savefig draws with (same dpi)
+        shown = fig.dpi
+        fig.set_dpi(dpi)
+        try:
+            engine.execute(fig)
+        finally:
+            fig.set_dpi(shown)
+        fig.set_layout_engine(None)      # laid out: savefig then draws once
+        if fig.get_layout_engine() is not None:   # rcParams ask for an engine by default: keep the positions
+            fig.set_layout_engine("none")
+    fig.savefig(path, dpi=dpi, format=format)
+    return path
+
+
 def write_image(fig, path, *, dpi=110):
     """Save ``fig`` to the image file ``path`` atomically (format from the extension, default PNG;
     the file gets the permissions the umask gives), close the figure and return ``path``.
@@ -22,7 +43,6 @@ def write_image(fig, path, *, dpi=110):
     An unwritable path raises :class:`~reliefvalve_lti.errors.OutputError` naming ``--png``."""
     import os
     from ..export import atomic_path
-    from . import save_figure
     path = os.fspath(path)
     try:
         with atomic_path(path) as tmp:
