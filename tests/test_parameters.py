@@ -70,18 +70,26 @@ def test_replace_with_units(table3):
         set(q.differences()) <= {"d_r2", "E", "V_A"}
 
 
-@pytest.mark.parametrize("text, si", [("1500 mL", 1.5e-3), ("1.5 L", 1.5e-3), ("1.5 l", 1.5e-3), ("1500 cm^3", 1.5e-3),
-                                      ("90 L/min", 1.5e-3), ("0.8 mm", 0.8e-3), ("11.8 mm^2", 11.8e-6),
-                                      ("160 bar", 16e6), ("45 mL", 45e-6), ("0.5 kg", 0.5), ("5 N/mm", 5e3)])
-def test_unit_strings_give_the_nearest_double_of_the_si_value(text, si):
-    """Table 3's values spelled in other units are Table 3 bit for bit: pint's own factors carry
-    rounding (1 mL -> 1.0000000000000002e-06 m^3, so 1500 mL times it is 0.0015000000000000002),
-    the conversion rounds the exact product once."""
+@pytest.mark.parametrize("text, unit, si", [
+    ("1500 mL", "m**3", 1.5e-3), ("1.5 L", "m**3", 1.5e-3), ("1.5 l", "m**3", 1.5e-3), ("1500 cm^3", "m**3", 1.5e-3),
+    ("45 mL", "m**3", 45e-6), ("90 L/min", "m**3/s", 1.5e-3), ("0.8 mm", "m", 0.8e-3), ("11.8 mm^2", "m**2", 11.8e-6),
+    ("160 bar", "Pa", 16e6), ("0.5 kg", "kg", 0.5), ("5 N/mm", "N/m", 5e3)])
+def test_unit_strings_give_the_nearest_double_of_the_si_value(text, unit, si):
+    """Table 3's values spelled in other units are Table 3 bit for bit: pint's own factors can carry
+    rounding (pint 0.25: 1 mL -> 1.0000000000000002e-06 m^3, so 1500 mL times it is
+    0.0015000000000000002); the conversion rounds the exact product once."""
     from reliefvalve_lti.units import to_si
-    unit = {"1500 mL": "m**3", "1.5 L": "m**3", "1.5 l": "m**3", "1500 cm^3": "m**3", "90 L/min": "m**3/s",
-            "0.8 mm": "m", "11.8 mm^2": "m**2", "160 bar": "Pa", "45 mL": "m**3", "0.5 kg": "kg", "5 N/mm": "N/m"}[text]
     assert to_si("x", text, unit) == si                     # exactly the double nearest the decimal value
 
+
+
+def test_units_without_a_short_factor_convert_as_pint_does():
+    """A factor that is no short fraction (psi) and an offset unit (degC) go through pint unchanged."""
+    import pint
+    from reliefvalve_lti.units import to_si
+    reg = pint.UnitRegistry(autoconvert_offset_to_baseunit=True)
+    assert to_si("x", "2000 psi", "Pa") == reg.Quantity(2000.0, "psi").to("Pa").magnitude
+    assert to_si("x", "20 degC", "K") == pytest.approx(293.15, rel=1e-15)
 
 def test_table3_in_its_own_units_is_table3(table3, tmp_path):
     f = tmp_path / "t3.toml"
@@ -90,8 +98,6 @@ def test_table3_in_its_own_units_is_table3(table3, tmp_path):
     assert table3.replace(V_A="1.5 L", d_r2="0.8 mm").differences() == {}
     f.write_text(table3.to_toml())                          # the file the toolkit writes, in display units
     assert ValveParameters.from_toml(f) == table3           # reads back bit for bit
-    import pint
-    assert pint.UnitRegistry().Quantity(1.0, "mL").to("m**3").magnitude == pytest.approx(1e-6, rel=1e-15)
 
 
 @pytest.mark.parametrize("change, match", [

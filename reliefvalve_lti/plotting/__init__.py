@@ -82,6 +82,7 @@ def write_image(fig, path, *, dpi=110):
     from ._util import write_image as _write
     return _write(fig, path, dpi=dpi)
 
+
 def preload():
     """Import pyplot and the plotting modules now (e.g. once in a parent process before it forks
     workers that draw, so that they do not import them each)."""
