@@ -254,3 +254,24 @@ def test_nonlinear_plot_and_side_by_side(nl_map, tmp_path):
     plt.close("all")
 
 
+
+
+def test_circuit_map_cells_are_centred_on_the_values():
+    """plot_circuit_map: along its log line-length axis the cell edges are the geometric midpoints
+    (0.3 m times r^(k - 1/2), r the ratio of the 4 lengths from 0.3 to 10 m), along a linear
+    d_r2 axis starting near zero none is below 0 mm; the requested contour levels inside the range are drawn."""
+    import matplotlib.pyplot as plt
+    from reliefvalve_lti.plotting.circuit import plot_circuit_map
+    lengths = np.geomspace(0.3, 10.0, 4)
+    d_r2 = np.linspace(0.05e-3, 2.0e-3, 5)                         # steps of 0.4875 mm: the first edge would be -0.19 mm
+    z = np.linspace(-0.02, 0.05, 20).reshape(5, 4)
+    ax = plot_circuit_map(lengths, d_r2, z, levels=[0.0, 0.03, 0.9])
+    mesh = ax.collections[0]
+    coords = mesh.get_coordinates()                                # (n_d + 1, n_L + 1, 2) cell corners
+    r = (10.0 / 0.3) ** (1 / 3)
+    np.testing.assert_allclose(coords[0, :, 0], 0.3 * r ** (np.arange(5) - 0.5), rtol=1e-12)
+    np.testing.assert_allclose(coords[:, 0, 1], [0.0, 0.29375, 0.78125, 1.26875, 1.75625, 2.24375], rtol=1e-12, atol=1e-15)
+    contours = [c for c in ax.collections[1:] if hasattr(c, "levels")]
+    assert len(contours) == 1 and list(contours[0].levels) == [0.0, 0.03]   # 0.9 is above the map's 0.05
+    plot_circuit_map(lengths[:1], d_r2, z[:, :1])                  # one line length: cells, no contour, no error
+    plt.close("all")

@@ -1,4 +1,5 @@
 """Small helpers shared by the plotting modules."""
+import numpy as np
 import matplotlib.pyplot as plt
 
 
@@ -8,6 +9,34 @@ def axes(ax=None, figsize=(6.4, 4.4)):
         fig, ax = plt.subplots(figsize=figsize, layout="constrained")
         return fig, ax
     return ax.figure, ax
+
+
+def is_geometric(v) -> bool:
+    """Whether ``v`` (three or more positive values) is a geometric progression and not an arithmetic one."""
+    v = np.asarray(v, dtype=float)
+    if v.size < 3 or np.any(v <= 0):
+        return False
+    r = v[1:] / v[:-1]
+    d = np.diff(v)
+    return np.allclose(r, r[0], rtol=1e-6) and not np.allclose(d, d[0], rtol=1e-6)
+
+
+def cell_edges(v, log):
+    """Cell edges around the map values ``v`` (for ``pcolormesh(..., shading="flat")``): midway
+    between neighbours (geometrically with ``log``), the outer ones half a step beyond the ends;
+    on a linear axis of positive values clipped at zero."""
+    v = np.asarray(v, dtype=float)
+    if v.size == 1:
+        return np.array([v[0] * 0.95, v[0] * 1.05])
+    if log:
+        lv = np.log(v)
+        mid = 0.5 * (lv[1:] + lv[:-1])
+        return np.exp(np.concatenate([[lv[0] - (mid[0] - lv[0])], mid, [lv[-1] + (lv[-1] - mid[-1])]]))
+    mid = 0.5 * (v[1:] + v[:-1])
+    edges = np.concatenate([[v[0] - (mid[0] - v[0])], mid, [v[-1] + (v[-1] - mid[-1])]])
+    if np.all(v > 0):       # a positive quantity (a volume, a diameter, a flow): no cell reaches below zero
+        edges = np.maximum(edges, 0.0)
+    return edges
 
 
 def close(fig):

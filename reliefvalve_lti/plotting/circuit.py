@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..units import to_mm, to_mpa
-from ._util import axes
+from ._util import axes, cell_edges, is_geometric
 
 __all__ = ["plot_minor_loop", "plot_ripple", "plot_circuit_map", "plot_damping_vs_length", "plot_circuit_steps"]
 
@@ -99,6 +99,13 @@ def plot_circuit_map(line_length, d_r2, least_damping, ax=None, *, title=None, l
         [m].
     least_damping : ndarray, shape (n_d, n_L)
         [-].
+    ax : Axes, optional
+        Draw here (default: a new figure).
+    title : str, optional
+        Title of the axes.
+    levels : sequence of float, optional
+        Damping ratios [-] drawn as contour lines (default ``(0.0,)``: the stability boundary);
+        a level outside the map's range is not drawn.
 
     Returns
     -------
@@ -106,10 +113,15 @@ def plot_circuit_map(line_length, d_r2, least_damping, ax=None, *, title=None, l
     """
     fig, ax = axes(ax)
     z = np.asarray(least_damping, dtype=float)
+    levels = sorted(float(v) for v in ((0.0,) if levels is None else levels))
     lim = max(float(np.nanmax(np.abs(z))), 1e-3)
-    cs = ax.pcolormesh(line_length, to_mm(np.asarray(d_r2)), z, cmap="RdBu", vmin=-lim, vmax=lim, shading="auto")
-    if np.nanmin(z) < 0 < np.nanmax(z):
-        ax.contour(line_length, to_mm(np.asarray(d_r2)), z, levels=[0.0], colors="k", linewidths=1.2)
+    d_mm = to_mm(np.asarray(d_r2, dtype=float))
+    # cells centred on the values: geometric edges along the log length axis, none below zero
+    cs = ax.pcolormesh(cell_edges(line_length, True), cell_edges(d_mm, is_geometric(d_mm)), z, cmap="RdBu",
+                       vmin=-lim, vmax=lim, shading="flat")
+    inside = [v for v in levels if np.nanmin(z) < v < np.nanmax(z)]
+    if min(z.shape) >= 2 and inside:      # a contour needs a 2 x 2 grid
+        ax.contour(line_length, d_mm, z, levels=inside, colors="k", linewidths=1.2)
     ax.set_xscale("log")
     ax.set_xlabel("line length [m]")
     ax.set_ylabel("d_r2 [mm]")

@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt
 from matplotlib.colors import TwoSlopeNorm, LogNorm
 from matplotlib.patches import Patch
 
-from ._util import axes as _axes
+from ._util import axes as _axes, cell_edges as _edges, is_geometric as _geometric
 from .titles import case_title
 from ..parameters import parameter_info
 from ..units import to_display, to_lpm, to_mm, to_mpa
@@ -53,32 +53,6 @@ def _tex(name):
         a, b = name.split("_", 1)
         return f"{a}_{{{b}}}"
     return name
-
-
-def _geometric(v):
-    v = np.asarray(v, dtype=float)
-    if v.size < 3 or np.any(v <= 0):
-        return False
-    r = v[1:] / v[:-1]
-    d = np.diff(v)
-    return np.allclose(r, r[0], rtol=1e-6) and not np.allclose(d, d[0], rtol=1e-6)
-
-
-def _edges(v, log):
-    """Cell edges around the map values ``v``: midway between neighbours (geometrically with ``log``),
-    the outer ones half a step beyond the ends; on a linear axis of positive values clipped at zero."""
-    v = np.asarray(v, dtype=float)
-    if v.size == 1:
-        return np.array([v[0] * 0.95, v[0] * 1.05])
-    if log:
-        lv = np.log(v)
-        mid = 0.5 * (lv[1:] + lv[:-1])
-        return np.exp(np.concatenate([[lv[0] - (mid[0] - lv[0])], mid, [lv[-1] + (lv[-1] - mid[-1])]]))
-    mid = 0.5 * (v[1:] + v[:-1])
-    edges = np.concatenate([[v[0] - (mid[0] - v[0])], mid, [v[-1] + (v[-1] - mid[-1])]])
-    if np.all(v > 0):       # a positive quantity (a volume, a diameter, a flow): no cell reaches below zero
-        edges = np.maximum(edges, 0.0)
-    return edges
 
 
 def _map_axes(ax, m):
