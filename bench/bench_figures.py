@@ -13,9 +13,13 @@ run with ``DIR`` first on ``PYTHONPATH``; then this checkout's serial path is ti
 ``--jobs 1``), so that the cuts of the work and the parallel sections show apart.  Every run's REPORT.md is checked to equal the
 first one's apart from its wall-clock timings, and its figures to have the same pixels.
 
+With ``--bound`` a third variant runs the same command with every figure built but neither laid
+out, drawn nor saved (the report's computations and the plot calls, as a lower bound of what
+drawing faster could give); its REPORT.md is checked against the others, it has no figures.
+
 Target (2 cores, warm): under 10 s.
 
-    python bench/bench_figures.py [--repeats 3] [--baseline DIR] [--only SECTION ...]
+    python bench/bench_figures.py [--repeats 3] [--baseline DIR] [--only SECTION ...] [--bound]
 """
 import argparse
 import os
@@ -30,6 +34,16 @@ import time
 
 TARGET = 10.0
 """Wall-clock target for the whole report on 2 cores, warm [s]."""
+
+_UNDRAWN = ("import sys, matplotlib.pyplot as plt, reliefvalve_lti.reproduction as r\n"
+            "def save(self, fig, name, dpi=110):\n"
+            "    plt.close(fig)\n"
+            "    self.written.append(name)\n"
+            "    return name\n"
+            "r.Context.save_figure = save\n"
+            "from reliefvalve_lti.cli import main\n"
+            "sys.exit(main(sys.argv[1:]))\n")
+"""``python -c`` program: the CLI with :meth:`Context.save_figure` closing each figure unsaved."""
 
 
 def _env(root):
@@ -68,10 +82,12 @@ def _pixels(folder):
     return {f: mpimg.imread(os.path.join(folder, f)) for f in sorted(os.listdir(folder)) if f.endswith(".png")}
 
 
-def _same_output(a, b):
+def _same_output(a, b, figures=True):
     """'' when folders ``a`` and ``b`` hold the same report (timings aside) and pixels, else what differs."""
     if _untimed(os.path.join(a, "REPORT.md")) != _untimed(os.path.join(b, "REPORT.md")):
         return "REPORT.md differs"
+    if not figures:
+        return ""
     pa, pb = _pixels(a), _pixels(b)
     if sorted(pa) != sorted(pb):
         return f"figures differ: {sorted(set(pa) ^ set(pb))}"
@@ -91,6 +107,8 @@ def main(argv=None):
     ap.add_argument("--jobs", type=int, default=None, help="--jobs of the timed variant (default: all cores)")
     ap.add_argument("--only", action="append", default=None, help="time only these sections")
     ap.add_argument("--no-warmup", action="store_true", help="skip the untimed first run of each variant")
+    ap.add_argument("--bound", action="store_true",
+                    help="also time this checkout with the figures built but not drawn or saved (a lower bound)")
     args = ap.parse_args(argv)
 
     here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -106,6 +124,9 @@ def main(argv=None):
     else:
         variants = [("baseline: --jobs 1 (serial)", cmd + ["--jobs", "1"], _env(here)),
                     ("this checkout" + (f", --jobs {args.jobs}" if args.jobs else ", all cores"), cmd + jobs, _env(here))]
+    if args.bound:
+        variants.append(("this checkout, figures not drawn (lower bound)",
+                         [sys.executable, "-c", _UNDRAWN] + cmd[3:] + jobs, _env(here)))
     ncores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     print(f"reliefvalve figures, warm, {ncores} cores; package: {here}")
     print(f"load average before: {_load()}")
@@ -124,7 +145,7 @@ def main(argv=None):
                 if first is None:
                     first = out
                 else:
-                    diff = _same_output(first, out)
+                    diff = _same_output(first, out, figures="not drawn" not in label)
                     if diff:
                         raise SystemExit(f"{label}: output differs from the first run: {diff}")
                     shutil.rmtree(out)
@@ -138,10 +159,15 @@ def main(argv=None):
         med[label] = statistics.median(w for w, _, _ in t)
         print(f"| {label} | {med[label]:.2f} | {statistics.median(c for _, c, _ in t):.2f} | "
               f"{', '.join(f'{w:.1f} ({ld:.1f})' for w, _, ld in t)} |")
-    base, new = med[variants[0][0]], med[variants[-1][0]]
-    extra = "".join(f"; baseline / {label}: {base / med[label]:.2f}" for label, *_ in variants[1:-1])
+    timed = [v for v in variants if "not drawn" not in v[0]]
+    base, new = med[timed[0][0]], med[timed[-1][0]]
+    extra = "".join(f"; baseline / {label}: {base / med[label]:.2f}" for label, *_ in timed[1:-1])
     print(f"\nratio baseline / this checkout (wall): {base / new:.2f}{extra}; target {TARGET:g} s on 2 cores: "
           f"{'met' if new < TARGET else 'not met'} ({new:.2f} s); every run's REPORT.md and figures identical.")
+    if args.bound:
+        low = med[variants[-1][0]]
+        print(f"without laying out, drawing and saving the figures: {low:.2f} s "
+              f"({'under' if low < TARGET else 'over'} the target by itself).")
     return 0
 
 
