@@ -152,8 +152,8 @@ def main(argv=None):
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     print(f"load average after:  {_load()}")
-    print(f"\n| variant | wall median [s] | CPU median [s] | runs: wall [s] (1-min load average at its start) |"
-          f"\n|---|---|---|---|")
+    print("\n| variant | wall median [s] | CPU median [s] | runs: wall [s] (1-min load average at its start) |"
+          "\n|---|---|---|---|")
     med = {}
     for label, t in times.items():
         med[label] = statistics.median(w for w, _, _ in t)
