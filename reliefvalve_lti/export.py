@@ -20,7 +20,12 @@ import numpy as np
 
 from .errors import OutputError
 
-__all__ = ["atomic_write_text", "atomic_write_bytes", "atomic_path", "csv_text", "write_csv"]
+__all__ = ["atomic_write_text", "atomic_write_bytes", "atomic_path", "staged_outputs", "json_safe", "csv_text", "write_csv"]
+
+_STAGED: list | None = None
+"""While :func:`staged_outputs` is active: the ``(temporary, target)`` pairs written so far."""
+_STAGED_PID: int | None = None
+"""The process that entered :func:`staged_outputs` (a forked worker renames its files at once)."""
 
 
 def _umask() -> int:
@@ -83,13 +88,63 @@ def atomic_path(path):
     try:
         yield tmp
         os.chmod(tmp, _target_mode(path))
-        os.replace(tmp, path)
+        if _STAGED is not None and _STAGED_PID == os.getpid():
+            _STAGED.append((tmp, path))          # renamed when the staged block ends without error
+        else:
+            os.replace(tmp, path)
     except BaseException:
         try:
             os.unlink(tmp)
         except OSError:
             pass
         raise
+
+
+@contextlib.contextmanager
+def staged_outputs():
+    """Context manager: the files written with :func:`atomic_path` inside it are renamed into place
+    together when the block ends without an error; after an error none is (their temporary
+    files are removed), so a command whose second output fails leaves not even its first.
+
+    Nested use joins the outer block.  Files written by other processes (forked workers) are
+    not staged.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> d = tempfile.mkdtemp()
+    >>> try:
+    ...     with staged_outputs():
+    ...         atomic_write_text(os.path.join(d, "a.csv"), "x\\n")
+    ...         raise OSError("the second output fails")
+    ... except OSError:
+    ...     pass
+    >>> os.listdir(d)
+    []
+    """
+    global _STAGED, _STAGED_PID
+    if _STAGED is not None and _STAGED_PID == os.getpid():
+        yield
+        return
+    _STAGED, _STAGED_PID = [], os.getpid()
+    staged = _STAGED
+    try:
+        yield
+    except BaseException:
+        _STAGED = _STAGED_PID = None
+        for tmp, _ in staged:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+        raise
+    _STAGED = _STAGED_PID = None
+    for k, (tmp, path) in enumerate(staged):
+        try:
+            os.replace(tmp, path)
+        except OSError as exc:
+            for rest, _ in staged[k:]:
+                with contextlib.suppress(OSError):
+                    os.unlink(rest)
+            raise OutputError(f"output {path!r} cannot be written: {exc.strerror or exc}") from None
 
 
 def atomic_write_text(path, text: str):
@@ -135,3 +190,31 @@ def write_csv(path, columns: Mapping[str, object]) -> str:
     if path is not None:
         atomic_write_text(path, text)
     return text
+
+
+def json_safe(obj):
+    """``obj`` with numpy scalars and arrays made plain Python and NaN/inf made None, so that
+    ``json.dumps(..., allow_nan=False)`` writes strict JSON (``null`` where a number is undefined);
+    a complex number becomes ``[real, imag]``.
+
+    Examples
+    --------
+    >>> json_safe({"t": np.float64("nan"), "n": np.int64(3), "z": np.array([1.0, np.inf])})
+    {'t': None, 'n': 3, 'z': [1.0, None]}
+    """
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return json_safe(obj.tolist())
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        f = float(obj)
+        return f if np.isfinite(f) else None
+    if isinstance(obj, (complex, np.complexfloating)):
+        return [json_safe(obj.real), json_safe(obj.imag)]
+    return obj

@@ -116,6 +116,10 @@ class HysteresisResult:
         Least damping ratio of the linear model at each value [-] (NaN where the main stage is seated).
     least_damped_frequency : ndarray, shape (n,)
         ``|p|`` of the least damped pole [rad/s].
+    slowest_rate : ndarray, shape (n,), optional
+        ``-max Re p`` of the linear model at each value: the decay rate of its slowest mode
+        [1/s] (negative where it grows); None: not computed (then :attr:`marginal` uses the
+        least damped pole alone).
     linear_boundaries : tuple of float
         Values where ``min_damping`` crosses 0 [SI unit of :attr:`unit`].
     threshold : float
@@ -155,6 +159,7 @@ class HysteresisResult:
     disturbance: float = DEFAULT_DISTURBANCE
     tol: float = 0.03
     wall_time: float = math.nan
+    slowest_rate: Any = None
 
     # -- derived ---------------------------------------------------------------------------
     @property
@@ -226,11 +231,21 @@ class HysteresisResult:
 
     @property
     def marginal(self) -> np.ndarray:
-        """Values too close to the linear boundary to tell a sustained oscillation from a slowly
-        decaying (or growing) one within the dwell (bool, shape (n,)): the least damped pole's
-        envelope ``exp(-zeta |p| t)`` changes by less than a factor of 2 over ``max_dwell``."""
+        """Values too close to the linear boundary, or with too slow a mode for the dwell, to tell
+        a sustained oscillation from a slowly decaying (or growing) transient within the dwell
+        (bool, shape (n,)): the least damped pole's envelope ``exp(-zeta |p| t)`` changes by
+        less than a factor of 2 over ``max_dwell``, or a slower mode than that one (e.g. the
+        pressure settling after the change of the flow from the previous value, a real pole) with
+        ``exp(-slowest_rate t)`` not falling by the factor ``1/threshold`` over ``max_dwell``:
+        its transient, which the trend of the window does not tell from a growth, could still
+        stand above the threshold."""
         rate = np.abs(self.min_damping * self.least_damped_frequency)
-        return np.isfinite(rate) & (rate * self.max_dwell < math.log(2.0))
+        near = np.isfinite(rate) & (rate * self.max_dwell < math.log(2.0))
+        if self.slowest_rate is None:
+            return near
+        slow = np.asarray(self.slowest_rate, dtype=float)
+        slower = np.isfinite(slow) & (slow > 0) & (slow < (1.0 - 1e-3) * rate)   # another, slower mode
+        return near | (slower & (slow * self.max_dwell < math.log(1.0 / self.threshold)))
 
     @property
     def unsettled(self) -> np.ndarray:
@@ -280,7 +295,7 @@ class HysteresisResult:
         from .units import to_lpm, to_mm
         if math.isnan(v):
             return "none"
-        if self.parameter == AXIS_FLOW:
+        if self.parameter == AXIS_FLOW or self.unit == "m**3/s":
             return f"{to_lpm(v):.4g} L/min"
         if self.unit == "m" and not is_circuit_axis(self.parameter):
             return f"{to_mm(v):.4g} mm"
@@ -297,7 +312,10 @@ class HysteresisResult:
                 f"{self._fmt(self.step)}); linear boundary {self._fmt(self.linear_boundary)}; largest "
                 f"peak-to-peak {to_mpa(amp):.3g} MPa"
                 + (f"; {int(self.unsettled.sum())} value(s) not settled within {self.max_dwell:g} s"
-                   if self.unsettled.any() else ""))
+                   if self.unsettled.any() else "")
+                + (f"; {int(self.marginal.sum())} value(s) marginal for a dwell of {self.max_dwell:g} s at most "
+                   "(dwell longer, or refine the grid away from the linear boundary)"
+                   if self.verdict == "undetermined" and self.marginal.any() else ""))
 
     def to_dict(self) -> dict:
         """JSON-ready dict (SI): values, amplitudes, onset, offset, width, verdict, linear boundary."""
@@ -313,6 +331,8 @@ class HysteresisResult:
              "marginal": self.marginal.tolist(), "unsettled": self.unsettled.tolist(),
              "least_damped_frequency": [num(v) for v in self.least_damped_frequency],
              "min_damping": [num(v) for v in self.min_damping],
+             "slowest_rate": (None if self.slowest_rate is None
+                              else [num(v) for v in np.asarray(self.slowest_rate, dtype=float)]),
              "onset": num(self.onset), "offset": num(self.offset), "width": num(self.width),
              "step": num(self.step), "verdict": self.verdict, "amplitude_at_offset": num(self.amplitude_at_offset),
              "linear_boundary": num(self.linear_boundary),
@@ -321,7 +341,7 @@ class HysteresisResult:
              "max_dwell": self.max_dwell, "disturbance": self.disturbance, "tol": self.tol,
              "parameters": {k: v[0] for k, v in self.params.differences().items()},
              "units": {"amplitude": "Pa", "mean": "Pa", "min_damping": "-", "flow": "m^3/s",
-                       "least_damped_frequency": "rad/s"}}
+                       "least_damped_frequency": "rad/s", "slowest_rate": "1/s"}}
         if self.circuit is not None:
             d["circuit"] = self.circuit.to_dict()
         return d
@@ -445,7 +465,8 @@ def _run_branch(payload):
 # -- the linear boundary ----------------------------------------------------------------------
 def _min_damping(base, model, name, values, flow, circuit, frequency=False):
     """Least damping ratio of the linear model at each value [-] (NaN where the main stage is seated);
-    with ``frequency``, also ``|p|`` of the least damped pole [rad/s]."""
+    with ``frequency``, also ``|p|`` of the least damped pole [rad/s] and the decay rate of the
+    slowest mode, ``-max Re p`` [1/s]."""
     values = np.atleast_1d(np.asarray(values, dtype=float))
     if name == AXIS_FLOW:
         r = evaluate_linear(base, flow=values, model=model, circuit=circuit)
@@ -459,7 +480,9 @@ def _min_damping(base, model, name, values, flow, circuit, frequency=False):
     zeta = np.broadcast_to(np.asarray(r["min_damping"], dtype=float), values.shape).copy()
     if not frequency:
         return zeta
-    return zeta, np.broadcast_to(np.asarray(r["least_damped_frequency"], dtype=float), values.shape).copy()
+    shaped = [np.broadcast_to(np.asarray(r[k], dtype=float), values.shape).copy()
+              for k in ("least_damped_frequency", "max_real_part")]
+    return zeta, shaped[0], -shaped[1]
 
 
 def _linear_boundaries(base, model, name, values, flow, circuit, zeta):
@@ -586,7 +609,7 @@ def hysteresis_sweeps(cases, *, executor=None, client=None, progress: bool | Non
     results = []
     for j, (base, name, vals, q, d, opts) in enumerate(prepared):
         up, dn = parts[2 * j], {k: v[::-1] for k, v in parts[2 * j + 1].items()}
-        zeta, wn = _min_damping(base, d["model"], name, vals, q, d["circuit"], frequency=True)
+        zeta, wn, slow = _min_damping(base, d["model"], name, vals, q, d["circuit"], frequency=True)
         bounds = _linear_boundaries(base, d["model"], name, vals, q, d["circuit"], zeta)
         results.append(HysteresisResult(
             parameter=name, values=vals, amplitude_up=up["amplitude"], amplitude_down=dn["amplitude"],
@@ -594,7 +617,7 @@ def hysteresis_sweeps(cases, *, executor=None, client=None, progress: bool | Non
             converged_down=dn["converged"].astype(bool), trend_up=up["trend"], trend_down=dn["trend"], min_damping=zeta, least_damped_frequency=wn, linear_boundaries=bounds,
             threshold=opts["threshold"], model=d["model"], params=base, flow=q, circuit=d["circuit"],
             dwell=opts["dwell"], window=opts["window"], max_dwell=opts["max_dwell"],
-            disturbance=opts["disturbance"], tol=opts["tol"], wall_time=wall))
+            disturbance=opts["disturbance"], tol=opts["tol"], wall_time=wall, slowest_rate=slow))
     return results
 
 

@@ -381,7 +381,7 @@ def _check_value(name, val, meta, plausible=True):
     if not np.all(np.isfinite(arr)):
         raise ParameterError(f"{name}: value {val!r} is not finite; expected a positive number in {unit}")
     if not np.all(arr > 0):
-        bad = arr[arr <= 0].flat[0] if arr.ndim else val
+        bad = float(arr[arr <= 0].flat[0] if arr.ndim else arr)      # a plain float: no numpy repr in the message
         raise ParameterError(f"{name}: value {bad!r} must be positive ({meta['description']}, in {unit})")
     lo, hi = meta["plausible"]
     if kind == "coefficient" and np.any(arr > 1.0):

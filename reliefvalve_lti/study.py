@@ -154,7 +154,7 @@ def axis_values(name: str, values, option: str | None = None) -> tuple[str, np.n
     if vals.size == 0:
         raise ParameterError(f"{label}: no values given")
     if not np.all(np.isfinite(vals)) or np.any(vals <= 0):
-        bad = vals[~(np.isfinite(vals) & (vals > 0))][0]
+        bad = float(vals[~(np.isfinite(vals) & (vals > 0))][0])
         raise ParameterError(f"{label}: value {bad!r} {unit} must be positive and finite")
     return name, vals
 

@@ -649,9 +649,10 @@ def _latex(expr):
     return sp.latex(expr)
 
 
-def table2_markdown(values: dict | None = None) -> str:
-    """The reconstructed Table 2 as a markdown table (with Table 3 values if given)."""
-    rows = ["| symbol | expression | unit | meaning | evidence |" + (" value (Table 3, 90 L/min) |" if values else ""),
+def table2_markdown(values: dict | None = None, label: str = "Table 3, 90 L/min") -> str:
+    """The reconstructed Table 2 as a markdown table, with a column of ``values`` if given (headed
+    ``value (label)``: the valve and flow they belong to)."""
+    rows = ["| symbol | expression | unit | meaning | evidence |" + (f" value ({label}) |" if values else ""),
             "|---|---|---|---|---|" + ("---|" if values else "")]
     for k, e in _table2_entries().items():
         row = f"| `{k}` | ${_latex(e.display)}$ | {e.unit} | {e.meaning} | {e.evidence} |"

@@ -32,6 +32,7 @@ import numpy as np
 
 from .batch import evaluate_linear, simulation_end_time
 from .errors import OperatingPointError, ReliefValveError
+from .export import json_safe
 from .locus import parameter_locus
 from .linear_model import OUTPUT_NAMES, state_space
 from .loops import bode_data
@@ -285,7 +286,9 @@ def valve_report(params=None, *, out, flow=None, flow_range=None, min_damping: f
     # 3. step response
     step(steps[3])
     t_end = float(simulation_end_time(p, flow=q_rated))
-    sim = simulate_step(p, model="original", flow=q_rated, t_end=t_end)
+    # output every 10 us (the simulator's default) up to a million samples; a slowly charging valve
+    # (a large V_A) runs longer and is sampled more coarsely
+    sim = simulate_step(p, model="original", flow=q_rated, t_end=t_end, dt_out=max(1e-5, t_end / 1e6))
     metrics = {k: float(v) for k, v in sim.metrics.items()}
     bar.update()
     # 4. orifice
@@ -357,19 +360,11 @@ def valve_report(params=None, *, out, flow=None, flow_range=None, min_damping: f
                          mode_frequency=mode_w, loop_view=lv, step=metrics, recommendation=rec, circuit=circ,
                          statements=statements, markdown=text, outdir=ctx.outdir)
     ctx.write_text("REPORT.md", text)
-    ctx.write_text("report.json", json.dumps(report.to_dict(), indent=1, default=_json_default) + "\n")
+    ctx.write_text("report.json", json.dumps(json_safe(report.to_dict()), indent=1, allow_nan=False) + "\n")
     bar.update()
     bar.close()
     report.written = list(ctx.written)
     return report
-
-
-def _json_default(o):
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer, np.bool_)):
-        return o.item()
-    raise TypeError(type(o).__name__)
 
 
 def _figures(ctx, p, q_rated, q_worst, fr, g, sa, sim, rec, variant):

@@ -1,5 +1,6 @@
 """Bad input across every subcommand: exit status 2, one line on stderr naming the culprit,
 nothing on stdout, nothing written, nothing evaluated as code."""
+import argparse
 import os
 
 import pytest
@@ -170,3 +171,73 @@ def test_bad_line_options_of_simulate(scenario, extra, needle, capsys, tmp_path)
     out, err = capsys.readouterr()
     assert rc == 2 and out == "" and err.count("\n") == 1 and needle in err, err
     assert not csv.exists() and not png.exists()
+
+
+def _commands_with(option):
+    """The keys of SUBCOMMANDS whose (sub)parser has ``option``."""
+    def sub(p):
+        return next(a for a in p._actions if isinstance(a, argparse._SubParsersAction)).choices
+    out = []
+    for key in SUBCOMMANDS:
+        words = key.split()
+        p = sub(build_parser())[words[0]]
+        for w in words[1:]:
+            p = sub(p)[w]
+        if any(option in a.option_strings for a in p._actions):
+            out.append(key)
+    return out
+
+
+@pytest.mark.parametrize("cmd", _commands_with("--csv"))
+def test_an_output_file_that_is_a_folder_is_refused_first(cmd, capsys, tmp_path, monkeypatch):
+    """``--csv DIR``: one line naming the option, exit 2, before anything is computed."""
+    monkeypatch.chdir(tmp_path)
+    rc = main(SUBCOMMANDS[cmd] + ["--csv", str(tmp_path)])
+    out, err = capsys.readouterr()
+    assert rc == 2 and out == "" and err.count("\n") == 1, err
+    assert f"--csv: {str(tmp_path)!r} is a folder" in err
+    assert os.listdir(tmp_path) == []
+
+
+def test_csv_option_exists_where_expected():
+    assert {"poles", "simulate step", "sweep", "map", "hysteresis"} <= set(_commands_with("--csv"))
+
+
+def test_fit_out_that_is_a_folder_is_refused(capsys, tmp_path):
+    rc = main(["fit", str(tmp_path / "trace.csv"), "--free", "V_A", "--out", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1 and "--out: " in err and "is a folder" in err
+
+
+def test_a_later_output_failing_leaves_not_even_the_first(capsys, tmp_path, monkeypatch):
+    """simulate step --csv A --png B: B fails when written (after the checks); A is not left behind."""
+    import reliefvalve_lti.plotting as plotting
+    from reliefvalve_lti.errors import OutputError
+
+    def fail(fig, path, **kw):
+        raise OutputError(f"--png: {path!r} cannot be written: disk full")
+    monkeypatch.setattr(plotting, "write_image", fail)
+    rc = main(["simulate", "step", "--t-end", "0.06", "--csv", str(tmp_path / "a.csv"),
+               "--png", str(tmp_path / "b.png")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "disk full" in err and err.count("\n") == 1
+    assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.parametrize("text", [None, "# a README without the generated block\n"])
+def test_figures_checks_its_readme_before_computing(text, capsys, tmp_path):
+    readme = tmp_path / "README.md"
+    if text is not None:
+        readme.write_text(text)
+    rc = main(["figures", "--only", "core", "--out", str(tmp_path / "out"), "--readme", str(readme)])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1 and "--readme" in err, err
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("argv", [["locus", "--range", "0mm:1mm:5"], ["poles", "--set", "d_r2=0"]])
+def test_a_non_positive_value_is_shown_as_a_number(argv, capsys):
+    """The message shows the value as the user would write it (0.0), not numpy's repr."""
+    rc = main(argv)
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1 and "value 0.0" in err and "np." not in err, err

@@ -8,7 +8,7 @@ import pytest
 
 from reliefvalve_lti import ValveParameters
 from reliefvalve_lti.cli import main
-from test_figures_command import EXPECTED   # the figures of each section (same folder)
+from test_figures_command import EXPECTED, table_shape_errors   # (same folder)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -42,6 +42,10 @@ def test_figures_for_another_valve(name, tmp_path, capsys):
     assert "The comparison with the paper's Table 4 does not apply" in report
     assert "| Table 4 p_s |" not in report            # no Table 4 verdicts for another valve
     assert "does not apply to another parameter set" in report           # the calibration section
+    assert table_shape_errors(report) == []
+    if "40 L/min" in name:                            # its own rating in the headings and labels, not Table 3's
+        assert "### Flow step 0 -> 40 L/min at 50 ms" in report and "0 -> 90 L/min" not in report
+        assert "| value (this valve, 40 L/min) |" in report and "Table 3, 90 L/min" not in report
 
 
 def test_the_valves_differ_from_table3():

@@ -38,6 +38,30 @@ def report_run(tmp_path_factory):
     return out, ctx
 
 
+def table_shape_errors(markdown: str) -> list:
+    """Rows of the markdown tables in ``markdown`` whose number of cells (bars not escaped as
+    ``\\|``) differs from their table's header row."""
+    import re
+    bad, width = [], None
+    for line in markdown.splitlines():
+        if not line.startswith("|"):
+            width = None
+            continue
+        cells = len(re.findall(r"(?<!\\)\|", line))
+        if width is None:
+            width = cells
+        elif cells != width:
+            bad.append(line)
+    return bad
+
+
+def test_every_table_row_has_its_header_s_cells():
+    assert table_shape_errors("| a | b |\n|---|---|\n| 1 | x \\| y |\n\n| c |\n|---|\n| 1 | 2 |\n") == ["| 1 | 2 |"]
+    committed = open(os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "figures",
+                                  "REPORT.md"), encoding="utf-8").read()
+    assert table_shape_errors(committed) == []
+
+
 def test_every_named_figure_and_report(report_run):
     out, ctx = report_run
     for section in SECTIONS:
@@ -51,6 +75,7 @@ def test_every_named_figure_and_report(report_run):
     for name in ctx.written:
         if name.endswith(".png"):
             assert f"({name})" in report, f"{name} not embedded in REPORT.md"
+    assert table_shape_errors(report) == []
     assert (out / "my_notes.txt").read_text() == "not the toolkit's"   # left alone
     assert not [f for f in os.listdir(out) if ".tmp" in f]
 

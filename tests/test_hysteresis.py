@@ -228,3 +228,36 @@ def test_several_sweeps_in_one_batch_match_single_runs():
     assert "1 value(s) not settled within 0.2 s" in both[0].summary()
     with pytest.raises(ParameterError, match="unknown option 'dwel'"):
         hysteresis_sweeps([dict(parameter="d_r2", values=[1e-3, 0.9e-3], dwel=0.1)])
+
+
+def test_a_dwell_too_short_for_the_slowest_mode_is_undetermined_not_subcritical():
+    """Table 3 over 30, 75, 120 L/min is linearly stable (zeta_min about +0.11) but its slowest mode
+    decays at about 350 1/s: after each change of the flow a 1 ms dwell (4 ms at most) still sees the
+    transient, which used to read as a subcritical hysteresis.  exp(-350 x 4 ms) is far from the
+    threshold's 5e-5, so every value is marginal and the verdict undetermined; a 50 ms dwell tells."""
+    q = from_lpm(np.array([30.0, 75.0, 120.0]))
+    short = hysteresis_sweep(parameter="flow", values=q, dwell=1e-3)
+    assert np.all(short.min_damping > 0.1)
+    assert np.all((short.slowest_rate > 300) & (short.slowest_rate < 400))
+    assert short.marginal.all() and short.verdict == "undetermined"
+    assert "3 value(s) marginal for a dwell of 0.004 s at most" in short.summary()
+    d = short.to_dict()
+    assert d["slowest_rate"] == pytest.approx(list(short.slowest_rate)) and d["units"]["slowest_rate"] == "1/s"
+    long = hysteresis_sweep(parameter="flow", values=q, dwell=0.05)
+    assert not long.marginal.any() and long.verdict == "no oscillation"
+
+
+def test_slowest_rate_is_minus_the_largest_real_part_of_the_poles(supercritical):
+    r = supercritical
+    for v, rate in zip(r.values, r.slowest_rate):
+        p = poles(ValveParameters().replace(d_r2=float(v)), flow=from_lpm(90), model="original")
+        assert rate == pytest.approx(-float(np.max(p.real)), rel=1e-9)
+
+
+def test_a_rated_flow_axis_is_shown_in_l_per_min():
+    r = HysteresisResult(parameter="rated_flow", values=from_lpm(np.array([60.0, 90.0])),
+                         amplitude_up=np.zeros(2), amplitude_down=np.zeros(2), mean_up=np.full(2, 2e7),
+                         mean_down=np.full(2, 2e7), converged_up=np.ones(2, bool), converged_down=np.ones(2, bool),
+                         trend_up=np.ones(2), trend_down=np.ones(2), min_damping=np.full(2, 0.1),
+                         least_damped_frequency=np.full(2, 5e3), linear_boundaries=())
+    assert r._fmt(from_lpm(30.0)) == "30 L/min" and "grid step 30 L/min" in r.summary()

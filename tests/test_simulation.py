@@ -188,21 +188,25 @@ def _numpy_metrics(t, p, t0, window):
     a = t >= t0
     ta, pa = t[a], p[a]
     peak = pa.max()
-    thr = 0.98 * final
-    i = int(np.argmax(pa >= thr)) if np.any(pa >= thr) else None
+    start = p[t <= t0][-1] if np.any(t <= t0) else pa[0]      # the level at the step
+    down = start > final                                    # downward step: mirrored about final
+    thr = final + 0.02 * (start - final) if down else 0.98 * final
+    hit = pa <= thr if down else pa >= thr
+    i = int(np.argmax(hit)) if np.any(hit) else None
     reach = math.nan if i is None else (ta[0] - t0 if i == 0 else
                                         ta[i - 1] + (thr - pa[i - 1]) / (pa[i] - pa[i - 1]) * (ta[i] - ta[i - 1]) - t0)
     out = np.nonzero(np.abs(pa - final) > 0.02 * abs(final))[0]
     if len(out) == 0:
         settle = 0.0
-    elif out[-1] + 1 >= len(pa):
+    elif ta[out[-1]] >= t[win][0]:                          # leaves the band in the final window
         settle = math.nan
     else:
         j = out[-1]
         edge = final + np.sign(pa[j] - final) * 0.02 * abs(final)
         settle = ta[j] + np.clip((edge - pa[j]) / (pa[j + 1] - pa[j]), 0, 1) * (ta[j + 1] - ta[j]) - t0
+    over = (final - pa.min()) if down else (peak - final)
     return {"final_p_s": final, "ripple": ripple, "peak_p_s": peak, "reach_time": reach, "settling_time": settle,
-            "overshoot": max(peak - final, 0) / abs(final)}
+            "overshoot": max(over, 0) / abs(final)}
 
 
 def test_metrics_of_a_first_order_response():
@@ -233,11 +237,41 @@ def test_metrics_of_a_damped_and_a_sustained_oscillation():
     assert m2["final_p_s"] == pytest.approx(2e7, rel=1e-4)
 
 
+def test_a_sustained_oscillation_has_no_settling_time():
+    """p_s oscillating +/- 5 % about its mean to the end of the run leaves the +/- 2 % band in the
+    final window: not settled (NaN), not the time of its last entry into the band."""
+    t = np.linspace(0, 0.15, 15001)
+    p = 2e7 * (1 - np.exp(-np.maximum(t - 0.05, 0) / 3e-3)) + np.where(t > 0.05, 1e6 * np.sin(2 * np.pi * 900 * t), 0)
+    m = step_metrics(t, p, t_step=0.05)
+    assert math.isnan(m["settling_time"])
+    assert m["ripple"] == pytest.approx(2e6, rel=2e-3)
+    q = 2e7 * (1 - np.exp(-np.maximum(t - 0.05, 0) / 3e-3))            # the same without the oscillation settles
+    assert step_metrics(t, q, t_step=0.05)["settling_time"] == pytest.approx(3e-3 * math.log(50), rel=1e-4)
+
+
+def test_metrics_of_a_downward_step():
+    """From 26 MPa down to 20 MPa, first order (tau = 2 ms): reached when 2 % of the step is left,
+    -ln(0.02) tau after the step, like the upward step; no undershoot; with a 1.5 MPa dip below
+    the final value the undershoot is that dip's depth over 20 MPa."""
+    t = np.linspace(0, 0.15, 15001)
+    tau = 2e-3
+    s = np.maximum(t - 0.05, 0)
+    p = 2e7 + 6e6 * np.exp(-s / tau)
+    m = step_metrics(t, p, t_step=0.05)
+    assert m["reach_time"] == pytest.approx(tau * math.log(50), rel=1e-4)
+    assert m["overshoot"] == 0.0 and m["final_p_s"] == pytest.approx(2e7, rel=1e-9)
+    dip = p - 1.5e6 * np.exp(-((s - 0.01) / 2e-3) ** 2) * (t > 0.05)
+    # the dip's bottom at 10 ms after the step, where the decay has 6 MPa e^-5 left
+    assert step_metrics(t, dip, t_step=0.05)["overshoot"] == pytest.approx((1.5e6 - 6e6 * math.exp(-5)) / 2e7, rel=2e-3)
+
+
 def test_compiled_metrics_equal_the_numpy_reference(steps):
     rng = np.random.default_rng(3)
     t = np.linspace(0, 0.15, 3001)
     signals = [steps["original"].p_s[::5], steps["contrast"].p_s[::5]]
     signals += [2e7 * (1 - np.exp(-np.maximum(t - 0.05, 0) / 5e-3)) + rng.normal(0, 5e4, t.size) for _ in range(5)]
+    signals += [2e7 + 6e6 * np.exp(-np.maximum(t - 0.05, 0) / 4e-3) + rng.normal(0, 5e4, t.size),   # downward
+                2e7 + np.where(t > 0.05, 1e6, 0) * np.sin(2 * np.pi * 700 * t)]                  # never settles
     for p in signals:
         ours = step_metrics(t, p, t_step=0.05)
         ref = _numpy_metrics(t, p, 0.05, 0.02)

@@ -276,3 +276,20 @@ def test_section_verdicts_quote_computed_numbers(section):
     assert v["linear model = nonlinear model for small steps"].verdict == "reproduced"
     assert v["paper's solver (fixed-step RK, 1e-6 s, Sec. 5.1)"].toolkit == "unstable for 2 of 5 step cases"
     assert "| 15 mL |" in sec.body and "| 1500 mL (Table 3) |" in sec.body
+
+
+@pytest.mark.parametrize("hold", ["0", "10 ms"])
+def test_ramp_hold_shorter_than_the_metrics_window_is_refused(hold, capsys):
+    """The ripple of the last 20 ms would measure the ramp itself: refused, one line naming --t-hold."""
+    rc = main(["simulate", "ramp", "--t-hold", hold])
+    out, err = capsys.readouterr()
+    assert rc == 2 and out == "" and err.count("\n") == 1
+    assert "--t-hold: " in err and "shorter than the 20 ms window of the metrics" in err
+
+
+def test_library_ramp_hold_check_follows_the_window():
+    from reliefvalve_lti.errors import ParameterError
+    with pytest.raises(ParameterError, match="t_hold: 10 ms is shorter than the 20 ms window"):
+        simulate_ramp(t_ramp=0.05, t_hold=0.01)
+    r = simulate_ramp(t_ramp=0.05, t_hold=0.01, window=0.005, dt_out=1e-4)   # a 5 ms window fits the hold
+    assert r.metrics["final_p_s"] > 0

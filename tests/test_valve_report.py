@@ -120,8 +120,11 @@ def test_statements_carry_the_library_numbers(report):
             assert np.min(z_end["min_damping"]) >= 0.1
     else:
         assert "no available size" in text and f"at d_r2 = {ch.best['d_r2'] * 1e3:.3f} mm" in text
-    # report.json: SI numbers equal to the result object
-    d = json.loads((out / "report.json").read_text())
+    # report.json: strict JSON (an undefined number is null, not NaN), SI numbers equal to the result object
+    def no_constant(name):
+        raise AssertionError(f"report.json holds {name}: not strict JSON")
+    d = json.loads((out / "report.json").read_text(), parse_constant=no_constant)
+    assert d["step"] == {k: (float(v) if np.isfinite(v) else None) for k, v in rep.step.items()}
     assert d["min_damping"] == rep.min_damping and d["worst_flow"] == rep.worst_flow
     assert d["parameters"]["d_r2"] == p.d_r2 and d["recommendation"]["choice"]["d_r2"] == ch.d_r2
 
@@ -244,3 +247,17 @@ def test_report_of_the_valve_in_its_circuit(tmp_path, capsys):
     assert f"**In its circuit**" in text and f"**{word}** by its eigenvalues" in text
     assert f"least damping ratio {cs.least_damping:.4f}" in text
     assert "The rest of this report is the valve alone" in text
+
+
+@pytest.mark.slow
+def test_a_slowly_charging_valve_gets_its_step_response(tmp_path, capsys):
+    """V_A = 0.8 m^3: chamber A takes seconds to charge, the run is longer than a million samples of
+    10 us; the report samples it more coarsely instead of refusing with an option it does not have.
+    The reach time is then that of the charging: at least the charging bound V_A p_s / (E Q)."""
+    from reliefvalve_lti.simulation import charging_time_bound
+    rc = main(["report", "--set", "V_A=0.8 m^3", "--out", str(tmp_path / "r"), "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    d = json.loads((tmp_path / "r" / "report.json").read_text())
+    bound = float(charging_time_bound(ValveParameters(V_A=0.8), flow=from_lpm(90.0)))
+    assert bound > 10.0 and d["step"]["reach_time"] >= 0.98 * bound
+    assert d["step"]["settling_time"] is not None and d["step"]["ripple"] < 1e3

@@ -20,7 +20,7 @@ import warnings
 
 from .. import __version__
 from ..errors import ReliefValveError
-from .common import common_parser
+from .common import check_outputs, common_parser
 
 __all__ = ["main", "build_parser", "COMMANDS"]
 
@@ -96,7 +96,12 @@ def main(argv=None) -> int:
         with warnings.catch_warnings():
             warnings.simplefilter("default")
             warnings.showwarning = _show_warning
-            return int(args.func(args) or 0)
+            check_outputs(args)                   # every output file named, before anything runs
+            if not getattr(args, "staged", True):   # a folder of results: each file lands when written
+                return int(args.func(args) or 0)
+            from ..export import staged_outputs
+            with staged_outputs():                # a later output failing leaves none of the earlier
+                return int(args.func(args) or 0)
     except ReliefValveError as exc:
         print(f"reliefvalve: error: {exc}", file=sys.stderr)
         return 2

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import re
 
-from .common import resolve, emit_json, emit_table, CLIError, parse_flow, check_png
+from .common import resolve, emit_json, emit_table, CLIError, parse_flow, check_png, check_file
 from ..units import to_si
 
 _NUMBER = re.compile(r"^\s*[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?\s*$")
@@ -76,6 +76,7 @@ def cmd_fit(args):
         raise CLIError("--free: name at least one parameter, e.g. --free V_A,E")
     bounds = parse_bounds(args.bounds, free)
     check_png(args.png)
+    check_file(args.out, "--out")
     starts = None
     if args.starts is not None:
         try:

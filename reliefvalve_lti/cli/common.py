@@ -20,7 +20,7 @@ if TYPE_CHECKING:                      # annotations only: not imported when the
 # building the parser (``reliefvalve --help``) imports none of them.
 
 __all__ = ["common_parser", "resolve", "resolve_circuit", "emit_json", "emit_table", "write_csv", "parse_flow",
-           "CLIError", "atomic_write_text", "check_png", "parse_range", "describe_circuit", "CIRCUIT_OPTIONS", "CIRCUIT_COMMANDS"]
+           "CLIError", "atomic_write_text", "check_png", "check_file", "check_outputs", "parse_range", "describe_circuit", "CIRCUIT_OPTIONS", "CIRCUIT_COMMANDS"]
 
 CIRCUIT_OPTIONS = {"line_length": "--line-length", "line_diameter": "--line-diameter",
                    "source_volume": "--source-volume", "line_model": "--line-model"}
@@ -81,13 +81,26 @@ def parse_flow(text, name="--flow") -> float:
 
 
 def check_png(path, option="--png"):
-    """A ``--png`` file, checked before anything runs: a name ending in .png (any case), not a
-    folder, in a folder that exists, or can be created, and is writable.  Returns ``path``
-    (``None`` stays ``None``); a :class:`CLIError` names the option and the path otherwise."""
+    """A ``--png`` file, checked before anything runs: a name ending in .png (any case), and
+    :func:`check_file`.  Returns ``path`` (``None`` stays ``None``); a :class:`CLIError` names the
+    option and the path otherwise."""
     if path is None:
         return None
     if not path.strip() or not path.lower().endswith(".png"):
         raise CLIError(f"{option}: {path!r} must be a file name ending in .png")
+    return check_file(path, option)
+
+
+def check_file(path, option):
+    """An output file, checked before anything runs: not a folder, in a folder that exists, or can
+    be created, and is writable.  Returns ``path`` (``None`` stays ``None``); a :class:`CLIError`
+    names the option and the path otherwise."""
+    if path is None:
+        return None
+    if not path.strip():
+        raise CLIError(f"{option}: the file name is empty")
+    if os.path.isdir(path) or path.endswith((os.sep, "/")):
+        raise CLIError(f"{option}: {path!r} is a folder; give a file name")
     folder = os.path.dirname(os.path.abspath(path))
     probe = folder
     while not os.path.exists(probe) and os.path.dirname(probe) != probe:
@@ -96,9 +109,19 @@ def check_png(path, option="--png"):
         raise CLIError(f"{option}: {path!r} cannot be written: {probe!r} is a file, not a folder")
     if not os.access(probe, os.W_OK | os.X_OK):
         raise CLIError(f"{option}: {path!r} cannot be written: no permission in folder {probe!r}")
-    if os.path.isdir(path):
-        raise CLIError(f"{option}: {path!r} is a folder")
     return path
+
+
+OUTPUT_FILES = {"png": "--png", "csv": "--csv", "results": "--results"}
+"""Output-file options of the subcommands (attribute -> option), checked by :func:`check_outputs`."""
+
+
+def check_outputs(args):
+    """Check every output file the command line names (:data:`OUTPUT_FILES`) before anything runs."""
+    for attr, option in OUTPUT_FILES.items():
+        path = getattr(args, attr, None)
+        if isinstance(path, str):
+            (check_png if attr == "png" else check_file)(path, option)
 
 
 def atomic_write_text(path, text):
@@ -239,23 +262,8 @@ def resolve(args, *, check: bool = True, line_axes=()) -> tuple[ValveParameters,
 
 
 def _jsonable(obj):
-    import numpy as np
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, (np.bool_,)):
-        return bool(obj)
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        f = float(obj)
-        return f if math.isfinite(f) else None
-    if isinstance(obj, complex):
-        return [obj.real, obj.imag]
-    return obj
+    from ..export import json_safe
+    return json_safe(obj)
 
 
 def emit_json(obj, stream=None):

@@ -66,7 +66,7 @@ def register(sub, common):
     p.add_argument("--jobs", metavar="N", type=int, default=None,
                    help="build up to N report sections at once, in worker processes (default: all cores; "
                         "1: one after the other in this process); the report is the same")
-    p.set_defaults(func=cmd_figures)
+    p.set_defaults(func=cmd_figures, staged=False)
 
 
 def _num(v, spec=".6g", missing="not defined"):

@@ -380,7 +380,7 @@ def cmd_uncertainty(args):
     n = _positive_int("--samples", args.samples, 2, 10_000_000)
     seed = _positive_int("--seed", args.seed, 0, 2 ** 63 - 1)
     cands = parse_list("--d-r2", args.d_r2, "d_r2", args.allow_implausible)
-    flows = _flows(args, params, flow, True)
+    flows = _flows(args, params, flow, args.flow is not None)   # as sweep: --flow, else the range
     dists = None
     if args.line_length_tolerance is not None:
         from ..uncertainty import DEFAULT_DISTRIBUTIONS, Uniform

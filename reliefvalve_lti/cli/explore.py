@@ -23,7 +23,7 @@ def register(sub, common):
     p.add_argument("--model", choices=["original", "contrast"], default="original",
                    help="valve variant shown first (default: original)")
     p.add_argument("--open", action="store_true", help="also open the page in the default browser")
-    p.set_defaults(func=cmd_explore, circuit_ok=True)
+    p.set_defaults(func=cmd_explore, circuit_ok=True, staged=False)
 
 
 def _port(text):

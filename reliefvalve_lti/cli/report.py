@@ -36,7 +36,7 @@ def register(sub, common):
                    help="available sizes, a list (0.5mm,0.6mm) or a range A:B:N (default: the 0.05 mm drill series, "
                         "0.2-2 mm)")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no closing line")
-    p.set_defaults(func=cmd_report, circuit_ok=True)
+    p.set_defaults(func=cmd_report, circuit_ok=True, staged=False)
 
 
 def cmd_report(args):

@@ -133,10 +133,13 @@ def cmd_step(args):
 
 def cmd_ramp(args):
     from ..simulation import simulate_ramp
+    from ..simulation.scenarios import check_hold
     check_png(args.png)
     params, flow = resolve(args)
+    t_hold = _time(args.t_hold, "--t-hold")
+    check_hold(t_hold, "--t-hold")
     res = simulate_ramp(params, model=args.model, flow=flow, t_ramp=_time(args.t_ramp, "--t-ramp") or _bad_zero("--t-ramp"),
-                        t_hold=_time(args.t_hold, "--t-hold"), flow_initial=_flow_initial(args),
+                        t_hold=t_hold, flow_initial=_flow_initial(args),
                         **_solver_kwargs(args), **_circuit_kwargs(args))
     return _emit(args, res, f"Ramp {to_lpm(_flow_initial(args)):.4g} -> {to_lpm(flow):.4g} L/min over "
                             f"{to_ms(res.profile.times[2] - res.profile.times[1]):.4g} ms, {args.model} valve"

@@ -440,13 +440,16 @@ def generate(outdir="figures", params: ValveParameters | None = None, flow: floa
     flow = resolve_flow(params, flow)
     jobs = _check_jobs(jobs)
     operating_point(params, flow=flow).require_main_open("the reproduction report")   # before anything is written
+    unknown = set(only or []) - set(SECTIONS)
+    if unknown:
+        raise OutputError(f"--only: unknown section(s) {sorted(unknown)}; known: {', '.join(SECTIONS)}")
+    if readme is not None:
+        from .readme import read_readme
+        read_readme(readme)
     check_outdir(outdir)
     _remove_stale_temporaries(outdir)
     ctx = Context(outdir, params, flow, quiet)
     names = SECTIONS if not only else [n for n in SECTIONS if n in only]
-    unknown = set(only or []) - set(SECTIONS)
-    if unknown:
-        raise OutputError(f"--only: unknown section(s) {sorted(unknown)}; known: {', '.join(SECTIONS)}")
     t0 = time.perf_counter()
     with _report_settings():
         sections = build_sections(ctx, names, jobs=jobs)

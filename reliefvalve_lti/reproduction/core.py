@@ -83,7 +83,8 @@ def build(ctx) -> Section:
     c = coefficients(p, op=op)
     ctx.cache["coefficients"] = c
     from .. import symbolic
-    table2 = symbolic.table2_markdown(c.to_dict())      # shown in the report and in the README block
+    label = f"{'Table 3' if ctx.is_table3 else 'this valve'}, {to_lpm(ctx.flow):.4g} L/min"
+    table2 = symbolic.table2_markdown(c.to_dict(), label)      # shown in the report and in the README block
     body += ["", "### Table 2, reconstructed", "",
              "Table 2 is missing from the text; each symbol below is defined by matching the loop transfer "
              "functions solved from Eqs. (19)-(27) to the factored Eqs. (28)-(34) and (40)-(41) (a symbolic "

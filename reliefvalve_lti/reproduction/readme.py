@@ -98,13 +98,21 @@ def current_block(text: str) -> str:
     return rest.split(END, 1)[0].lstrip("\n")
 
 
-def update_readme(path, sections, outdir_rel: str = "figures"):
-    """Rewrite the generated block of the README at ``path`` (atomically)."""
-    from ..export import atomic_write_text
+def read_readme(path) -> str:
+    """The text of the README at ``path``, checked to hold the generated block (the report checks
+    this before it computes anything); :class:`OutputError` naming ``--readme`` otherwise."""
     path = os.fspath(path)
     try:
         with open(path, encoding="utf-8") as fh:
             text = fh.read()
-    except OSError as exc:
-        raise OutputError(f"--readme: {path!r} cannot be read: {exc.strerror or exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise OutputError(f"--readme: {path!r} cannot be read: {getattr(exc, 'strerror', None) or exc}") from None
+    replace_block(text, "")
+    return text
+
+
+def update_readme(path, sections, outdir_rel: str = "figures"):
+    """Rewrite the generated block of the README at ``path`` (atomically)."""
+    from ..export import atomic_write_text
+    text = read_readme(path)
     atomic_write_text(path, replace_block(text, readme_block(sections, outdir_rel)))

@@ -90,8 +90,8 @@ def build(ctx) -> Section:
     q_crack = float(ro.flow[np.argmax(ro.p_s >= cr.pilot)])
     char = static_characteristic(p, flows=from_lpm(np.linspace(0.05, to_lpm(flow) * 1.05, 300)))
     lines = plot_pq_ramp([ramps["original"], ramps["contrast"]], static=char, figsize=(6.6, 4.6),
-                         labels=["original (with R2), 0 -> 90 L/min in 1 s",
-                                 "contrast (no R2), 0 -> 90 L/min in 1 s"],
+                         labels=[f"original (with R2), 0 -> {to_lpm(flow):.4g} L/min in 1 s",
+                                 f"contrast (no R2), 0 -> {to_lpm(flow):.4g} L/min in 1 s"],
                          flow_range=(0, to_lpm(flow) * 1.05),
                          p_range=(to_mpa(0.9 * cr.pilot), to_mpa(1.03 * ramps["original"].metrics["peak_p_s"])))
     ax = lines[0].axes
@@ -120,10 +120,10 @@ def build(ctx) -> Section:
                             f"ramps differ by <= {to_mpa(diff_ramps):.3f} MPa", "reproduced",
                             ""))
     verdicts.append(Verdict("Fig. 15: contrast p-Q curve fluctuates", "significant fluctuations",
-                            f"ripple {ramps['contrast'].metrics['ripple']:.2g} Pa at 90 L/min", "differs",
+                            f"ripple {ramps['contrast'].metrics['ripple']:.2g} Pa at {to_lpm(flow):.4g} L/min", "differs",
                             f"the linear model of the contrast valve ({pname}) is stable, and so is the simulated ramp"))
     # -- Figs. 17-21: steps ------------------------------------------------------------------------
-    body += ["### Flow step 0 -> 90 L/min at 50 ms (Figs. 17-21)", "",
+    body += [f"### Flow step 0 -> {to_lpm(flow):.4g} L/min at 50 ms (Figs. 17-21)", "",
              "| figure | valve | d_r2 | reach time (98 %) | settling (+-2 %) | overshoot | final p_s | ripple | "
              "paper response time |", "|---|---|---|---|---|---|---|---|---|"]
     for fname, figlabel, model, d_r2, key in STEP_CASES:
@@ -225,6 +225,7 @@ def build(ctx) -> Section:
             outcome = f"completes; max |p_s - p_s(RODAS4)| = {_fmt_mpa(np.max(np.abs(rf.p_s - steps[fname].p_s)))}"
         except SimulationError as exc:
             outcome = "diverges (SimulationError: " + str(exc).split(": ", 1)[-1] + ")"
+        outcome = outcome.replace("|", "\\|")         # a bar inside a table cell (|p_s - ...|) ends the cell
         stiff_rows.append((figlabel, s, outcome))
         body.append(f"| {figlabel} ({model}{'' if model == 'contrast' else f', d_r2 = {to_mm(pp.d_r2):.1f} mm'}) | "
                     f"{_fmt_pole(s['limiting_pole'])} | {s['dt_limit'] * 1e6:.3g} us | "
@@ -309,7 +310,7 @@ def paper_comparison(params=None, *, flow=None, results: dict | None = None,
     params : ValveParameters, optional
         Default Table 3 (the paper's d_r2 = 1.6 mm case replaces only ``d_r2``).
     flow : float, optional
-        The step's final flow [m^3/s]; default the operating flow (90 L/min).
+        The step's final flow [m^3/s]; default the operating flow (the rated flow; 90 L/min for Table 3).
     results : dict, optional
         Precomputed step results ``{"contrast": r, "d_r2=1.6mm": r, "d_r2=0.8mm": r,
         "original": r}`` (original = ``params`` itself); computed when missing.
@@ -365,7 +366,7 @@ def paper_comparison(params=None, *, flow=None, results: dict | None = None,
         ok = abs(ours - paper) <= amplitude_tol
         t_settle = r.profile.t_end - sim.WINDOW - r.t_step
         reason = "" if ok else (
-            f"the linear model at 90 L/min is stable (slowest pole real part {slowest:.0f} rad/s, least "
+            f"the linear model at {to_lpm(flow):.4g} L/min is stable (slowest pole real part {slowest:.0f} rad/s, least "
             f"damping ratio {damping:.3f}): a disturbance decays by exp({slowest:.0f} x {t_settle * 1e3:.0f} ms) "
             f"= {math.exp(slowest * t_settle):.1e} before the last 20 ms; the simulated ripple is "
             f"{ours:.2g} Pa. The paper's amplitude is measured (experiment), not simulated")

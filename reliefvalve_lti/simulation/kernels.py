@@ -1332,11 +1332,21 @@ def metrics_kernel(t, p, t0, window, out):
     for i in range(a0, n):
         peak = max(peak, p[i])
     af = abs(final)
-    overshoot = max(peak - final, 0.0) / af if af > 0 else math.nan
-    thr = 0.98 * final
+    i0 = a0 - 1 if a0 > 0 and t[a0] > t0 else a0
+    p_start = p[i0]             # the level at the step: the last sample at or before t0
+    down = p_start > final      # a downward step: the metrics mirrored about the final value
+    if down:
+        trough = math.inf
+        for i in range(a0, n):
+            trough = min(trough, p[i])
+        overshoot = max(final - trough, 0.0) / af if af > 0 else math.nan
+        thr = final + 0.02 * (p_start - final)
+    else:
+        overshoot = max(peak - final, 0.0) / af if af > 0 else math.nan
+        thr = 0.98 * final
     reach = math.nan
     for i in range(a0, n):
-        if p[i] >= thr:
+        if (p[i] <= thr) if down else (p[i] >= thr):
             if i == a0:
                 reach = t[i] - t0
             else:
@@ -1350,7 +1360,7 @@ def metrics_kernel(t, p, t0, window, out):
             break
     if last < 0:
         settle = 0.0
-    elif last + 1 >= n:
+    elif last >= w0:            # leaves the band within the final window: not settled in the run
         settle = math.nan
     else:
         p0, p1 = p[last], p[last + 1]

@@ -15,12 +15,16 @@ the last 20 ms of the run):
 ``reach_time`` [s]
     From ``t_0`` until ``p_s`` first reaches 98 % of ``final_p_s`` (linear
     interpolation between samples); NaN if it never does.  The paper's "response
-    time" (Sec. 5.4).
+    time" (Sec. 5.4).  For a downward step (``p_s(t_0)``, the last sample at or before
+    ``t_0``, above ``final_p_s``): until ``p_s`` first comes down to within 2 % of the
+    step of ``final_p_s``.
 ``settling_time`` [s]
     From ``t_0`` until ``p_s`` enters the band ``final_p_s +- 2 %`` for the last time
-    (0 if it never leaves it after ``t_0``).
+    (0 if it never leaves it after ``t_0``); NaN if it leaves the band within the
+    last ``W`` (the valve has not settled in the run: e.g. it oscillates or chatters).
 ``overshoot`` [-]
-    ``(max p_s after t_0 - final_p_s) / final_p_s``, 0 if there is none.
+    ``(max p_s after t_0 - final_p_s) / final_p_s``, 0 if there is none; for a
+    downward step the undershoot ``(final_p_s - min p_s after t_0) / final_p_s``.
 ``peak_p_s`` [Pa]
     ``max p_s`` after ``t_0``.
 ``ripple`` [Pa]

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from ..errors import SimulationError
+from ..errors import ParameterError, SimulationError
 from ..linear_model import check_model, STATE_NAMES
 from ..nonlinear_model import EVENT_TIME_TOL, STATE_INDEX, equilibrium_state, seat_forces
 from ..parameters import resolve_params
@@ -291,6 +291,14 @@ def simulate_step(params=None, *, model: str = "original", flow: float | None = 
     return simulate(p, model=model, profile=profile, scenario="step", t_metrics=t_step, **solver)
 
 
+def check_hold(t_hold, name="t_hold", *, window=WINDOW):
+    """Refuse a hold after the ramp [s] shorter than the metrics window ``window`` [s] (default the
+    last 20 ms): the ripple and frequencies of the window would then measure the ramp itself."""
+    if not (np.isfinite(t_hold) and t_hold >= window - 1e-12):
+        raise ParameterError(f"{name}: {t_hold * 1e3:g} ms is shorter than the {window * 1e3:g} ms window of the "
+                             f"metrics (its ripple would be the ramp's); hold at least {window * 1e3:g} ms")
+
+
 def simulate_ramp(params=None, *, model: str = "original", flow: float | None = None,
                   t_ramp: float = 1.0, t_hold: float = 0.05, flow_initial: float = 0.0, t_start: float = 0.0,
                   **solver) -> SimulationResult:
@@ -322,6 +330,7 @@ def simulate_ramp(params=None, *, model: str = "original", flow: float | None = 
     flow = resolve_flow(p, flow)
     check_flow(flow, "flow")
     check_flow(flow_initial, "flow_initial", allow_zero=True)
+    check_hold(t_hold, window=solver.get("window", WINDOW))
     profile = FlowProfile.ramp(flow, t_ramp=t_ramp, t_hold=t_hold, flow_initial=flow_initial, t_start=t_start)
     return simulate(p, model=model, profile=profile, scenario="ramp", t_metrics=t_start, **solver)
 
