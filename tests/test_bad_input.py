@@ -241,3 +241,35 @@ def test_a_non_positive_value_is_shown_as_a_number(argv, capsys):
     rc = main(argv)
     err = capsys.readouterr().err
     assert rc == 2 and err.count("\n") == 1 and "value 0.0" in err and "np." not in err, err
+
+
+@pytest.mark.parametrize("cmd", ["sweep", "uncertainty", "recommend", "report"])
+def test_a_flow_range_beyond_the_rating_is_refused_as_a_flow_is(cmd, capsys, tmp_path):
+    """--flow-range up to 1000 L/min on a valve rated 90 L/min: refused like --flow 1000L/min
+    (more than 4 times the rated flow), one line naming --flow-range, nothing written."""
+    argv = SUBCOMMANDS[cmd] + ["--flow-range", "10:1000L/min"]
+    if cmd in WRITES:
+        argv += ["--out", str(tmp_path / "out")]
+    rc = main(argv)
+    out, err = capsys.readouterr()
+    assert rc == 2 and out == "" and err.count("\n") == 1, err
+    assert "--flow-range: 1000 L/min is 11.1 times the rated flow 90 L/min" in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_flow_range_beyond_the_rating_runs_when_allowed(capsys):
+    rc = main(["sweep", "--param", "d_r2=0.5mm:1mm:2", "--flows", "2", "--flow-range", "10:400L/min",
+               "--allow-implausible", "--json"])
+    captured = capsys.readouterr()
+    assert rc == 0, captured.err
+
+
+def test_a_warning_is_printed_once_per_command(capsys, tmp_path):
+    """The small-opening warning of a flow range far above the rating is raised by two analyses of
+    the report (modes and the loop view): one line."""
+    rc = main(["report", "--flow-range", "10:2000L/min", "--allow-implausible", "--quiet",
+               "--out", str(tmp_path / "r")])
+    err = capsys.readouterr().err
+    assert rc == 0
+    lines = [ln for ln in err.splitlines() if ln.startswith("reliefvalve: warning: the main opening is not small")]
+    assert len(lines) == 1, err

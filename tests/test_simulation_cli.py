@@ -151,6 +151,7 @@ def test_step_from_an_equilibrium_and_other_method(capsys):
     (["simulate", "step", "--method", "fixed-rk", "--set", "d_r2=1.6mm"], "d_r2=0.0016"),
     (["simulate", "step", "--t-step", "200ms"], "t_step"),
     (["simulate", "step", "--rtol", "-1"], "--rtol"),
+    (["simulate", "step", "--rtol", "10"], "--rtol: value '10' is a relative error of 100 % or more"),
     (["simulate", "step", "--t-end", "5 kg"], "--t-end"),
     (["simulate", "ramp", "--t-ramp", "0"], "--t-ramp"),
     (["simulate", "step", "--model", "other"], "--model"),

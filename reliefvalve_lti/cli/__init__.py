@@ -92,6 +92,7 @@ def main(argv=None) -> int:
     except SystemExit as exc:  # --help / --version
         return int(exc.code or 0)
     previous = _sigterm_as_interrupt()
+    _SHOWN.clear()
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("default")
@@ -125,8 +126,16 @@ def _sigterm_as_interrupt():
         return None
 
 
+_SHOWN: set = set()
+"""Warnings printed by this command (each text once, whichever call raised it)."""
+
+
 def _show_warning(message, category, filename, lineno, file=None, line=None):
-    print(f"reliefvalve: warning: {message}", file=sys.stderr)
+    text = str(message)
+    if text in _SHOWN:
+        return
+    _SHOWN.add(text)
+    print(f"reliefvalve: warning: {text}", file=sys.stderr)
 
 
 if __name__ == "__main__":  # pragma: no cover

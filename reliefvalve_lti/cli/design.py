@@ -62,6 +62,21 @@ def parse_pair(option: str, text: str, name: str):
     return lo, hi
 
 
+def parse_flow_range(args, params):
+    """``--flow-range A:B`` -> ``(low, high)`` [m^3/s], its upper end held to the rating as a single
+    ``--flow`` is: more than FLOW_LIMIT_FACTOR (4) times the rated flow is refused unless
+    ``--allow-implausible``."""
+    from ..steady_state import FLOW_LIMIT_FACTOR
+    from ..units import to_lpm
+    lo, hi = parse_pair("--flow-range", args.flow_range, "flow")
+    rated = float(params.rated_flow)
+    if hi > FLOW_LIMIT_FACTOR * rated and not getattr(args, "allow_implausible", False):
+        raise CLIError(f"--flow-range: {to_lpm(hi):.4g} L/min is {hi / rated:.3g} times the rated flow "
+                       f"{to_lpm(rated):.4g} L/min (more than {FLOW_LIMIT_FACTOR:g} times is outside what the valve "
+                       "is rated for; set rated_flow if the rating is wrong, or pass --allow-implausible)")
+    return lo, hi
+
+
 def parse_list(option: str, text: str, name: str, allow_implausible: bool = False):
     """``a,b,c`` or ``A:B:N[:log]`` of values of ``name`` -> SI array."""
     import numpy as np
@@ -116,7 +131,7 @@ def _flows(args, params, flow, explicit_flow):
     from ..steady_state import default_flow_range
     n = _positive_int("--flows", args.flows, 1, 10_000)
     if args.flow_range:
-        lo, hi = parse_pair("--flow-range", args.flow_range, "flow")
+        lo, hi = parse_flow_range(args, params)
     elif explicit_flow:
         return np.array([flow])
     else:
@@ -450,7 +465,7 @@ def cmd_recommend(args):
         r = to_si("--max-ripple", args.max_ripple, "Pa")
         if not math.isfinite(r) or r <= 0:
             raise CLIError(f"--max-ripple: {args.max_ripple!r} must be a positive pressure, e.g. 0.39MPa")
-    fr = parse_pair("--flow-range", args.flow_range, "flow") if args.flow_range else default_flow_range(params)
+    fr = parse_flow_range(args, params) if args.flow_range else default_flow_range(params)
     dr = parse_pair("--d-r2-range", args.d_r2_range, "d_r2")
     if dr[1] <= dr[0]:
         raise CLIError(f"--d-r2-range: {args.d_r2_range!r} needs A < B")

@@ -6,7 +6,7 @@ import os
 import sys
 
 from .common import resolve, emit_json, CLIError
-from .design import parse_list, parse_pair
+from .design import parse_flow_range, parse_list
 
 __all__ = ["register", "cmd_report"]
 
@@ -53,7 +53,7 @@ def cmd_report(args):
     if not math.isfinite(tol) or tol < 0:
         raise CLIError(f"--tolerance: {args.tolerance!r} must be a diameter >= 0, e.g. 0.01mm")
     sizes = parse_list("--sizes", args.sizes, "d_r2", args.allow_implausible) if args.sizes else None
-    fr = parse_pair("--flow-range", args.flow_range, "flow") if args.flow_range else None
+    fr = parse_flow_range(args, params) if args.flow_range else None
     rep = valve_report(params, out=args.out, flow=flow, flow_range=fr, min_damping=z, tolerance=tol, sizes=sizes,
                        quiet=args.quiet, circuit=args.circuit)
     if args.json:

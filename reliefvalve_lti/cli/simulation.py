@@ -90,7 +90,10 @@ def _solver_parser():
 
 
 def _solver_kwargs(args):
-    return dict(method=args.method, rtol=_positive(args.rtol, "--rtol"), atol=_positive(args.atol, "--atol"),
+    rtol = _positive(args.rtol, "--rtol")
+    if rtol >= 1.0:
+        raise CLIError(f"--rtol: value {args.rtol!r} is a relative error of 100 % or more (e.g. 1e-6)")
+    return dict(method=args.method, rtol=rtol, atol=_positive(args.atol, "--atol"),
                 dt=_time(args.dt, "--dt") or _bad_zero("--dt"), dt_out=_time(args.dt_out, "--dt-out") or _bad_zero("--dt-out"))
 
 

@@ -201,7 +201,8 @@ def _scales(model, line, m, n):
 
 
 def check_solver_args(method, rtol, atol, dt_out):
-    """Raise :class:`SimulationError` for an unknown method or a non-positive tolerance or ``dt_out``."""
+    """Raise :class:`SimulationError` for an unknown method, a non-positive tolerance or ``dt_out``, or
+    an ``rtol`` outside ``[1e-13, 1)``."""
     if method not in METHODS:
         raise SimulationError(f"method: {method!r} is not one of {', '.join(METHODS)}")
     for name, v in (("rtol", rtol), ("atol", atol), ("dt_out", dt_out)):
@@ -209,6 +210,9 @@ def check_solver_args(method, rtol, atol, dt_out):
             raise SimulationError(f"{name}: value {v!r} must be a positive number")
     if rtol < 1e-13:
         raise SimulationError(f"rtol: value {rtol!r} is below 1e-13, beyond double precision")
+    if rtol >= 1.0:
+        raise SimulationError(f"rtol: value {rtol!r} is a relative error of 100 % or more: no accuracy at all "
+                              "(e.g. 1e-6)")
 
 
 # -------------------------------------------------------------------------------------------
