@@ -13,13 +13,13 @@ run with ``DIR`` first on ``PYTHONPATH``; then this checkout's serial path is ti
 ``--jobs 1``), so that the cuts of the work and the parallel sections show apart.  Every run's REPORT.md is checked to equal the
 first one's apart from its wall-clock timings, and its figures to have the same pixels.
 
-With ``--bound`` a third variant runs the same command with every figure built but neither laid
-out, drawn nor saved (the report's computations and the plot calls, as a lower bound of what
+A third variant (left out with ``--no-bound``) runs the same command with every figure built but
+neither laid out, drawn nor saved (the report's computations and the plot calls, as a lower bound of what
 drawing faster could give); its REPORT.md is checked against the others, it has no figures.
 
 Target (2 cores, warm): under 10 s.
 
-    python bench/bench_figures.py [--repeats 3] [--baseline DIR] [--only SECTION ...] [--bound]
+    python bench/bench_figures.py [--repeats 3] [--baseline DIR] [--only SECTION ...] [--no-bound]
 """
 import argparse
 import os
@@ -107,8 +107,8 @@ def main(argv=None):
     ap.add_argument("--jobs", type=int, default=None, help="--jobs of the timed variant (default: all cores)")
     ap.add_argument("--only", action="append", default=None, help="time only these sections")
     ap.add_argument("--no-warmup", action="store_true", help="skip the untimed first run of each variant")
-    ap.add_argument("--bound", action="store_true",
-                    help="also time this checkout with the figures built but not drawn or saved (a lower bound)")
+    ap.add_argument("--no-bound", dest="bound", action="store_false",
+                    help="leave out the variant with the figures built but not drawn or saved (a lower bound)")
     args = ap.parse_args(argv)
 
     here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
