@@ -399,7 +399,7 @@ def _check_free(params, free, bounds):
         lo, hi = b[n]
         if not lo <= v <= hi:
             raise ParameterError(f"bounds: the starting value {n} = {v:g} lies outside its bounds "
-                                 f"({lo:g}, {hi:g}) [SI]")
+                                 f"({lo:g}, {hi:g}) [SI]; start inside them (CLI: --set {n}=...) or widen them")
     return free, b
 
 

@@ -252,6 +252,9 @@ def parameter_locus(params=None, *, name: str = "d_r2", values=None, flow=None,
         unit = parameter_info(name)["unit"].replace("**", "^")
         if name == "d_r2" and model == "contrast":
             raise ReliefValveError("name: 'd_r2' has no effect on the contrast valve (it has no orifice R2)")
+        if name == "rated_flow":
+            raise ReliefValveError("name: 'rated_flow' is the valve's rating, not part of its model: at a fixed "
+                                   "flow no pole moves with it; sweep 'flow' for the poles over the flow")
     else:
         unit = "m^3/s"
     if values is None:

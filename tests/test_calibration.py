@@ -347,3 +347,12 @@ def test_fit_of_the_valve_in_its_circuit():
     assert est.contains(0.3e-3) and est.rel_width < 0.05, est
     assert abs(res.residuals["p_s"]["rms"] / res.residuals["p_s"]["noise"] - 1.0) < 0.1     # at the noise level
     assert alone.residuals["p_s"]["rms"] > 3 * res.residuals["p_s"]["rms"]
+
+
+def test_a_start_outside_the_bounds_says_how_to_start_inside():
+    from reliefvalve_lti.calibration import _check_free
+    from reliefvalve_lti.errors import ParameterError
+    with pytest.raises(ParameterError, match=r"V_A = 0.0015 lies outside its bounds \(0.002, 0.003\) \[SI\]; "
+                                             r"start inside them \(CLI: --set V_A=\.\.\.\) or widen them"):
+        _check_free(ValveParameters(), ("V_A",), {"V_A": (2e-3, 3e-3)})
+    assert _check_free(ValveParameters(V_A=2.5e-3), ("V_A",), {"V_A": (2e-3, 3e-3)})[1]["V_A"] == (2e-3, 3e-3)

@@ -85,6 +85,10 @@ def test_bad_input():
         parameter_locus(name="V_B")
     with pytest.raises(ParameterError):
         parameter_locus(name="V_B", values=[1e-6, -1e-6])
+    # the rating moves no pole at a fixed flow (it only sets the default flow): refused, not a flat locus
+    assert np.array_equal(poles(ValveParameters(rated_flow=1e-3), flow=1.5e-3), poles(ValveParameters(), flow=1.5e-3))
+    with pytest.raises(ReliefValveError, match="'rated_flow' is the valve's rating, not part of its model"):
+        parameter_locus(name="rated_flow", values=[1e-3, 2e-3])
 
 
 def test_export(locus, tmp_path):
