@@ -273,3 +273,21 @@ def test_a_warning_is_printed_once_per_command(capsys, tmp_path):
     assert rc == 0
     lines = [ln for ln in err.splitlines() if ln.startswith("reliefvalve: warning: the main opening is not small")]
     assert len(lines) == 1, err
+
+
+def test_a_report_failing_late_removes_the_folder_it_created(capsys, tmp_path, monkeypatch):
+    """An error after the output folder was made (here the orifice step of the report): the empty
+    folder it created goes again; a folder that was there before stays."""
+    import sys
+    import reliefvalve_lti.valve_report  # noqa: F401  (the module, not the function of the same name)
+    from reliefvalve_lti.errors import SimulationError
+
+    def fail(*args, **kwargs):
+        raise SimulationError("a late failure")
+    monkeypatch.setattr(sys.modules["reliefvalve_lti.valve_report"], "recommend", fail)
+    new, old = tmp_path / "new", tmp_path / "old"
+    old.mkdir()
+    for out in (new, old):
+        assert main(["report", "--out", str(out), "--quiet"]) == 2
+        assert "a late failure" in capsys.readouterr().err
+    assert not new.exists() and old.is_dir() and not os.listdir(old)

@@ -3,6 +3,7 @@ output (tables, JSON, CSV) and the one-line error convention (exit status 2)."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -20,7 +21,7 @@ if TYPE_CHECKING:                      # annotations only: not imported when the
 # building the parser (``reliefvalve --help``) imports none of them.
 
 __all__ = ["common_parser", "resolve", "resolve_circuit", "emit_json", "emit_table", "write_csv", "parse_flow",
-           "CLIError", "atomic_write_text", "check_png", "check_file", "check_outputs", "parse_range", "describe_circuit", "CIRCUIT_OPTIONS", "CIRCUIT_COMMANDS"]
+           "CLIError", "atomic_write_text", "check_png", "check_file", "check_outputs", "output_folder", "parse_range", "describe_circuit", "CIRCUIT_OPTIONS", "CIRCUIT_COMMANDS"]
 
 CIRCUIT_OPTIONS = {"line_length": "--line-length", "line_diameter": "--line-diameter",
                    "source_volume": "--source-volume", "line_model": "--line-model"}
@@ -110,6 +111,20 @@ def check_file(path, option):
     if not os.access(probe, os.W_OK | os.X_OK):
         raise CLIError(f"{option}: {path!r} cannot be written: no permission in folder {probe!r}")
     return path
+
+
+@contextlib.contextmanager
+def output_folder(path):
+    """Around a command that writes into the folder ``path``: a folder it created and left empty
+    because it failed (bad input found late, an interruption) is removed again."""
+    existed = os.path.exists(path)
+    try:
+        yield path
+    except BaseException:
+        if not existed:
+            with contextlib.suppress(OSError):
+                os.rmdir(path)          # only an empty folder
+        raise
 
 
 OUTPUT_FILES = {"png": "--png", "csv": "--csv", "results": "--results"}

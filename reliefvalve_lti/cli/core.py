@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 
-from .common import resolve, emit_json, emit_table, write_csv, parse_range, CLIError
+from .common import resolve, emit_json, emit_table, write_csv, parse_range, CLIError, output_folder
 from ..units import format_quantity, to_lpm, to_mm, to_mpa
 
 
@@ -244,7 +244,8 @@ def cmd_static(args):
 def cmd_figures(args):
     from ..reproduction import generate
     params, flow = resolve(args)
-    ctx = generate(args.out, params=params, flow=flow, quiet=args.quiet, only=args.only, readme=args.readme,
-                   jobs=args.jobs)
+    with output_folder(args.out):
+        ctx = generate(args.out, params=params, flow=flow, quiet=args.quiet, only=args.only, readme=args.readme,
+                       jobs=args.jobs)
     print(ctx.summary())
     return 0

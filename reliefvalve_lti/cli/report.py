@@ -5,7 +5,7 @@ import math
 import os
 import sys
 
-from .common import resolve, emit_json, CLIError
+from .common import resolve, emit_json, CLIError, output_folder
 from .design import parse_flow_range, parse_list
 
 __all__ = ["register", "cmd_report"]
@@ -54,8 +54,9 @@ def cmd_report(args):
         raise CLIError(f"--tolerance: {args.tolerance!r} must be a diameter >= 0, e.g. 0.01mm")
     sizes = parse_list("--sizes", args.sizes, "d_r2", args.allow_implausible) if args.sizes else None
     fr = parse_flow_range(args, params) if args.flow_range else None
-    rep = valve_report(params, out=args.out, flow=flow, flow_range=fr, min_damping=z, tolerance=tol, sizes=sizes,
-                       quiet=args.quiet, circuit=args.circuit)
+    with output_folder(args.out):
+        rep = valve_report(params, out=args.out, flow=flow, flow_range=fr, min_damping=z, tolerance=tol,
+                           sizes=sizes, quiet=args.quiet, circuit=args.circuit)
     if args.json:
         emit_json(rep.to_dict())
     if not args.quiet:
