@@ -708,7 +708,9 @@ def modal_line(params=None, *, circuit: Circuit, flow=None, order: int | None = 
                 break
             if n_try >= max_order:
                 raise ParameterError(f"line: no modal order up to {max_order} meets tol = {tol:g} over "
-                                     f"{band:g} rad/s (best {np.min(errs):.3g}); raise tol or max_order")
+                                     f"{band:g} rad/s (best {np.min(errs):.3g}: the modal form of the "
+                                     "dissipative line's friction has an error floor); raise tol or max_order, "
+                                     "or take the lossless line (CLI: --line-model lossless)")
             n_try = min(2 * n_try, max_order)
     D11, D12, D22 = _correction(lam, Bk, dD1, g)
     D = np.zeros(g.shape + (n, 2, 2))

@@ -291,3 +291,15 @@ def test_a_report_failing_late_removes_the_folder_it_created(capsys, tmp_path, m
         assert main(["report", "--out", str(out), "--quiet"]) == 2
         assert "a late failure" in capsys.readouterr().err
     assert not new.exists() and old.is_dir() and not os.listdir(old)
+
+
+def test_a_line_beyond_the_modal_accuracy_names_what_helps(capsys):
+    """A 3 m line behind a 5 L source volume: the dissipative line's modes level off at 2.3 % error
+    (above the 2 % target) however many are taken; the one line names the lossless line model,
+    with which the same circuit is analysed."""
+    rc = main(["circuit", "--line-length", "3m", "--source-volume", "5L"])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1
+    assert "best 0.0228: the modal form of the dissipative line's friction has an error floor" in err
+    assert "--line-model lossless" in err
+    assert main(["circuit", "--line-length", "3m", "--source-volume", "5L", "--line-model", "lossless"]) == 0
