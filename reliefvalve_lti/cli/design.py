@@ -139,12 +139,14 @@ def _flows(args, params, flow, explicit_flow):
     return np.linspace(lo, hi, n) if hi > lo and n > 1 else np.array([lo])
 
 
-def _study_options(p, nonlinear=True, flows=True):
+def _study_options(p, nonlinear=True, flows=True, range_default=True):
     g = p.add_argument_group("study options")
     if flows:
         g.add_argument("--flow-range", metavar="A:B", default=None,
                        help="flow range, e.g. 10:120L/min (default: 10 L/min or 1.5 x the main-stage opening "
-                            "flow, to 120 L/min)")
+                            "flow, to 120 L/min)" if range_default else
+                            "flow range, e.g. 10:120L/min, each sample's worst case over it (default: the "
+                            "operating flow --flow alone)")
         g.add_argument("--flows", metavar="N", default="12", help="flows sampled over the range (default 12)")
     g.add_argument("--model", choices=["original", "contrast"], default="original",
                    help="original (with R2) or contrast (no R2) valve (default: original)")
@@ -202,7 +204,7 @@ def register(sub, common):
     p.add_argument("--seed", metavar="S", default="0", help="seed (default 0); the same seed gives the same result")
     p.add_argument("--d-r2", metavar="LIST", default="0.3mm,0.4mm,0.6mm,0.8mm,1.2mm,1.6mm",
                    help="candidate diameters, a list (0.4mm,0.8mm) or a range A:B:N (default 0.3,0.4,0.6,0.8,1.2,1.6 mm)")
-    _study_options(p)
+    _study_options(p, range_default=False)
     p.set_defaults(func=cmd_uncertainty, circuit_ok=True)
 
     p = sub.add_parser("recommend", parents=[common],
@@ -395,7 +397,7 @@ def cmd_uncertainty(args):
     n = _positive_int("--samples", args.samples, 2, 10_000_000)
     seed = _positive_int("--seed", args.seed, 0, 2 ** 63 - 1)
     cands = parse_list("--d-r2", args.d_r2, "d_r2", args.allow_implausible)
-    flows = _flows(args, params, flow, args.flow is not None)   # as sweep: --flow, else the range
+    flows = _flows(args, params, flow, True)     # as uncertainty_study: the operating flow unless --flow-range
     dists = None
     if args.line_length_tolerance is not None:
         from ..uncertainty import DEFAULT_DISTRIBUTIONS, Uniform
