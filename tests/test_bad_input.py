@@ -220,7 +220,8 @@ def test_a_later_output_failing_leaves_not_even_the_first(capsys, tmp_path, monk
     rc = main(["simulate", "step", "--t-end", "0.06", "--csv", str(tmp_path / "a.csv"),
                "--png", str(tmp_path / "b.png")])
     err = capsys.readouterr().err
-    assert rc == 2 and "disk full" in err and err.count("\n") == 1
+    errors = [ln for ln in err.splitlines() if ln.startswith("reliefvalve: error:")]   # a first run also warns
+    assert rc == 2 and len(errors) == 1 and "disk full" in errors[0], err             # that it compiles
     assert os.listdir(tmp_path) == []
 
 
