@@ -78,3 +78,16 @@ def test_sweep_exports(sweep, tmp_path):
     np.testing.assert_allclose(rows[:, 1], np.repeat(sweep.flows, 10), rtol=1e-12)
     np.testing.assert_allclose(rows[:, header.index("min_damping")], sweep.metrics["min_damping"].ravel(),
                                rtol=1e-9)
+
+
+def test_tradeoff_plot_dashes_the_valve_s_own_rated_flow():
+    """A valve rated 60 L/min: the dashed curves are at 60 L/min (its rating), not at 90."""
+    import matplotlib.pyplot as plt
+    from reliefvalve_lti import ValveParameters, orifice_tradeoff
+    t = orifice_tradeoff(ValveParameters().replace(rated_flow="60 L/min"), d_r2=np.linspace(0.5e-3, 1.5e-3, 3),
+                         flows=np.array([30.0, 60.0, 100.0]) / 60e3)
+    axes, lines = t.plot()
+    labels = [ln.get_label() for ln in axes[0].lines]
+    assert any(lab.endswith("at 60 L/min") for lab in labels) and not any("90 L/min" in lab for lab in labels)
+    np.testing.assert_array_equal(lines["min_damping@rated"].get_ydata(), t.at_flow("min_damping", 60 / 60e3))
+    plt.close("all")

@@ -130,3 +130,12 @@ def test_nonlinear_distributions_and_exports(tmp_path):
     assert len(axes) == 6
     import matplotlib.pyplot as plt
     plt.close("all")
+
+
+def test_plot_of_a_linear_study_has_no_empty_panel(study):
+    """Probability, damping distribution and ranking: three panels in one row, each with its data."""
+    import matplotlib.pyplot as plt
+    axes, drawn = study.plot()
+    assert len(axes) == 3 and len(axes[0].figure.axes) == 3
+    assert all(a.lines or a.patches or a.collections for a in axes)
+    plt.close("all")

@@ -17,6 +17,7 @@ from matplotlib.patches import Patch
 
 from ._util import axes as _axes, cell_edges as _edges, is_geometric as _geometric
 from .titles import case_title
+from ..errors import ParameterError
 from ..parameters import parameter_info
 from ..units import to_display, to_lpm, to_mm, to_mpa
 
@@ -227,14 +228,19 @@ def plot_stability_maps(linear, nonlinear=None, ax=None, overlay_boundary: bool 
     return axes, drawn
 
 
-def plot_tradeoff(sweep, ax=None, recommendation=None, rated_flow: float | None = 90e-3 / 60,
+def plot_tradeoff(sweep, ax=None, recommendation=None, rated_flow: float | str | None = "rated",
                   recommendation_label: str | None = None):
     """The orifice trade-off against the swept parameter: stability, rapidity, immunity
     and (with the simulator) ripple; worst case over the sampled flows (solid) and at the
-    rated flow ``rated_flow`` [m^3/s] (dashed).  ``ax``: four axes or None.
+    flow ``rated_flow`` [m^3/s] (dashed; default ``"rated"``: the rated flow of the swept valve,
+    ``sweep.params.rated_flow``; None: no dashed curves).  ``ax``: four axes or None.
 
     Returns ``(axes, lines)`` with ``lines`` a dict ``{metric or metric@rated: Line2D}``."""
     has_nl = "reach_time" in sweep.metrics
+    if isinstance(rated_flow, str):
+        if rated_flow != "rated":
+            raise ParameterError(f"rated_flow: {rated_flow!r} must be a flow in m^3/s, 'rated' or None")
+        rated_flow = float(np.max(sweep.params.rated_flow))
     axes = ax
     if axes is None:
         fig, axes = plt.subplots(2, 2, figsize=(11.0, 7.6), layout="constrained", sharex=True)
@@ -364,7 +370,10 @@ def plot_uncertainty(res, ax=None, damping_threshold: float | None = 0.1, ripple
     has_nl = "ripple" in res.metrics
     axes = ax
     if axes is None:
-        fig, axes = plt.subplots(2, 3 if has_nl else 2, figsize=(13.5 if has_nl else 9.5, 7.6), layout="constrained")
+        if has_nl:     # probability, damping, reach, ripple, two rankings
+            fig, axes = plt.subplots(2, 3, figsize=(13.5, 7.6), layout="constrained")
+        else:          # probability, damping, the ranking: one row, no empty panel
+            fig, axes = plt.subplots(1, 3, figsize=(13.5, 4.4), layout="constrained")
         axes = axes.ravel()
     d_mm = to_mm(res.d_r2)
     pos = np.arange(len(d_mm))
