@@ -57,6 +57,7 @@ from .errors import ReliefValveError
 from .linear_model import check_model
 from .parameters import resolve_params
 from .steady_state import operating_point, OperatingPoint, resolve_flow
+from .export import json_ready
 
 __all__ = ["Block", "BlockDiagram", "block_diagram", "CIRCUITS"]
 
@@ -194,6 +195,7 @@ class BlockDiagram:
         return [(b.name, b.kind, ", ".join(b.inputs), ", ".join(b.outputs), b.expression, b.equations)
                 for b in self.blocks.values()]
 
+    @json_ready
     def to_dict(self) -> dict:
         return {"model": self.model,
                 "blocks": {k: {"kind": b.kind, "inputs": b.inputs, "outputs": b.outputs, "expression": b.expression,

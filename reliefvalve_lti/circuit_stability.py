@@ -45,6 +45,7 @@ from .lti import damping_ratio
 from .linear_model import state_matrices, state_space
 from .parameters import resolve_params
 from .steady_state import resolve_flow
+from .export import json_ready
 
 __all__ = ["CircuitStability", "NyquistVerdict", "circuit_stability", "nyquist_verdict", "minor_loop_gain",
            "valve_input_impedance", "exact_root"]
@@ -307,6 +308,7 @@ class CircuitStability:
                 f"critical mode {self.critical_frequency:.4g} rad/s, damping {self.least_damping:.4g} "
                 f"({self.critical_kind}); minor loop GM {self.gain_margin:.3g}, PM {self.phase_margin:.3g} deg")
 
+    @json_ready
     def to_dict(self) -> dict:
         """JSON-ready summary (SI)."""
         return {"model": self.model, "stable_eigen": bool(self.stable_eigen),

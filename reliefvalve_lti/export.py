@@ -20,7 +20,7 @@ import numpy as np
 
 from .errors import OutputError
 
-__all__ = ["atomic_write_text", "atomic_write_bytes", "atomic_path", "staged_outputs", "json_safe", "csv_text", "write_csv"]
+__all__ = ["atomic_write_text", "atomic_write_bytes", "atomic_path", "staged_outputs", "json_safe", "json_ready", "csv_text", "write_csv"]
 
 _STAGED: list | None = None
 """While :func:`staged_outputs` is active: the ``(temporary, target)`` pairs written so far."""
@@ -207,6 +207,12 @@ def json_safe(obj):
     if isinstance(obj, (list, tuple)):
         return [json_safe(v) for v in obj]
     if isinstance(obj, np.ndarray):
+        if obj.dtype.kind == "f":                      # vectorised: long traces stay fast
+            out = obj.astype(object)
+            bad = ~np.isfinite(obj)
+            if bad.any():
+                out[bad] = None
+            return out.tolist()
         return json_safe(obj.tolist())
     if isinstance(obj, np.bool_):
         return bool(obj)
@@ -218,3 +224,15 @@ def json_safe(obj):
     if isinstance(obj, (complex, np.complexfloating)):
         return [json_safe(obj.real), json_safe(obj.imag)]
     return obj
+
+
+def json_ready(to_dict):
+    """Decorator of a result's ``to_dict`` method: its dict made strict-JSON-ready with
+    :func:`json_safe` (plain Python numbers and lists, ``None`` for NaN and inf), so that
+    ``json.dumps(result.to_dict(), allow_nan=False)`` never fails on an undefined number."""
+    import functools
+
+    @functools.wraps(to_dict)
+    def wrapper(*args, **kwargs):
+        return json_safe(to_dict(*args, **kwargs))
+    return wrapper

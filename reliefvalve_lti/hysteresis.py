@@ -60,6 +60,7 @@ from .parallel import run_tasks
 from .parameters import ParameterBatch, ValveParameters, resolve_params
 from .steady_state import default_flows, resolve_flow
 from .study import AXIS_FLOW, axis_unit, axis_values, check_circuit_axes, is_circuit_axis
+from .export import json_ready
 
 __all__ = ["hysteresis_sweep", "hysteresis_sweeps", "HysteresisResult", "DEFAULT_DWELL", "DEFAULT_DISTURBANCE",
            "DEFAULT_THRESHOLD", "DEFAULT_TOL", "VERDICTS", "SIM_TOL"]
@@ -264,11 +265,11 @@ class HysteresisResult:
         """One of :data:`~reliefvalve_lti.hysteresis.VERDICTS`.  ``"supercritical"``: the oscillation starts and stops at
         the same grid value (onset = offset, within the grid step); ``"subcritical"``: the
         backward branch still oscillates at a value where the forward branch did not, and that
-        value is not :attr:`marginal` (a hysteresis of :attr:`width`; or only the backward
+        value is neither :attr:`marginal` nor :attr:`unsettled` (a hysteresis of :attr:`width`; or only the backward
         branch oscillates: the equilibrium is stable over the whole grid but a large
-        oscillation survives); ``"undetermined"``: the branches differ only at marginal values
-        (refine the grid away from the boundary or dwell longer), or nothing oscillates but some
-        point above the threshold is :attr:`unsettled`."""
+        oscillation survives); ``"undetermined"``: the branches differ only at marginal or unsettled
+        values (refine the grid away from the boundary or dwell longer), or nothing oscillates but
+        some point above the threshold is :attr:`unsettled`."""
         up, dn = self.oscillating_up, self.oscillating_down
         if not (up.any() or dn.any()):
             return "undetermined" if self.unsettled.any() else "no oscillation"
@@ -277,7 +278,7 @@ class HysteresisResult:
         differ = up != dn
         if not differ.any():
             return "supercritical"
-        if (self.hysteresis_points & ~self.marginal).any():
+        if (self.hysteresis_points & ~self.marginal & ~self.unsettled).any():   # a settled, clear difference
             return "subcritical"
         return "undetermined"
 
@@ -317,6 +318,7 @@ class HysteresisResult:
                    "(dwell longer, or refine the grid away from the linear boundary)"
                    if self.verdict == "undetermined" and self.marginal.any() else ""))
 
+    @json_ready
     def to_dict(self) -> dict:
         """JSON-ready dict (SI): values, amplitudes, onset, offset, width, verdict, linear boundary."""
         def num(v):

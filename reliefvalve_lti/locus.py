@@ -31,6 +31,7 @@ from .errors import ReliefValveError
 from .linear_model import check_model, poles, state_matrices
 from .parameters import ValveParameters, resolve_name, parameter_info, resolve_params
 from .steady_state import operating_point, resolve_flow
+from .export import json_ready
 
 __all__ = ["ParameterLocus", "parameter_locus", "track_branches", "CIRCUIT_AXES"]
 
@@ -147,6 +148,7 @@ class ParameterLocus:
         from .plotting.frequency import plot_locus
         return plot_locus(self, ax=ax, **kwargs)
 
+    @json_ready
     def to_dict(self) -> dict:
         d = {"name": self.name, "unit": self.unit, "model": self.model, "values": self.values.tolist(),
              "poles_real": self.poles.real.tolist(), "poles_imag": self.poles.imag.tolist(),

@@ -53,6 +53,7 @@ from .coefficients import coefficients
 from .errors import ReliefValveError
 from .parameters import resolve_params
 from .steady_state import operating_point, OperatingPoint, resolve_flow
+from .export import json_ready
 
 __all__ = ["LOOP_NAMES", "LOOP_EQUATIONS", "APPROXIMATIONS", "loop_coefficients", "loop_transfer_functions",
            "approximate_loops", "approximation_errors", "ApproximationError", "assumption_checks",
@@ -259,6 +260,7 @@ class ApproximationError:
     max_deg: float
     omega_max_deg: float
 
+    @json_ready
     def to_dict(self) -> dict:
         d = asdict(self)
         d["band"] = list(self.band)
@@ -353,6 +355,7 @@ class AssumptionCheck:
     holds: bool
     detail: str = ""
 
+    @json_ready
     def to_dict(self) -> dict:
         return asdict(self)
 
@@ -480,6 +483,7 @@ class BodeData:
         from .plotting.frequency import plot_bode
         return plot_bode(self, ax=ax, hz=hz, **kwargs)
 
+    @json_ready
     def to_dict(self) -> dict:
         mag, ph = self.magnitude_db, self.phase_deg
         return {"omega": self.omega.tolist(), "title": self.title, "units": self.units,

@@ -55,6 +55,7 @@ from .linear_model import MODELS, check_model, state_matrices, state_space, OUTP
 from .loops import LOOP_EQUATIONS, loop_transfer_functions
 from .parameters import resolve_params
 from .steady_state import operating_point, OperatingPoint, resolve_flow
+from .export import json_ready
 
 __all__ = ["NOISE_BAND", "HALF_POWER", "LoopMargins", "all_margins", "PoleMode", "pole_modes", "ClosedLoopMetrics",
            "closed_loop_metrics", "Qualities", "LoopAnalysis", "CoupledAnalysis", "StabilityAnalysis",
@@ -153,6 +154,7 @@ class LoopMargins:
         return (self.gain_margins, self.phase_margins, self.stability_margins, self.phase_crossovers,
                 self.gain_crossovers, self.stability_margin_frequencies)
 
+    @json_ready
     def to_dict(self) -> dict:
         return {"gain_margins": self.gain_margins.tolist(), "gain_margins_db": self.gain_margins_db.tolist(),
                 "phase_crossovers": self.phase_crossovers.tolist(),
@@ -278,6 +280,7 @@ class PoleMode:
     omega_d: float
     kind: str
 
+    @json_ready
     def to_dict(self) -> dict:
         return {"pole": [self.pole.real, self.pole.imag], "omega_n": self.omega_n, "zeta": self.zeta,
                 "omega_d": self.omega_d, "frequency_hz": self.omega_n / (2 * np.pi), "kind": self.kind}
@@ -343,6 +346,7 @@ class ClosedLoopMetrics:
     immunity_db: float
     immunity_band: tuple
 
+    @json_ready
     def to_dict(self) -> dict:
         d = asdict(self)
         d["immunity_band"] = list(self.immunity_band)
@@ -420,6 +424,7 @@ class Qualities:
     rapidity: float
     immunity: float
 
+    @json_ready
     def to_dict(self) -> dict:
         return {"stability_min_damping": self.stability, "rapidity_bandwidth_rad_s": self.rapidity,
                 "immunity_db": self.immunity}
@@ -464,6 +469,7 @@ class LoopAnalysis:
         """Open-loop gain ``L(0)`` [-]."""
         return float(np.real(lti.frequency_response(self.loop, 0.0)[0]))
 
+    @json_ready
     def to_dict(self) -> dict:
         num, den = self.loop.num[0][0], self.loop.den[0][0]
         return {"name": self.name, "equation": self.equation, "num": np.asarray(num).tolist(),
@@ -532,6 +538,7 @@ class CoupledAnalysis:
         """Largest real part of the poles [rad/s]."""
         return float(np.max(self.poles.real))
 
+    @json_ready
     def to_dict(self) -> dict:
         return {"model": self.model, "poles": [[z.real, z.imag] for z in self.poles],
                 "zeros": [[z.real, z.imag] for z in self.zeros], "stable": self.stable,
@@ -617,6 +624,7 @@ class StabilityAnalysis:
             lines.append(f"{m} valve: loop-by-loop view: {'; '.join(parts)}; {coupled}: {verdict}.")
         return lines
 
+    @json_ready
     def to_dict(self) -> dict:
         return {"flow": self.flow,
                 "loops": {k: v.to_dict() for k, v in self.loops.items()},

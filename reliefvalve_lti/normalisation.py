@@ -54,6 +54,7 @@ from .errors import ReliefValveError
 from .parameters import ValveParameters, resolve_params
 from .paper_values import CONDITION_I_PRINTED
 from .steady_state import operating_point, OperatingPoint, resolve_flow
+from .export import json_ready
 
 __all__ = ["NormalisationRoots", "normalisation_roots", "normalised_roots", "eq40", "eq41",
            "symbolic_check", "condition_errors", "condition_thresholds", "ConditionThresholds",
@@ -173,6 +174,7 @@ class NormalisationRoots:
         return {"I": (self.omega_7, self.omega_1, self.omega_1 / (2 * self.omega_c)),          # Eqs. (42)-(44)
                 "II": (self.omega_c, self.omega_h1, self.omega_h1 / (2 * self.omega_7))}       # Eqs. (46)-(48)
 
+    @json_ready
     def to_dict(self) -> dict:
         def conv(v):
             v = np.asarray(v)
@@ -381,6 +383,7 @@ class ConditionThresholds:
         """The interval where the printed Conditions I and II both claim to hold."""
         return (self.printed_I_min, self.printed_II_max) if self.printed_II_max >= self.printed_I_min else None
 
+    @json_ready
     def to_dict(self) -> dict:
         d = asdict(self)
         d["printed_overlap"] = self.printed_overlap
@@ -471,6 +474,7 @@ class Classification:
     errors: dict
     thresholds: ConditionThresholds
 
+    @json_ready
     def to_dict(self) -> dict:
         return {"omega_c_over_omega_1": self.ratio, "K_h1_over_K_m1": self.K, "condition": self.condition,
                 "printed_conditions_satisfied": list(self.printed),
@@ -531,8 +535,12 @@ class DR2Ranges:
         ``d_r2`` at the printed Condition I threshold ``omega_c/omega_1 = 0.5`` [m].
     printed_II_max : float
         ``d_r2`` at the printed Condition II threshold ``2 sqrt(K_h1/K_m1)`` [m].
+
+        Each of these four is NaN when no ``d_r2`` of the search bracket reaches its threshold of
+        ``omega_c/omega_1`` (e.g. Condition II for a small ``K``, where :attr:`thresholds` gives the
+        threshold 0); ``to_dict`` gives None there.
     three_real_roots : tuple or None
-        ``d_r2`` interval with three real roots [m].
+        ``d_r2`` interval with three real roots [m]; None when there is none.
     thresholds : ConditionThresholds
     """
 
@@ -543,6 +551,7 @@ class DR2Ranges:
     three_real_roots: tuple | None
     thresholds: ConditionThresholds
 
+    @json_ready
     def to_dict(self) -> dict:
         d = {k: getattr(self, k) for k in ("condition_I_min", "condition_II_max", "printed_I_min",
                                            "printed_II_max", "three_real_roots")}
@@ -681,6 +690,7 @@ class NormalisationCurves:
         from .plotting.frequency import plot_normalisation
         return plot_normalisation(self, which, ax=ax)
 
+    @json_ready
     def to_dict(self) -> dict:
         f = lambda a: np.where(np.isfinite(a), a, np.nan).tolist()  # noqa: E731
         return {"K": self.K, "r": f(self.r), "eq40_ratio": f(self.eq40_ratio), "q": f(self.q),

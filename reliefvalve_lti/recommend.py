@@ -29,6 +29,7 @@ from .steady_state import cracking_pressures
 from .steady_state import default_flow_range
 from .study import D_R2_RANGE
 from .units import to_lpm, to_mm, to_mpa, to_si
+from .export import json_ready
 
 __all__ = ["recommend", "Recommendation", "OrificeChoice", "drill_series", "DIAMETER_TOLERANCE", "DRILL_STEP",
            "BAND_POINTS"]
@@ -147,6 +148,7 @@ class Recommendation:
         from .plotting.design import plot_recommendation
         return plot_recommendation(self, ax=ax, **kw)
 
+    @json_ready
     def to_dict(self) -> dict:
         return {"d_r2": self.d_r2, "feasible": self.feasible, "requirement": dict(self.requirement),
                 "flow_range": list(self.flow_range), "flows": np.asarray(self.flows).tolist(),
@@ -253,6 +255,7 @@ class OrificeChoice:
         """``(d_r2 - tolerance, d_r2 + tolerance)`` [m]."""
         return None if self.d_r2 is None else (self.d_r2 - self.tolerance, self.d_r2 + self.tolerance)
 
+    @json_ready
     def to_dict(self) -> dict:
         """SI values, for JSON."""
         return {"d_r2": self.d_r2, "feasible": self.feasible, "tolerance": self.tolerance,

@@ -39,6 +39,7 @@ from .steady_state import RATED_FLOW, resolve_flow
 from .study import (AXIS_FLOW, LINEAR_CHUNK, NONLINEAR_CHUNK, axis_spec, axis_unit, check_circuit_axes,
                     default_axis, grid_points, is_circuit_axis, run_points, study_description)
 from .units import from_lpm  # noqa: F401  (used by the docstring example)
+from .export import json_ready
 
 __all__ = ["linear_stability_map", "LinearStabilityMap", "nonlinear_stability_map", "NonlinearStabilityMap"]
 
@@ -137,6 +138,7 @@ class LinearStabilityMap:
         from .plotting.design import plot_linear_map
         return plot_linear_map(self, ax=ax, quantity=quantity, **kw)
 
+    @json_ready
     def to_dict(self) -> dict:
         d = {"x_name": self.x_name, "x_values": self.x_values.tolist(), "y_name": self.y_name,
              "y_values": self.y_values.tolist(), "model": self.model, "flow": self.flow,
@@ -319,6 +321,7 @@ class NonlinearStabilityMap:
         from .plotting.design import plot_nonlinear_map
         return plot_nonlinear_map(self, ax=ax, **kw)
 
+    @json_ready
     def to_dict(self) -> dict:
         d = {"x_name": self.x_name, "x_values": self.x_values.tolist(), "y_name": self.y_name,
              "y_values": self.y_values.tolist(), "model": self.model, "flow": self.flow,

@@ -27,6 +27,7 @@ from .errors import OperatingPointError, MainStageClosedError, ParameterError
 from .lti import bisect
 from .parameters import ValveParameters, ParameterBatch, resolve_params
 from .units import to_lpm, from_lpm, to_mm, to_mpa, to_si
+from .export import json_ready
 
 __all__ = ["OperatingPoint", "operating_point", "static_characteristic", "StaticCharacteristic",
            "cracking_pressures", "CrackingPressures", "SmallOpeningWarning", "RATED_FLOW",
@@ -243,6 +244,7 @@ class OperatingPoint:
         cols.update({k: np.atleast_1d(getattr(self, k)) for k in ("main_open", "pilot_open")})
         return write_csv(path, cols)
 
+    @json_ready
     def to_dict(self) -> dict:
         """SI values (floats or lists) and the stage states, for JSON export."""
         out = {}
@@ -360,6 +362,7 @@ class CrackingPressures:
     main: Any
     main_flow: Any
 
+    @json_ready
     def to_dict(self):
         return {k: float(v) for k, v in asdict(self).items()}
 
@@ -421,6 +424,7 @@ class StaticCharacteristic:
         """The characteristic as CSV (every static quantity at every flow, SI)."""
         return self.operating_points.to_csv(path)
 
+    @json_ready
     def to_dict(self):
         return {"flow": self.flow.tolist(), "p_s": self.p_s.tolist(),
                 "main_open": np.asarray(self.operating_points.main_open).tolist(),

@@ -25,6 +25,7 @@ from .parameters import ValveParameters, resolve_params
 from .study import (AXIS_FLOW, D_R2_RANGE, axis_unit, axis_values, check_circuit_axes, run_points,
                     study_description)
 from .steady_state import default_flow_range, resolve_flow
+from .export import json_ready
 
 __all__ = ["parameter_sweep", "orifice_tradeoff", "SweepResult", "SWEEP_POINTS", "SWEEP_FLOWS"]
 
@@ -106,6 +107,7 @@ class SweepResult:
         from .plotting.design import plot_tradeoff
         return plot_tradeoff(self, ax=ax, **kw)
 
+    @json_ready
     def to_dict(self) -> dict:
         d = {"name": self.name, "values": self.values.tolist(), "flows": self.flows.tolist(),
              "model": self.model, "unit": self.unit,

@@ -63,6 +63,7 @@ from .errors import ReliefValveError, ParameterError
 from .parameters import ValveParameters, ParameterBatch, PARAMETER_NAMES, resolve_name, resolve_params
 from .steady_state import resolve_flow
 from .study import AXIS_FLOW, CIRCUIT_AXES, LINEAR_CHUNK, axis_values, run_points, study_description
+from .export import json_ready
 
 __all__ = ["Uniform", "LogUniform", "Normal", "DEFAULT_DISTRIBUTIONS", "DAMPING_FACTORS", "uncertainty_study",
            "UncertaintyResult", "sample_factors", "apply_factors", "DEFAULT_CANDIDATES", "NONLINEAR_KEYS",
@@ -292,6 +293,7 @@ class UncertaintyResult:
         p, lo, hi = self.probability_chatter()
         return {"probability_chatter": p.tolist(), "probability_chatter_interval": [lo.tolist(), hi.tolist()]}
 
+    @json_ready
     def to_dict(self) -> dict:
         p, lo, hi = self.probability_stable()
         out = {"d_r2": self.d_r2.tolist(), "names": list(self.names), "seed": self.seed,

@@ -32,7 +32,6 @@ import numpy as np
 
 from .batch import evaluate_linear, simulation_end_time
 from .errors import OperatingPointError, ReliefValveError
-from .export import json_safe
 from .locus import parameter_locus
 from .linear_model import OUTPUT_NAMES, state_space
 from .loops import bode_data
@@ -46,6 +45,7 @@ from .stability_map import linear_stability_map
 from .steady_state import default_flow_range, operating_point, resolve_flow
 from .study import D_R2_RANGE
 from .units import format_quantity, to_lpm, to_mm, to_mpa
+from .export import json_ready, json_safe
 
 __all__ = ["valve_report", "ValveReport", "DEFAULT_MIN_DAMPING", "REPORT_GRID", "REPORT_FIGURES", "variant_label"]
 
@@ -154,6 +154,7 @@ class ValveReport:
     outdir: str = ""
     written: list = field(default_factory=list)
 
+    @json_ready
     def to_dict(self) -> dict:
         """The report's numbers, SI units, for ``report.json``."""
         return {"variant": self.variant, "parameters": self.params.to_dict(), "flow": self.flow,

@@ -69,3 +69,30 @@ def test_unwritable_folder_raises_output_error(tmp_path):
 
 def test_csv_text_full_precision_and_booleans():
     assert csv_text({"a": [0.1 + 0.2], "ok": [True]}) == "a,ok\n0.30000000000000004,1\n"
+
+
+def test_every_result_dict_is_strict_json():
+    """to_dict() of the results that hold undefined numbers (NaN, inf) is strict JSON: null there.
+    A chattering step has no settling time, a stable circuit an infinite gain margin, the small
+    valve no upper d_r2 of Condition II."""
+    import json
+    import math
+    import numpy as np
+    from reliefvalve_lti import ValveParameters, simulate_step
+    from reliefvalve_lti.circuit import Circuit
+    from reliefvalve_lti.circuit_stability import circuit_stability
+    from reliefvalve_lti.normalisation import dr2_ranges, normalisation_curves
+    from reliefvalve_lti.units import from_lpm
+    small = ValveParameters.from_toml(os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                                                   "examples", "small_valve.toml"))
+    chatter = simulate_step(ValveParameters(V_A=15e-6), t_end=0.1, dt_out=1e-4)
+    assert math.isnan(chatter.metrics["settling_time"])
+    results = {"step": chatter, "circuit": circuit_stability(circuit=Circuit(line_length=1.0)),
+               "ranges": dr2_ranges(small), "curves": normalisation_curves(n=50)}
+    for name, r in results.items():
+        d = r.to_dict()
+        text = json.dumps(d, allow_nan=False)          # raises on NaN or inf
+        assert "NaN" not in text and "Infinity" not in text, name
+    assert results["step"].to_dict()["metrics"]["settling_time"] is None
+    assert np.isnan(results["ranges"].condition_II_max) == (results["ranges"].to_dict()["condition_II_max"] is None)
+    assert from_lpm(40.0) == pytest.approx(small.rated_flow)

@@ -261,3 +261,14 @@ def test_a_rated_flow_axis_is_shown_in_l_per_min():
                          trend_up=np.ones(2), trend_down=np.ones(2), min_damping=np.full(2, 0.1),
                          least_damped_frequency=np.full(2, 5e3), linear_boundaries=())
     assert r._fmt(from_lpm(30.0)) == "30 L/min" and "grid step 30 L/min" in r.summary()
+
+
+def test_a_difference_only_at_unsettled_values_is_undetermined():
+    """V_A = 20 mL, d_r2 0.3-0.5 mm with a 30 ms dwell: at 0.5 mm (zeta_min < 0) the forward branch
+    is still building up (1.7 MPa, not settled within 0.12 s) when the backward one oscillates; that
+    difference alone no longer reads as subcritical."""
+    r = hysteresis_sweep(ValveParameters().replace(V_A="20 mL"), parameter="d_r2",
+                         values=np.linspace(0.3e-3, 0.5e-3, 4), dwell=0.03)
+    assert r.min_damping[-1] < 0 and r.unsettled[-1] and r.hysteresis_points[-1]
+    assert not (r.hysteresis_points & ~r.unsettled & ~r.marginal).any()
+    assert r.verdict == "undetermined" and "not settled within 0.12 s" in r.summary()

@@ -90,3 +90,21 @@ def test_bode_and_pole_map_titles_with_the_valve():
     assert next(iter(drawn.values()))[0].axes.get_title() == "a loop\noriginal valve, 90 L/min, d_r2 = 0.6 mm"
     drawn = plot_pole_zero_map({"a": ([-1 + 2j, -1 - 2j], [])}, params=None, flow=from_lpm(40.0))
     assert drawn["a"]["poles"].axes.get_title() == "poles and zeros (zoom)\n40 L/min, Table 3"
+
+
+def test_a_long_response_title_goes_on_two_lines_at_a_comma():
+    """The small valve (six changes) gets its step title on two lines of at most 80 characters,
+    broken after a comma; a short title stays one line."""
+    import os
+    import matplotlib.pyplot as plt
+    from reliefvalve_lti import ValveParameters, simulate_step
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    small = ValveParameters.from_toml(os.path.join(root, "examples", "small_valve.toml"))
+    lines = simulate_step(small, t_end=0.08, dt_out=1e-4).plot()
+    title = next(iter(lines.values())).axes.figure.axes[0].get_title()
+    rows = title.split("\n")
+    assert len(rows) == 2 and all(len(r) <= 80 for r in rows) and rows[0].endswith(",")
+    assert rows[1] == "3 more changed"
+    short = simulate_step(t_end=0.08, dt_out=1e-4).plot()
+    assert "\n" not in next(iter(short.values())).axes.figure.axes[0].get_title()
+    plt.close("all")

@@ -467,3 +467,17 @@ def test_warm_up_warns_once_before_a_compile(monkeypatch):
         warnings.simplefilter("error")
         solvers.warm_up("rodas4")
     assert sim.COMPILE_SECONDS == {"rodas4": 50.0, "fixed-rk": 5.0}
+
+
+def test_a_batch_of_valves_with_different_ratings_needs_one_flow():
+    """Two valves rated 90 and 40 L/min in one batch: one flow input serves every run, so the flow
+    must be given; given, each run equals its single simulate_step; one common rating is used as is."""
+    from reliefvalve_lti.errors import SimulationError
+    a, b = ValveParameters(), ValveParameters().replace(rated_flow="40 L/min")
+    with pytest.raises(SimulationError, match=r"different rated flows \(40, 90 L/min\).*give flow="):
+        simulate_batch([a, b])
+    res = simulate_batch([a, b], flow=from_lpm(60.0))
+    assert res.metrics["final_p_s"][1] == pytest.approx(simulate_step(b, flow=from_lpm(60.0)).metrics["final_p_s"],
+                                                         rel=1e-12)
+    same = simulate_batch([b, b.replace(d_r2="1 mm")])
+    assert same.metrics["final_p_s"][0] == pytest.approx(simulate_step(b).metrics["final_p_s"], rel=1e-12)

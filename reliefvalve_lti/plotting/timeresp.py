@@ -47,6 +47,20 @@ def response_title(result) -> str:
     return f"{head}: {case_title(result.params, model=result.model)}"
 
 
+def _wrapped(text: str, width: int = 80) -> str:
+    """``text`` broken into lines of at most ``width`` characters at its ``", "`` (a valve with many
+    changes gets its title on two lines instead of cut at the figure's edge)."""
+    lines = [""]
+    for piece in text.split(", "):
+        joined = f"{lines[-1]}, {piece}" if lines[-1] else piece
+        if len(joined) <= width or not lines[-1]:
+            lines[-1] = joined
+        else:
+            lines[-1] += ","
+            lines.append(piece)
+    return "\n".join(lines)
+
+
 def plot_time_response(result, ax=None, quantities=("p_s", "x", "y"), label=None, t_range=None,
                        mark_metrics=True, paper_reach_time=None, figsize=(7.0, 7.0), title=None, **kw):
     """Stacked traces of a :class:`~reliefvalve_lti.simulation.SimulationResult` against time.
@@ -123,7 +137,7 @@ def plot_time_response(result, ax=None, quantities=("p_s", "x", "y"), label=None
                        textcoords="offset points", fontsize=8, color="C3", rotation=90, va="bottom")
     if label is not None:
         axs[0].legend(fontsize=8, loc="best")
-    text = response_title(result) if title is None else title
+    text = _wrapped(response_title(result)) if title is None else title
     if text:
         axs[0].set_title(text, fontsize=10)
     return lines

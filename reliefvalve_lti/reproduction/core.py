@@ -176,7 +176,7 @@ def _static_figure(ctx, char):
     if ctx.is_table3:
         from ..paper_values import TABLE4
         ax.plot([to_lpm(TABLE4_FLOW)], [to_mpa(TABLE4["p_s"])], "s", mfc="none", color="C3", label="Table 4")
-    ax.legend(loc="lower right", fontsize=8)
+    ax.legend(loc="upper left", fontsize=8)
     ax.set_title("Static p-Q characteristic (" + ("Table 3" if ctx.is_table3 else
                  "changed: " + ", ".join(sorted(ctx.params.differences()))) + ")")
     return ctx.save_figure(fig, "static_pq_characteristic.png")

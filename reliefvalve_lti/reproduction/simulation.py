@@ -22,6 +22,7 @@ from ..paper_values import RESPONSE_TIMES, FLUCTUATION_AMPLITUDES
 from ..parameters import resolve_params
 from ..steady_state import static_characteristic, cracking_pressures, resolve_flow
 from ..units import to_lpm, from_lpm, to_mm, to_mpa
+from ..export import json_ready
 
 STEP_CASES = [
     ("fig17_step_contrast.png", "Fig. 17", "contrast", None, "contrast"),
@@ -295,6 +296,7 @@ class ComparisonRow:
     source: str
     extra: dict = field(default_factory=dict)
 
+    @json_ready
     def to_dict(self):
         """JSON-ready dict: the fields, with ``extra`` merged in."""
         return {"item": self.item, "paper": self.paper, "toolkit": self.toolkit, "unit": self.unit,

@@ -21,6 +21,7 @@ from .solvers import (DEFAULT_RTOL, DEFAULT_ATOL, as_batch, check_solver_args, k
                       set_impact_window, run_compiled, run_compiled_metrics, raise_failure)
 from .inlet_line import (check_circuit, circuit_at, flat_circuits, line_equilibrium, line_pack,
                          with_port_compliance)
+from ..export import json_ready
 
 __all__ = ["simulate_batch", "BatchResult"]
 
@@ -92,6 +93,7 @@ class BatchResult:
                                 solver={"method": "rodas4", "batch_index": i}, params=self.params[i],
                                 profile=self.profile, **extra)
 
+    @json_ready
     def to_dict(self) -> dict:
         """Metrics and status as lists (JSON-ready)."""
         return {"model": self.model, "scenario": self.scenario, "n_runs": len(self),
@@ -173,6 +175,14 @@ def simulate_batch(params=None, *, model: str = "original", scenario: str = "ste
     check_solver_args("rodas4", rtol, atol, dt_out)
     batch = as_batch(resolve_params(params))
     flow = resolve_flow(batch, flow)
+    if np.ndim(flow) and np.size(flow) > 1:
+        q = np.asarray(flow, dtype=float)
+        if not np.all(q == q.flat[0]):
+            raise SimulationError("flow: the designs of the batch have different rated flows "
+                                  f"({', '.join(f'{v * 6e4:.4g}' for v in np.unique(q)[:4])} L/min), and a batch runs "
+                                  "one flow input for all; give flow=..., or simulate each rating as its own "
+                                  "batch (nonlinear_metrics does both)")
+        flow = float(q.flat[0])
     if circuit is None:
         flat = ParameterBatch({k: np.ravel(v) for k, v in batch.to_dict().items()})
     else:

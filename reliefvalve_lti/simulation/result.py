@@ -12,6 +12,7 @@ from ..export import write_csv
 from ..nonlinear_model import STATE_INDEX
 from ..steady_state import operating_point
 from .profile import FlowProfile
+from ..export import json_ready
 
 __all__ = ["SimulationResult"]
 
@@ -144,6 +145,7 @@ class SimulationResult:
         return {k: (self.t if k == "t" else self.flow if k == "flow" else getattr(self, k))
                 for k in self.column_names()}
 
+    @json_ready
     def to_dict(self, traces: bool = True) -> dict:
         """JSON-ready dict: ``model, scenario, t_step, parameters`` (differences from Table 3),
         ``metrics``, ``solver`` and (if ``traces``) ``traces`` ``{name: list}`` and ``units``."""
