@@ -465,11 +465,18 @@ def load_parameter_file(path) -> dict:
 
 
 def _batch_array(name, values):
-    """``values`` of field ``name`` as a float array; a stroke limit None (no stop) becomes inf."""
-    if _FIELD_META[name]["kind"] == "stroke":
-        a = np.asarray(values, dtype=object)
-        return np.array([np.inf if v is None else v for v in a.ravel()], dtype=float).reshape(a.shape)
-    return np.asarray(values, dtype=float)
+    """``values`` of field ``name`` as a float array (SI; a string with a unit, ``"0.8 mm"``, is
+    converted as :meth:`ValveParameters.replace` does); a stroke limit None (no stop) becomes inf."""
+    a = np.asarray(values, dtype=object)
+    stroke = _FIELD_META[name]["kind"] == "stroke"
+    if a.dtype == object and any(isinstance(v, str) or (stroke and v is None) for v in a.ravel()):
+        unit = _FIELD_META[name]["unit"]
+        return np.array([np.inf if v is None else (to_si(name, v, unit) if isinstance(v, str) else v)
+                         for v in a.ravel()], dtype=float).reshape(a.shape)
+    try:
+        return np.asarray(values, dtype=float)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name}: cannot read {values!r:.80} as numbers in {_FIELD_META[name]['unit']}") from None
 
 
 class ParameterBatch:
@@ -484,7 +491,13 @@ class ParameterBatch:
         missing = set(PARAMETER_NAMES) - set(arrays)
         if missing:
             raise ParameterError(f"ParameterBatch: missing fields {sorted(missing)}")
-        bcast = np.broadcast_arrays(*[_batch_array(n, arrays[n]) for n in PARAMETER_NAMES])
+        given = [_batch_array(n, arrays[n]) for n in PARAMETER_NAMES]
+        try:
+            bcast = np.broadcast_arrays(*given)
+        except ValueError:
+            shapes = {n: a.shape for n, a in zip(PARAMETER_NAMES, given) if a.ndim}
+            raise ParameterError("ParameterBatch: the arrays do not broadcast to one shape: "
+                                 + ", ".join(f"{n} {sh}" for n, sh in shapes.items())) from None
         self._arrays = {n: np.array(a) for n, a in zip(PARAMETER_NAMES, bcast)}
         for n, a in self._arrays.items():
             _check_value(n, a, _FIELD_META[n], plausible=False)
@@ -548,6 +561,19 @@ def resolve_params(params=None):
     Returns
     -------
     ValveParameters or ParameterBatch
-        ``params`` itself, or the Table 3 set.
+        ``params`` itself, or the Table 3 set (a list or tuple of parameter sets, which the batch
+        functions take, passes through too).
+
+    Raises
+    ------
+    ParameterError
+        For anything else (a file name, a dict): how to make a parameter set.
     """
-    return ValveParameters() if params is None else params
+    if params is None:
+        return ValveParameters()
+    if isinstance(params, (ValveParameters, ParameterBatch, list, tuple)):
+        return params
+    hint = ("read the file with ValveParameters.from_toml(path)" if isinstance(params, (str, os.PathLike))
+            else "make one with ValveParameters(...) or ValveParameters().replace(name=value)")
+    raise ParameterError(f"params: expected a ValveParameters or ParameterBatch, got {type(params).__name__} "
+                         f"{params!r:.60}; {hint}")

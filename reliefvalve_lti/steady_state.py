@@ -47,8 +47,8 @@ def resolve_flow(params=None, flow=None):
     ----------
     params : ValveParameters, ParameterBatch or None
         The valve; its ``rated_flow`` is the default (None: Table 3, 90 L/min).
-    flow : float, array or None
-        Flow [m^3/s]; None for ``params.rated_flow``.
+    flow : float, array, str or None
+        Flow [m^3/s], or a string with its unit (``"40 L/min"``); None for ``params.rated_flow``.
 
     Returns
     -------
@@ -63,7 +63,11 @@ def resolve_flow(params=None, flow=None):
     40.0
     >>> resolve_flow(None, 1e-3)
     0.001
+    >>> round(to_lpm(resolve_flow(None, "40 L/min")), 9)
+    40.0
     """
+    if isinstance(flow, str):        # "40 L/min", as the parameters take units (a bare number is m^3/s)
+        return to_si("flow", flow, "m**3/s")
     if flow is not None:
         return flow
     rated = resolve_params(params).rated_flow

@@ -240,3 +240,31 @@ def test_one_way_to_default_params_and_flow():
     assert resolve_flow(p, 1e-3) == 1e-3
     b = ValveParameters.batch(rated_flow=[1e-3, 2e-3])
     assert resolve_flow(b).tolist() == [1e-3, 2e-3]
+
+
+def test_batch_reads_units_and_names_the_fields_that_do_not_broadcast():
+    """ValveParameters.batch takes strings with units as replace() does; arrays of shapes that do
+    not broadcast are a ParameterError naming the fields, not numpy's arg numbers."""
+    from reliefvalve_lti.errors import ParameterError
+    b = ValveParameters.batch(d_r2=["0.5 mm", "1 mm"], y_max=[None, "2 mm"])
+    assert b.d_r2.tolist() == [0.0005, 0.001] and b.y_max.tolist() == [float("inf"), 0.002]
+    with pytest.raises(ParameterError, match=r"do not broadcast to one shape: d_1 \(3,\), d_r2 \(2,\)"):
+        ValveParameters.batch(d_r2=[1e-3, 2e-3], d_1=[1e-2, 1.2e-2, 1.4e-2])
+    with pytest.raises(ParameterError, match="d_r2: cannot read 'x'"):
+        ValveParameters.batch(d_r2=[1e-3, "x"])
+
+
+@pytest.mark.parametrize("bad, hint", [("table3.toml", "ValveParameters.from_toml(path)"),
+                                       ({"d_r2": 1e-3}, "ValveParameters().replace(name=value)")])
+def test_a_parameter_argument_that_is_no_parameter_set_says_how_to_make_one(bad, hint):
+    from reliefvalve_lti import poles
+    from reliefvalve_lti.errors import ParameterError
+    with pytest.raises(ParameterError, match="params: expected a ValveParameters or ParameterBatch") as exc:
+        poles(bad)
+    assert hint in str(exc.value)
+
+
+def test_a_flow_argument_may_carry_its_unit():
+    from reliefvalve_lti import operating_point
+    from reliefvalve_lti.units import from_lpm
+    assert operating_point(flow="40 L/min").p_s == operating_point(flow=from_lpm(40.0)).p_s
