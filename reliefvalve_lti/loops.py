@@ -303,6 +303,9 @@ def approximation_errors(params=None, *, flow=None, band=DEFAULT_BAND, n: int = 
     out = {}
     if reference not in ("exact", "eq35"):
         raise ReliefValveError(f"reference: {reference!r} is not 'exact' or 'eq35'")
+    unknown = [k for k in (keys or ()) if k not in APPROXIMATIONS]
+    if unknown:
+        raise ReliefValveError(f"keys: {unknown} not among the approximations {', '.join(APPROXIMATIONS)}")
     for key in (keys or APPROXIMATIONS):
         loop, text = APPROXIMATIONS[key]
         if reference == "eq35":

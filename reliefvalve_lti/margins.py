@@ -51,6 +51,7 @@ import numpy as np
 from scipy import optimize
 
 from . import lti
+from .errors import ReliefValveError
 from .linear_model import MODELS, check_model, state_matrices, state_space, OUTPUT_NAMES
 from .loops import LOOP_EQUATIONS, loop_transfer_functions
 from .parameters import resolve_params
@@ -731,6 +732,9 @@ def bandwidth(params=None, *, flow=None, model: str = "original", op: OperatingP
     ndarray
         Shape of the batch (a float for a single set).
     """
+    lo, hi = (float(v) for v in omega_range)
+    if not (0 < lo < hi and np.isfinite(hi)):
+        raise ReliefValveError(f"omega_range: {omega_range!r} must be two increasing positive frequencies in rad/s")
     md = _modal(params, flow, model, op)
     thr = np.abs(md.dc) * HALF_POWER
     grid = np.logspace(np.log10(omega_range[0]), np.log10(omega_range[1]),

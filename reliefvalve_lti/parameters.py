@@ -498,6 +498,8 @@ class ParameterBatch:
             shapes = {n: a.shape for n, a in zip(PARAMETER_NAMES, given) if a.ndim}
             raise ParameterError("ParameterBatch: the arrays do not broadcast to one shape: "
                                  + ", ".join(f"{n} {sh}" for n, sh in shapes.items())) from None
+        if bcast[0].size == 0:
+            raise ParameterError("ParameterBatch: no designs (the arrays are empty)")
         self._arrays = {n: np.array(a) for n, a in zip(PARAMETER_NAMES, bcast)}
         for n, a in self._arrays.items():
             _check_value(n, a, _FIELD_META[n], plausible=False)

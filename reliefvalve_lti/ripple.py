@@ -209,6 +209,8 @@ def pressure_ripple(params=None, *, pump: PumpRipple | None = None, circuit=None
     RippleSpectrum
     """
     from .circuit_stability import valve_input_impedance
+    if not (isinstance(n_harmonics, (int, np.integer)) and n_harmonics >= 1):
+        raise ParameterError(f"n_harmonics: {n_harmonics!r} must be a whole number of harmonics, at least 1")
     p = resolve_params(params)
     pump = PumpRipple(mean_flow=resolve_flow(p, flow)) if pump is None else pump
     q = pump.mean_flow if flow is None else flow

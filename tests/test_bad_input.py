@@ -304,3 +304,19 @@ def test_a_line_beyond_the_modal_accuracy_names_what_helps(capsys):
     assert "best 0.0228: the modal form of the dissipative line's friction has an error floor" in err
     assert "--line-model lossless" in err
     assert main(["circuit", "--line-length", "3m", "--source-volume", "5L", "--line-model", "lossless"]) == 0
+
+
+@pytest.mark.parametrize("call, needle", [
+    (lambda rv: rv.pressure_ripple(n_harmonics=0), "n_harmonics: 0 must be a whole number of harmonics"),
+    (lambda rv: rv.bandwidth(omega_range=(10, 1)), "omega_range: (10, 1) must be two increasing positive"),
+    (lambda rv: rv.approximation_errors(keys=["foo"]), "keys: ['foo'] not among the approximations eq29"),
+    (lambda rv: rv.poles(rv.ValveParameters.batch(d_r2=[])), "ParameterBatch: no designs"),
+])
+def test_library_bad_arguments_raise_the_package_s_errors(call, needle):
+    """Arguments that used to end in an IndexError, numpy's 'Number of samples, -39' or a bare
+    KeyError: a ReliefValveError naming the argument."""
+    import reliefvalve_lti as rv
+    from reliefvalve_lti.errors import ReliefValveError
+    with pytest.raises(ReliefValveError) as exc:
+        call(rv)
+    assert needle in str(exc.value)
