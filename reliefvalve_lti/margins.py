@@ -772,6 +772,8 @@ def immunity(params=None, *, flow=None, model: str = "original", band=NOISE_BAND
     ndarray
         Shape of the batch (a float for a single set).
     """
+    if not (0 < float(band[0]) < float(band[1]) and np.isfinite(float(band[1]))):
+        raise ReliefValveError(f"band: {band!r} must be two increasing positive frequencies in rad/s")
     md = _modal(params, flow, model, op)
     wb = np.logspace(np.log10(band[0]), np.log10(band[1]), n)
     peak = np.zeros(np.shape(md.dc))

@@ -506,6 +506,8 @@ def classify(params=None, *, flow=None, tol: float = DEFAULT_TOLERANCE,
     -------
     Classification
     """
+    if not (np.isfinite(tol) and tol >= 0):
+        raise ReliefValveError(f"tol: {tol!r} must be a relative tolerance >= 0 (e.g. 0.1 for 10 %)")
     roots = normalisation_roots(params, flow=flow, op=op)
     if np.ndim(roots.ratio):
         raise ReliefValveError("classify() takes one parameter set and one flow; use condition_errors() for batches")
@@ -717,6 +719,8 @@ def normalisation_curves(params=None, *, flow=None, n: int = 800, ratios=None,
     designs : dict, optional
         Extra design points ``{label: ValveParameters}`` to mark.
     """
+    if not (isinstance(n, (int, float, np.integer, np.floating)) and float(n).is_integer() and n >= 2):
+        raise ReliefValveError(f"n: {n!r} must be a whole number of points, at least 2")
     p = resolve_params(params)
     flow = resolve_flow(p, flow)
     base = normalisation_roots(p, flow=flow)

@@ -513,6 +513,8 @@ def recommend(params=None, *, min_damping: float | None = None, max_ripple: floa
             slack.append((req["max_ripple"] - r) / req["max_ripple"])
         return out, np.min(slack, axis=0)
 
+    if not (isinstance(n_grid, (int, float, np.integer, np.floating)) and float(n_grid).is_integer() and n_grid >= 3):
+        raise ReliefValveError(f"n_grid: {n_grid!r} must be a whole number of diameters, at least 3")
     grid = np.linspace(d_lo, d_hi, int(n_grid))
     g_out, g_slack = evaluate(grid)
     ok = g_slack >= 0

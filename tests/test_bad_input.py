@@ -320,3 +320,19 @@ def test_library_bad_arguments_raise_the_package_s_errors(call, needle):
     with pytest.raises(ReliefValveError) as exc:
         call(rv)
     assert needle in str(exc.value)
+
+
+@pytest.mark.parametrize("call, needle", [
+    (lambda rv: rv.immunity(band=(1e5, 1e4)), "band: (100000.0, 10000.0) must be two increasing positive"),
+    (lambda rv: rv.classify(tol=-0.1), "tol: -0.1 must be a relative tolerance >= 0"),
+    (lambda rv: rv.normalisation_curves(n=0), "n: 0 must be a whole number of points, at least 2"),
+    (lambda rv: rv.recommend(min_damping=0.1, n_grid=1), "n_grid: 1 must be a whole number of diameters"),
+])
+def test_library_arguments_no_longer_accepted_silently(call, needle):
+    """A reversed band gave the default band's value, a negative tolerance 'neither', n=0 and a
+    one-point grid no error: now a ReliefValveError naming the argument."""
+    import reliefvalve_lti as rv
+    from reliefvalve_lti.errors import ReliefValveError
+    with pytest.raises(ReliefValveError) as exc:
+        call(rv)
+    assert needle in str(exc.value)
