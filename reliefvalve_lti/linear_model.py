@@ -27,6 +27,7 @@ import numpy as np
 
 from . import generated_expressions
 from .circuit import Circuit
+from .errors import ParameterError
 from .parameters import ValveParameters, resolve_params
 from .steady_state import operating_point, OperatingPoint, resolve_flow
 
@@ -200,13 +201,14 @@ def state_space(params=None, *, flow=None, model: str = "original", op: Operatin
     p = resolve_params(params)
     m = state_matrices(p, flow=flow, model=model, op=op)
     if m.A.ndim != 2:
-        raise ValueError("state_space() takes one parameter set and one flow; use state_matrices() for batches")
+        raise ParameterError("state_space() takes one parameter set and one flow; use state_matrices() for batches")
     if circuit is None:
         return control.ss(m.A, m.B, m.C, m.D, inputs=INPUT_NAMES, outputs=OUTPUT_NAMES[model],
                           states=STATE_NAMES[model], name=f"valve-{model}")
     from .line import modal_line
+    _check_circuit(circuit)
     if circuit.shape != ():
-        raise ValueError("state_space() takes one circuit; use poles() for batches")
+        raise ParameterError("state_space() takes one circuit; use poles() for batches")
     ml = modal_line(p, circuit=circuit, flow=m.op.flow, **line_options)
     Av, Bv = _valve_with_port_compliance(m, p, ml.residual_compliance)
     valve = control.ss(Av, Bv, m.C, m.D, inputs=INPUT_NAMES, outputs=OUTPUT_NAMES[model],
@@ -239,7 +241,16 @@ def poles(params=None, *, flow=None, model: str = "original", op: OperatingPoint
     m = state_matrices(p, flow=flow, model=model, op=op)
     if circuit is None:
         return _sorted(np.linalg.eigvals(m.A))
+    _check_circuit(circuit)
     return _circuit_poles(p, m, circuit, line_options)
+
+
+def _check_circuit(circuit):
+    """A ``circuit`` argument is a :class:`~reliefvalve_lti.circuit.Circuit` (or None): else a
+    ParameterError saying how to make one."""
+    if not isinstance(circuit, Circuit):
+        raise ParameterError(f"circuit: expected a Circuit, got {type(circuit).__name__} {circuit!r:.40}; "
+                             "make one with Circuit(line_length=..., line_diameter=...)")
 
 
 class _ModalLineCache:

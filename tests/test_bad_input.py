@@ -311,6 +311,9 @@ def test_a_line_beyond_the_modal_accuracy_names_what_helps(capsys):
     (lambda rv: rv.bandwidth(omega_range=(10, 1)), "omega_range: (10, 1) must be two increasing positive"),
     (lambda rv: rv.approximation_errors(keys=["foo"]), "keys: ['foo'] not among the approximations eq29"),
     (lambda rv: rv.poles(rv.ValveParameters.batch(d_r2=[])), "ParameterBatch: no designs"),
+    (lambda rv: rv.poles(circuit="2m"), "circuit: expected a Circuit, got str '2m'"),
+    (lambda rv: rv.state_space(circuit="2m"), "circuit: expected a Circuit, got str '2m'"),
+    (lambda rv: rv.valve_report(out=None), "--out: None is not a folder path"),
 ])
 def test_library_bad_arguments_raise_the_package_s_errors(call, needle):
     """Arguments that used to end in an IndexError, numpy's 'Number of samples, -39' or a bare

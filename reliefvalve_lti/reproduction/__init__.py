@@ -135,6 +135,8 @@ def _unlink(path):
 def check_outdir(outdir):
     """Create the output folder ``outdir``; a file in its place or a folder that cannot be written
     is an :class:`~reliefvalve_lti.errors.OutputError` before any work is done."""
+    if not isinstance(outdir, (str, os.PathLike)):
+        raise OutputError(f"--out: {outdir!r} is not a folder path (library: out=...)")
     outdir = os.fspath(outdir)
     if os.path.exists(outdir) and not os.path.isdir(outdir):
         raise OutputError(f"--out: {outdir!r} exists and is not a folder")
