@@ -20,7 +20,8 @@ import numpy as np
 
 from .errors import OutputError
 
-__all__ = ["atomic_write_text", "atomic_write_bytes", "atomic_path", "staged_outputs", "json_safe", "json_ready", "csv_text", "write_csv"]
+__all__ = ["atomic_write_text", "atomic_write_bytes", "atomic_path", "staged_outputs", "json_safe", "json_ready",
+           "csv_text", "write_csv"]
 
 _STAGED: list | None = None
 """While :func:`staged_outputs` is active: the ``(temporary, target)`` pairs written so far."""
