@@ -45,7 +45,7 @@ from .stability_map import linear_stability_map
 from .steady_state import default_flow_range, operating_point, resolve_flow
 from .study import D_R2_RANGE
 from .units import format_quantity, to_lpm, to_mm, to_mpa
-from .export import json_ready, json_safe
+from .export import json_ready
 
 __all__ = ["valve_report", "ValveReport", "DEFAULT_MIN_DAMPING", "REPORT_GRID", "REPORT_FIGURES", "variant_label"]
 
@@ -361,7 +361,7 @@ def valve_report(params=None, *, out, flow=None, flow_range=None, min_damping: f
                          mode_frequency=mode_w, loop_view=lv, step=metrics, recommendation=rec, circuit=circ,
                          statements=statements, markdown=text, outdir=ctx.outdir)
     ctx.write_text("REPORT.md", text)
-    ctx.write_text("report.json", json.dumps(json_safe(report.to_dict()), indent=1, allow_nan=False) + "\n")
+    ctx.write_text("report.json", json.dumps(report.to_dict(), indent=1, allow_nan=False) + "\n")
     bar.update()
     bar.close()
     report.written = list(ctx.written)

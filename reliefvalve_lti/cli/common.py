@@ -276,15 +276,11 @@ def resolve(args, *, check: bool = True, line_axes=()) -> tuple[ValveParameters,
     return params, flow
 
 
-def _jsonable(obj):
-    from ..export import json_safe
-    return json_safe(obj)
-
-
 def emit_json(obj, stream=None):
     """Print ``obj`` as JSON (NaN/inf become null)."""
     stream = sys.stdout if stream is None else stream
-    json.dump(_jsonable(obj), stream, indent=2, allow_nan=False)
+    from ..export import json_safe
+    json.dump(json_safe(obj), stream, indent=2, allow_nan=False)
     stream.write("\n")
 
 

@@ -9,11 +9,12 @@ from typing import Any
 import numpy as np
 
 from ..errors import SimulationError
-from ..export import write_csv
+from ..export import json_ready, write_csv
 from ..linear_model import check_model, STATE_NAMES
 from ..nonlinear_model import EVENT_TIME_TOL, STATE_INDEX
 from ..parameters import ParameterBatch, resolve_params
 from ..steady_state import operating_point, resolve_flow
+from ..units import to_lpm
 from .metrics import METRIC_NAMES, WINDOW, impact_metrics, metrics_arrays
 from .profile import FlowProfile, check_flow, output_times
 from .result import SimulationResult
@@ -21,7 +22,6 @@ from .solvers import (DEFAULT_RTOL, DEFAULT_ATOL, as_batch, check_solver_args, k
                       set_impact_window, run_compiled, run_compiled_metrics, raise_failure)
 from .inlet_line import (check_circuit, circuit_at, flat_circuits, line_equilibrium, line_pack,
                          with_port_compliance)
-from ..export import json_ready
 
 __all__ = ["simulate_batch", "BatchResult"]
 
@@ -179,7 +179,7 @@ def simulate_batch(params=None, *, model: str = "original", scenario: str = "ste
         q = np.asarray(flow, dtype=float)
         if not np.all(q == q.flat[0]):
             raise SimulationError("flow: the designs of the batch have different rated flows "
-                                  f"({', '.join(f'{v * 6e4:.4g}' for v in np.unique(q)[:4])} L/min), and a batch runs "
+                                  f"({', '.join(f'{to_lpm(v):.4g}' for v in np.unique(q)[:4])} L/min), and a batch runs "
                                   "one flow input for all; give flow=..., or simulate each rating as its own "
                                   "batch (nonlinear_metrics does both)")
         flow = float(q.flat[0])
